@@ -1,0 +1,30 @@
+# Set-up and entry points. Every target creates .venv in the repo if it is missing.
+PYTHON ?= python3
+VENV   := .venv
+PY     := $(VENV)/bin/python
+STAMP  := $(VENV)/.installed
+
+.PHONY: setup test test-fast bench clean
+
+$(STAMP): pyproject.toml
+	test -x $(PY) || $(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install --quiet --upgrade pip
+	$(PY) -m pip install --quiet -e '.[test]'
+	touch $(STAMP)
+
+setup: $(STAMP)
+
+## The whole test suite, slow tests included (this is what CI runs).
+test: $(STAMP)
+	$(PY) -m pytest -q
+
+## Fast tests only.
+test-fast: $(STAMP)
+	$(PY) -m pytest -q -m "not slow"
+
+## Benchmarks: print numbers, assert nothing about time.
+bench: $(STAMP)
+	for f in benchmarks/bench_*.py; do $(PY) $$f || exit 1; done
+
+clean:
+	rm -rf build results .pytest_cache

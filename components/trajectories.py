@@ -1,0 +1,261 @@
+"""Reference trajectories for the point P_c: pose, velocity and acceleration at time t.
+
+Every trajectory gives the path of P_c and its derivatives up to third order; the reference
+heading is the path tangent phi_r = atan2(dy_r, dx_r) (wrapped to (-pi, pi]), with its rate
+and acceleration from the path curvature. v_r is the speed along the heading and
+omega_r = dphi_r.
+
+Shapes: circle (the paper's benchmark, model-notes §6: radius 1 m at 0.5 rad/s), straight
+line, figure-eight (lemniscate of Gerono), and a natural cubic spline through waypoints
+(timed by chord length at a constant speed; written in numpy so the trajectory FMU needs no
+scipy).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import NamedTuple
+
+import numpy as np
+
+from .parameters import Params, param
+
+
+class Reference(NamedTuple):
+    """Reference posture of P_c and its derivatives (SI units)."""
+
+    x_r: float
+    y_r: float
+    phi_r: float
+    dx_r: float
+    dy_r: float
+    dphi_r: float
+    ddx_r: float
+    ddy_r: float
+    ddphi_r: float
+    v_r: float
+    omega_r: float
+
+
+REFERENCE_OUTPUTS = Reference._fields
+REFERENCE_UNITS = {"x_r": "m", "y_r": "m", "phi_r": "rad", "dx_r": "m/s", "dy_r": "m/s",
+                   "dphi_r": "rad/s", "ddx_r": "m/s2", "ddy_r": "m/s2", "ddphi_r": "rad/s2",
+                   "v_r": "m/s", "omega_r": "rad/s"}
+
+
+def reference_from_path(p, dp, ddp, dddp) -> Reference:
+    """Heading and its derivatives from a path point and its first three derivatives."""
+    x, y = p
+    dx, dy = dp
+    ddx, ddy = ddp
+    dddx, dddy = dddp
+    s2 = dx * dx + dy * dy
+    if s2 == 0.0:
+        raise ValueError("trajectory: the path has zero speed here, its heading is undefined")
+    cross = dx * ddy - dy * ddx
+    dphi = cross / s2
+    ddphi = ((dx * dddy - dy * dddx) * s2 - cross * 2.0 * (dx * ddx + dy * ddy)) / (s2 * s2)
+    phi = math.atan2(dy, dx)
+    v = math.sqrt(s2)
+    return Reference(x, y, phi, dx, dy, dphi, ddx, ddy, ddphi, v, dphi)
+
+
+class Trajectory:
+    """Base class: subclasses implement :meth:`path` (position and 3 derivatives at t)."""
+
+    def path(self, t: float):
+        raise NotImplementedError
+
+    def __call__(self, t: float) -> Reference:
+        return reference_from_path(*self.path(t))
+
+
+class Circle(Trajectory):
+    """Circle of ``radius`` about (cx, cy), angular rate ``rate`` (sign = direction), phase ``phase``."""
+
+    def __init__(self, radius: float = 1.0, rate: float = 0.5, phase: float = 0.0,
+                 cx: float = 0.0, cy: float = 0.0):
+        for name, val in (("radius", radius), ("rate", rate), ("phase", phase), ("cx", cx), ("cy", cy)):
+            if not math.isfinite(val):
+                raise ValueError(f"Circle.{name}: must be finite, got {val!r}")
+        if not radius > 0.0:
+            raise ValueError(f"Circle.radius: must be > 0 m, got {radius!r}")
+        if rate == 0.0:
+            raise ValueError("Circle.rate: must be non-zero rad/s (its sign gives the direction)")
+        self.radius, self.rate, self.phase, self.cx, self.cy = radius, rate, phase, cx, cy
+
+    def path(self, t):
+        R, w = self.radius, self.rate
+        a = w * t + self.phase
+        c, s = math.cos(a), math.sin(a)
+        return ((self.cx + R * c, self.cy + R * s), (-R * w * s, R * w * c),
+                (-R * w * w * c, -R * w * w * s), (R * w ** 3 * s, -R * w ** 3 * c))
+
+
+class Line(Trajectory):
+    """Straight line from (x0, y0) along ``heading`` at constant ``speed``."""
+
+    def __init__(self, x0: float = 0.0, y0: float = 0.0, heading: float = 0.0, speed: float = 0.5):
+        for name, val in (("x0", x0), ("y0", y0), ("heading", heading), ("speed", speed)):
+            if not math.isfinite(val):
+                raise ValueError(f"Line.{name}: must be finite, got {val!r}")
+        if not speed > 0.0:
+            raise ValueError(f"Line.speed: must be > 0 m/s, got {speed!r}")
+        self.x0, self.y0, self.speed = x0, y0, speed
+        self.ux, self.uy = math.cos(heading), math.sin(heading)
+
+    def path(self, t):
+        v = self.speed
+        return ((self.x0 + v * t * self.ux, self.y0 + v * t * self.uy), (v * self.ux, v * self.uy),
+                (0.0, 0.0), (0.0, 0.0))
+
+
+class FigureEight(Trajectory):
+    """Lemniscate of Gerono: x = cx + A sin(w t + p), y = cy + (A/2) sin(2 (w t + p)).
+
+    Its speed never vanishes, so the tangent heading is defined everywhere.
+    """
+
+    def __init__(self, amplitude: float = 1.0, rate: float = 0.25, phase: float = 0.0,
+                 cx: float = 0.0, cy: float = 0.0):
+        for name, val in (("amplitude", amplitude), ("rate", rate), ("phase", phase), ("cx", cx), ("cy", cy)):
+            if not math.isfinite(val):
+                raise ValueError(f"FigureEight.{name}: must be finite, got {val!r}")
+        if not amplitude > 0.0:
+            raise ValueError(f"FigureEight.amplitude: must be > 0 m, got {amplitude!r}")
+        if rate == 0.0:
+            raise ValueError("FigureEight.rate: must be non-zero rad/s")
+        self.A, self.w, self.phase, self.cx, self.cy = amplitude, rate, phase, cx, cy
+
+    def path(self, t):
+        A, w = self.A, self.w
+        a = w * t + self.phase
+        s1, c1 = math.sin(a), math.cos(a)
+        s2, c2 = math.sin(2 * a), math.cos(2 * a)
+        h = 0.5 * A
+        return ((self.cx + A * s1, self.cy + h * s2),
+                (A * w * c1, 2 * h * w * c2),
+                (-A * w * w * s1, -4 * h * w * w * s2),
+                (-A * w ** 3 * c1, -8 * h * w ** 3 * c2))
+
+
+class Waypoints(Trajectory):
+    """Natural cubic spline through waypoints, timed by chord length at constant ``speed``.
+
+    Before t = 0 and after the last waypoint the reference holds the end point with zero
+    velocity and the end tangent as heading.
+    """
+
+    def __init__(self, points, speed: float = 0.5):
+        pts = np.asarray(points, dtype=float)
+        if pts.ndim != 2 or pts.shape[1] != 2:
+            raise ValueError(f"Waypoints.points: expected a list of (x, y) pairs, got shape {pts.shape}")
+        if len(pts) < 2:
+            raise ValueError(f"Waypoints.points: need at least two waypoints, got {len(pts)}")
+        if not np.all(np.isfinite(pts)):
+            raise ValueError("Waypoints.points: all coordinates must be finite")
+        if not (math.isfinite(speed) and speed > 0.0):
+            raise ValueError(f"Waypoints.speed: must be > 0 m/s, got {speed!r}")
+        seg = np.hypot(*np.diff(pts, axis=0).T)
+        if np.any(seg == 0.0):
+            i = int(np.argmax(seg == 0.0))
+            raise ValueError(f"Waypoints.points: waypoints {i} and {i + 1} are duplicates {tuple(pts[i])}")
+        self.points = pts
+        self.speed = speed
+        self.knots = np.concatenate([[0.0], np.cumsum(seg) / speed])
+        self.second = _natural_spline_second_derivatives(self.knots, pts)
+
+    @property
+    def duration(self) -> float:
+        return float(self.knots[-1])
+
+    def _eval(self, t):
+        tk, P, Mk = self.knots, self.points, self.second
+        i = int(np.clip(np.searchsorted(tk, t, side="right") - 1, 0, len(tk) - 2))
+        h = tk[i + 1] - tk[i]
+        a, b = tk[i + 1] - t, t - tk[i]
+        m0, m1, p0, p1 = Mk[i], Mk[i + 1], P[i], P[i + 1]
+        pos = (m0 * a ** 3 + m1 * b ** 3) / (6 * h) + (p0 / h - m0 * h / 6) * a + (p1 / h - m1 * h / 6) * b
+        vel = (-m0 * a ** 2 + m1 * b ** 2) / (2 * h) - (p0 / h - m0 * h / 6) + (p1 / h - m1 * h / 6)
+        acc = (m0 * a + m1 * b) / h
+        jerk = (m1 - m0) / h
+        return pos, vel, acc, jerk
+
+    def path(self, t):
+        pos, vel, acc, jerk = self._eval(t)
+        return tuple(pos), tuple(vel), tuple(acc), tuple(jerk)
+
+    def __call__(self, t: float) -> Reference:
+        if 0.0 <= t <= self.duration:
+            return super().__call__(t)
+        end = 0.0 if t < 0.0 else self.duration
+        pos, vel, _, _ = self._eval(end)
+        phi = math.atan2(vel[1], vel[0])
+        return Reference(float(pos[0]), float(pos[1]), phi, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+
+
+def _natural_spline_second_derivatives(t: np.ndarray, p: np.ndarray) -> np.ndarray:
+    """Second derivatives at the knots of the natural cubic spline through (t_i, p_i)."""
+    n = len(t)
+    M = np.zeros_like(p)
+    if n < 3:
+        return M
+    h = np.diff(t)
+    A = np.zeros((n - 2, n - 2))
+    rhs = 6.0 * ((p[2:] - p[1:-1]) / h[1:, None] - (p[1:-1] - p[:-2]) / h[:-1, None])
+    for i in range(n - 2):
+        A[i, i] = 2.0 * (h[i] + h[i + 1])
+        if i > 0:
+            A[i, i - 1] = h[i]
+        if i < n - 3:
+            A[i, i + 1] = h[i + 1]
+    M[1:-1] = np.linalg.solve(A, rhs)
+    return M
+
+
+SHAPES = ("circle", "line", "figure8", "waypoints")
+
+
+@dataclass(frozen=True)
+class TrajectoryParams(Params):
+    """Parameters of the trajectory block (the FMU's parameters)."""
+
+    shape: str = param("circle", "", "one of: circle, line, figure8, waypoints")
+    radius: float = param(1.0, "m", "circle radius; figure-eight half width")
+    rate: float = param(0.5, "rad/s", "angular rate along the circle / figure-eight (sign = direction)")
+    phase: float = param(0.0, "rad", "phase at t = 0 (circle: polar angle of the start point)")
+    cx: float = param(0.0, "m", "centre x (circle, figure-eight)")
+    cy: float = param(0.0, "m", "centre y (circle, figure-eight)")
+    x0: float = param(0.0, "m", "line start x")
+    y0: float = param(0.0, "m", "line start y")
+    heading: float = param(0.0, "rad", "line heading")
+    speed: float = param(0.5, "m/s", "speed along the line and the waypoint spline")
+    waypoints: str = param("0,0; 1,1; 2,0", "", "waypoints as 'x1,y1; x2,y2; ...' (m)")
+
+    def _validate(self) -> None:
+        if self.shape not in SHAPES:
+            raise ValueError(f"TrajectoryParams.shape: must be one of {', '.join(SHAPES)}, got {self.shape!r}")
+        self.build()  # raises ValueError naming the bad parameter
+
+    def build(self) -> Trajectory:
+        if self.shape == "circle":
+            return Circle(self.radius, self.rate, self.phase, self.cx, self.cy)
+        if self.shape == "line":
+            return Line(self.x0, self.y0, self.heading, self.speed)
+        if self.shape == "figure8":
+            return FigureEight(self.radius, self.rate, self.phase, self.cx, self.cy)
+        return Waypoints(parse_waypoints(self.waypoints), self.speed)
+
+
+def parse_waypoints(text: str) -> list[tuple[float, float]]:
+    """Parse 'x1,y1; x2,y2; ...' into pairs; ValueError names the parameter."""
+    pts = []
+    for i, item in enumerate(s for s in text.split(";") if s.strip()):
+        parts = item.split(",")
+        try:
+            if len(parts) != 2:
+                raise ValueError
+            pts.append((float(parts[0]), float(parts[1])))
+        except ValueError:
+            raise ValueError(f"TrajectoryParams.waypoints: entry {i} {item.strip()!r} is not 'x,y'") from None
+    return pts
