@@ -1,0 +1,811 @@
+"""System files: a declarative TOML description of a co-simulation, loaded and validated.
+
+:func:`load_system` reads a TOML system file (stdlib :mod:`tomllib`), resolves each FMU
+against its ``modelDescription.xml`` (read with :func:`fmpy.read_model_description`) and
+checks the whole system before anything runs.  The result is a :class:`System`, whose
+:meth:`System.run` drives the FMUs (see :mod:`master.engine`).
+
+System file schema
+==================
+
+Paths are relative to the folder holding the system file.  Times are in seconds.
+Every table and key is checked: an unknown key is an error, so a typo never goes
+unnoticed.
+
+.. code-block:: toml
+
+    [system]
+    name = "iafc_circle"        # optional; default: the file name without .toml
+    start = 0.0                 # optional, s; default 0
+    stop = 20.0                 # required, s; stop - start must be a multiple of step
+    step = 0.001                # required, s; the base communication step h
+    algorithm = "gauss-seidel"  # optional: "gauss-seidel" (default) or "jacobi"
+    order = ["trajectory", "disturbance", "controller", "plant"]
+                                # optional: explicit Gauss-Seidel order, every instance once
+    output = "results/iafc_circle.csv"
+                                # optional; default: results/<name>.csv under the current
+                                # working directory
+
+    [instances.plant]           # one table per instance; the declaration order matters
+    fmu = "../build/fmus/WmrPlant.fmu"   # required
+    decimation = 1              # optional: step every n base steps with step n*h
+    record = ["x", "y", "phi"]  # optional: variables to record; default all outputs,
+                                # [] records nothing of this instance
+    [instances.plant.parameters]   # optional: start values set before initialization
+    m = 10.0                    # parameters, or inputs that are not connected
+
+    [instances.controller]
+    fmu = "../build/fmus/IafcController.fmu"
+
+    connections = [             # a top-level array (put it before the first table)
+        "plant.x -> controller.x",   # one output to one input
+        "trajectory -> controller",  # shorthand: every output of trajectory that has a
+        "plant -> controller",       #   same-named input in controller
+    ]
+
+``connections`` may also hold inline tables ``{from = "plant.x", to = "controller.x"}``
+(either side without a variable name for the shorthand).
+
+Validation
+==========
+
+Every check raises :class:`master.errors.UserError` with a one-line message that names
+the system file, the instance and the variable and says what to do: a missing FMU
+file, a file that is not an FMU, an FMI version other than 2.0 or an FMU without
+co-simulation, an unknown instance or variable, a wrong causality (a connection must
+go from an output to an input; values may be set on parameters and unconnected
+inputs), a type or unit mismatch, an input fed twice, and an algebraic loop.
+
+An input nobody feeds is not an error: a :class:`master.errors.SystemWarning` is issued
+and kept in :attr:`System.warnings`, and the input keeps its start value.
+
+Algebraic loops come from the FMUs' ``ModelStructure``: an output depends at the same
+instant on the inputs listed in its ``dependencies`` attribute.  FMI 2.0 says an output
+*without* that attribute depends on every input, so an FMU that wants to be part of a
+feedback loop must declare ``dependencies=""`` on its outputs that do not feed through.
+A cycle of such same-instant dependencies through the connections is an algebraic loop
+that a non-iterative master cannot solve; the message lists it.
+"""
+from __future__ import annotations
+
+import copy
+import math
+import re
+import tomllib
+import warnings
+import zipfile
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Iterable
+from xml.etree import ElementTree
+
+from .errors import SystemWarning, UserError
+
+#: FMI types the master can pass through connections.
+TRANSFER_TYPES = ("Real", "Integer", "Boolean", "Enumeration")
+ALGORITHMS = ("gauss-seidel", "jacobi")
+
+_SYSTEM_KEYS = {"name", "start", "stop", "step", "algorithm", "order", "output"}
+_INSTANCE_KEYS = {"fmu", "decimation", "record", "parameters"}
+_TOP_KEYS = {"system", "instances", "connections"}
+_NAME_RE = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*$")
+
+
+@dataclass(frozen=True)
+class Connection:
+    """One output feeding one input: ``src_instance.src_variable -> dst_instance.dst_variable``."""
+
+    src_instance: str
+    src_variable: str
+    dst_instance: str
+    dst_variable: str
+
+    def __str__(self) -> str:
+        return f"{self.src_instance}.{self.src_variable} -> {self.dst_instance}.{self.dst_variable}"
+
+
+@dataclass
+class Instance:
+    """One FMU instance of a system.
+
+    Attributes
+    ----------
+    name : str
+        Instance name, unique in the system.
+    fmu : pathlib.Path
+        Absolute path of the .fmu file.
+    parameters : dict
+        Values (already converted to the variable's Python type) set before initialization.
+    decimation : int
+        The instance steps every ``decimation`` base steps, with step ``decimation * h``.
+    record : list of str
+        Variables recorded in the results (default: all outputs).
+    model_description : fmpy.model_description.ModelDescription
+        The FMU's parsed model description.
+    """
+
+    name: str
+    fmu: Path
+    parameters: dict[str, Any]
+    decimation: int
+    record: list[str]
+    model_description: Any = field(repr=False)
+
+    def __post_init__(self):
+        self._variables = {v.name: v for v in self.model_description.modelVariables}
+
+    @property
+    def variables(self) -> dict[str, Any]:
+        """Model variables by name (fmpy ScalarVariable objects)."""
+        return self._variables
+
+    @property
+    def inputs(self) -> list[str]:
+        return [v.name for v in self.model_description.modelVariables if v.causality == "input"]
+
+    @property
+    def outputs(self) -> list[str]:
+        return [v.name for v in self.model_description.modelVariables if v.causality == "output"]
+
+    def unit(self, variable: str) -> str | None:
+        """The unit of ``variable`` (its own or its declared type's), or None."""
+        return variable_unit(self.variables[variable])
+
+
+@dataclass
+class System:
+    """A validated co-simulation system; build it with :func:`load_system`.
+
+    Attributes
+    ----------
+    path : pathlib.Path
+        The system file.
+    name : str
+    instances : dict of str to Instance
+        In declaration order.
+    connections : list of Connection
+        Shorthand connections already expanded, in file order.
+    start, stop, step : float
+        Start and stop time and base communication step [s].
+    algorithm : str
+        ``"gauss-seidel"`` or ``"jacobi"``.
+    order : list of str or None
+        The explicit Gauss-Seidel order from the file, or None for the derived one
+        (see :meth:`execution_order`).
+    output : pathlib.Path
+        Where :meth:`run` writes the CSV by default.
+    warnings : list of str
+        Non-fatal findings of validation (unconnected inputs).
+    """
+
+    path: Path
+    name: str
+    instances: dict[str, Instance]
+    connections: list[Connection]
+    start: float
+    stop: float
+    step: float
+    algorithm: str
+    order: list[str] | None
+    output: Path
+    warnings: list[str] = field(default_factory=list)
+    #: Statistics of the last :meth:`run` (a :class:`master.engine.RunStats`), or None.
+    stats: Any = field(default=None, repr=False, compare=False)
+
+    # -- queries ---------------------------------------------------------------------
+
+    @property
+    def n_steps(self) -> int:
+        """Number of base steps from start to stop."""
+        return steps_between(self.start, self.stop, self.step)
+
+    def execution_order(self) -> list[str]:
+        """The Gauss-Seidel order of the instances.
+
+        The rule: an explicit ``order`` in the system file wins.  Otherwise the instances
+        are sorted topologically on the graph whose edges go from the producer of a
+        connection to its consumer, after condensing every strongly connected component
+        (a feedback loop) to one node; among nodes that are ready at the same time, and
+        inside a strongly connected component, the declaration order in the system file
+        decides.  So in the loop ``controller <-> plant`` the one declared first steps
+        first and sees the other's outputs from the previous step.
+        """
+        if self.order is not None:
+            return list(self.order)
+        return derived_order(list(self.instances), self.connections)
+
+    def inputs_of(self, instance: str) -> list[Connection]:
+        return [c for c in self.connections if c.dst_instance == instance]
+
+    # -- modification ---------------------------------------------------------------
+
+    def with_values(self, values: dict[str, Any]) -> "System":
+        """A copy with ``{"instance.variable": value}`` set, checked like the file's
+        parameters; string values (from a command line) are converted to the variable's
+        type."""
+        new = copy.copy(self)
+        new.instances = {n: copy.copy(i) for n, i in self.instances.items()}
+        for inst in new.instances.values():
+            inst.parameters = dict(inst.parameters)
+        connected = {(c.dst_instance, c.dst_variable) for c in new.connections}
+        for key, value in values.items():
+            inst_name, _, var = str(key).partition(".")
+            if not var:
+                raise UserError(f"{self.path}: --set '{key}': expected instance.variable=value, "
+                                f"e.g. plant.m=10")
+            inst = _get_instance(new.path, new.instances, inst_name, f"--set {key}")
+            inst.parameters[var] = _check_value(new.path, inst, var, value, connected,
+                                                from_text=isinstance(value, str))
+        new.stats = None
+        return new
+
+    def with_times(self, *, start: float | None = None, stop: float | None = None,
+                   step: float | None = None) -> "System":
+        """A copy with other start/stop/step times, checked like the file's."""
+        new = copy.copy(self)
+        new.start = self.start if start is None else float(start)
+        new.stop = self.stop if stop is None else float(stop)
+        new.step = self.step if step is None else float(step)
+        _check_times(new.path, new.start, new.stop, new.step)
+        new.stats = None
+        return new
+
+    def run(self, **kwargs):
+        """Simulate; see :func:`master.engine.run` for the arguments.  Returns the
+        results as a numpy structured array and writes them to the CSV file."""
+        from .engine import run
+        return run(self, **kwargs)
+
+    def validate(self) -> None:
+        """Re-run the checks that depend on the connections (done by :func:`load_system`)."""
+        _check_connections(self)
+
+
+# ---------------------------------------------------------------------------------------
+# Loading
+
+
+def load_system(path: str | Path, *, values: dict[str, Any] | None = None) -> System:
+    """Read, resolve and validate a TOML system file.
+
+    Parameters
+    ----------
+    path : str or Path
+        The system file.
+    values : dict, optional
+        Extra ``{"instance.variable": value}`` settings, as with ``--set``.
+
+    Raises
+    ------
+    master.errors.UserError
+        On any problem, with a one-line message (see the module docstring).
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise UserError(f"{path}: system file not found; check the path")
+    try:
+        with path.open("rb") as f:
+            doc = tomllib.load(f)
+    except tomllib.TOMLDecodeError as e:
+        raise UserError(f"{path}: not valid TOML ({e}); fix the syntax") from None
+    except OSError as e:
+        raise UserError(f"{path}: cannot read the system file ({e.strerror})") from None
+    system = _build(path, doc)
+    if values:
+        system = system.with_values(values)
+    return system
+
+
+def _build(path: Path, doc: dict) -> System:
+    _unknown_keys(path, "the top level", doc, _TOP_KEYS)
+    sysdoc = doc.get("system", {})
+    if not isinstance(sysdoc, dict):
+        raise UserError(f"{path}: 'system' must be a table [system]")
+    _unknown_keys(path, "[system]", sysdoc, _SYSTEM_KEYS)
+
+    name = sysdoc.get("name", path.stem)
+    if not isinstance(name, str) or not name:
+        raise UserError(f"{path}: [system] name must be a non-empty string")
+    start = _number(path, sysdoc, "start", 0.0)
+    if "stop" not in sysdoc or "step" not in sysdoc:
+        raise UserError(f"{path}: [system] needs 'stop' and 'step' (in seconds), "
+                        f"e.g. stop = 20.0 and step = 0.001")
+    stop = _number(path, sysdoc, "stop", None)
+    step = _number(path, sysdoc, "step", None)
+    _check_times(path, start, stop, step)
+    algorithm = sysdoc.get("algorithm", "gauss-seidel")
+    if algorithm not in ALGORITHMS:
+        raise UserError(f"{path}: [system] algorithm = {algorithm!r} is unknown; "
+                        f"use one of {', '.join(repr(a) for a in ALGORITHMS)}")
+    output = sysdoc.get("output")
+    if output is None:
+        output_path = Path("results") / f"{name}.csv"
+    elif isinstance(output, str) and output:
+        output_path = path.parent / output
+    else:
+        raise UserError(f"{path}: [system] output must be a file name string")
+
+    instdoc = doc.get("instances")
+    if not isinstance(instdoc, dict) or not instdoc:
+        raise UserError(f"{path}: no instances; add at least one [instances.NAME] table "
+                        f"with fmu = \"path/to/model.fmu\"")
+    md_cache: dict[Path, Any] = {}
+    instances: dict[str, Instance] = {}
+    for inst_name, spec in instdoc.items():
+        instances[inst_name] = _build_instance(path, inst_name, spec, md_cache)
+
+    order = sysdoc.get("order")
+    if order is not None:
+        if not isinstance(order, list) or not all(isinstance(o, str) for o in order):
+            raise UserError(f"{path}: [system] order must be a list of instance names")
+        for o in order:
+            _get_instance(path, instances, o, "[system] order")
+        missing = [n for n in instances if n not in order]
+        dupes = sorted({o for o in order if order.count(o) > 1})
+        if missing or dupes:
+            what = (f"misses {', '.join(missing)}" if missing else
+                    f"lists {', '.join(dupes)} more than once")
+            raise UserError(f"{path}: [system] order {what}; list every instance exactly once")
+
+    connections = _parse_connections(path, doc.get("connections", []), instances)
+    system = System(path=path, name=name, instances=instances, connections=connections,
+                    start=start, stop=stop, step=step, algorithm=algorithm, order=order,
+                    output=output_path)
+    _check_connections(system)
+    return system
+
+
+def _build_instance(path: Path, name: str, spec: Any, md_cache: dict) -> Instance:
+    where = f"{path}: instance '{name}'"
+    if not _NAME_RE.match(name):
+        raise UserError(f"{where}: the name must be an identifier (letters, digits, _), "
+                        f"not starting with a digit")
+    if not isinstance(spec, dict):
+        raise UserError(f"{where}: must be a table [instances.{name}] with fmu = \"...\"")
+    _unknown_keys(path, f"[instances.{name}]", spec, _INSTANCE_KEYS)
+    if "fmu" not in spec or not isinstance(spec["fmu"], str):
+        raise UserError(f"{where}: needs fmu = \"path/to/model.fmu\" (relative to the system file)")
+    fmu = (path.parent / spec["fmu"]).resolve()
+    if fmu not in md_cache:
+        md_cache[fmu] = read_fmu_description(fmu, where)
+    md = md_cache[fmu]
+    inst = Instance(name=name, fmu=fmu, parameters={}, decimation=1, record=[],
+                    model_description=md)
+
+    decimation = spec.get("decimation", 1)
+    if isinstance(decimation, bool) or not isinstance(decimation, int) or decimation < 1:
+        raise UserError(f"{where}: decimation = {decimation!r} must be an integer >= 1 "
+                        f"(the instance steps every n base steps)")
+    inst.decimation = decimation
+
+    params = spec.get("parameters", {})
+    if not isinstance(params, dict):
+        raise UserError(f"{where}: parameters must be a table [instances.{name}.parameters]")
+    for var, value in params.items():
+        # Connections are not known yet; the check that a set input is not also
+        # connected is done in _check_connections.
+        inst.parameters[var] = _check_value(path, inst, var, value, set(), from_text=False)
+
+    record = spec.get("record")
+    variables = inst.variables
+    if record is None:
+        inst.record = [v for v in inst.outputs if variables[v].type in TRANSFER_TYPES]
+    else:
+        if not isinstance(record, list) or not all(isinstance(r, str) for r in record):
+            raise UserError(f"{where}: record must be a list of variable names, e.g. [\"x\", \"y\"]")
+        for r in record:
+            sv = _get_variable(path, inst, r, "is listed in record")
+            if sv.type not in TRANSFER_TYPES:
+                raise UserError(f"{where}, variable '{r}': a {sv.type} cannot be recorded; "
+                                f"record Real, Integer, Boolean or Enumeration variables")
+        inst.record = list(dict.fromkeys(record))
+    return inst
+
+
+def read_fmu_description(fmu: Path, where: str):
+    """Check that ``fmu`` is an FMI 2.0 co-simulation FMU and return its model description."""
+    if not fmu.exists():
+        raise UserError(f"{where}: FMU file {fmu} not found; build it (wmr-cosim build) "
+                        f"or fix the fmu path, which is relative to the system file")
+    try:
+        with zipfile.ZipFile(fmu) as z:
+            xml = z.read("modelDescription.xml")
+    except zipfile.BadZipFile:
+        raise UserError(f"{where}: {fmu} is not an FMU (not a zip archive); "
+                        f"point fmu to a .fmu file") from None
+    except KeyError:
+        raise UserError(f"{where}: {fmu} is not an FMU (no modelDescription.xml inside); "
+                        f"point fmu to a .fmu file") from None
+    except OSError as e:
+        raise UserError(f"{where}: cannot read {fmu} ({e}); check the file") from None
+    try:
+        root = ElementTree.fromstring(xml)
+    except ElementTree.ParseError as e:
+        raise UserError(f"{where}: {fmu} has a malformed modelDescription.xml ({e}); "
+                        f"rebuild the FMU") from None
+    version = root.get("fmiVersion")
+    if version != "2.0":
+        raise UserError(f"{where}: {fmu} is an FMI {version} FMU; this master runs FMI 2.0 "
+                        f"co-simulation FMUs only; export it as FMI 2.0 co-simulation")
+    if root.find("CoSimulation") is None:
+        kinds = [k for k in ("ModelExchange",) if root.find(k) is not None]
+        raise UserError(f"{where}: {fmu} supports {' and '.join(kinds) or 'no FMI kind'} but not "
+                        f"co-simulation; export it as an FMI 2.0 co-simulation FMU")
+    import fmpy  # deferred: importing fmpy costs time and is only needed here
+
+    try:
+        return fmpy.read_model_description(str(fmu), validate=False)
+    except Exception as e:  # fmpy raises plain Exceptions on malformed descriptions
+        msg = " ".join(str(e).split())
+        raise UserError(f"{where}: {fmu} has an invalid modelDescription.xml ({msg}); "
+                        f"check it with `fmpy validate {fmu}`") from None
+
+
+# ---------------------------------------------------------------------------------------
+# Checks
+
+
+def _check_times(path: Path, start: float, stop: float, step: float) -> None:
+    for label, v in (("start", start), ("stop", stop), ("step", step)):
+        if not math.isfinite(v):
+            raise UserError(f"{path}: {label} = {v} must be a finite number of seconds")
+    if step <= 0:
+        raise UserError(f"{path}: step = {step} s must be > 0")
+    if stop <= start:
+        raise UserError(f"{path}: stop = {stop} s must be after start = {start} s")
+    steps_between(start, stop, step, path)
+
+
+def steps_between(start: float, stop: float, step: float, path: Path | None = None) -> int:
+    """The integer number of steps ``h`` from ``start`` to ``stop``; a UserError if that
+    span is not a whole number of steps (to within 1e-9 of a step)."""
+    n = round((stop - start) / step)
+    if abs((stop - start) - n * step) > 1e-9 * step or n < 1:
+        raise UserError(f"{path}: stop - start = {stop - start} s is not a whole number of "
+                        f"steps of {step} s; choose stop = start + n*step")
+    return n
+
+
+def _check_connections(system: System) -> None:
+    """Types, units, double feeding, set-and-connected inputs, unconnected inputs, loops."""
+    path = system.path
+    fed: dict[tuple[str, str], Connection] = {}
+    for c in system.connections:
+        src = system.instances[c.src_instance]
+        dst = system.instances[c.dst_instance]
+        sv_src = src.variables[c.src_variable]
+        sv_dst = dst.variables[c.dst_variable]
+        where = f"{path}: connection {c}"
+        if sv_src.type != sv_dst.type:
+            raise UserError(f"{where}: type mismatch, {c.src_instance}.{c.src_variable} is "
+                            f"{sv_src.type} but {c.dst_instance}.{c.dst_variable} is "
+                            f"{sv_dst.type}; connect variables of the same type")
+        if sv_src.type not in TRANSFER_TYPES:
+            raise UserError(f"{where}: {sv_src.type} connections are not supported; "
+                            f"connect Real, Integer, Boolean or Enumeration variables")
+        u_src, u_dst = variable_unit(sv_src), variable_unit(sv_dst)
+        if u_src is not None and u_dst is not None and u_src != u_dst:
+            raise UserError(f"{where}: unit mismatch, {c.src_instance}.{c.src_variable} is in "
+                            f"[{u_src}] but {c.dst_instance}.{c.dst_variable} expects [{u_dst}]; "
+                            f"connect matching quantities or insert a conversion block")
+        key = (c.dst_instance, c.dst_variable)
+        if key in fed:
+            raise UserError(f"{path}: instance '{c.dst_instance}', variable '{c.dst_variable}': "
+                            f"input fed twice, by {fed[key].src_instance}.{fed[key].src_variable} "
+                            f"and {c.src_instance}.{c.src_variable}; remove one connection")
+        fed[key] = c
+        if c.dst_variable in dst.parameters:
+            raise UserError(f"{path}: instance '{c.dst_instance}', variable '{c.dst_variable}': "
+                            f"the input is connected and also given a value; remove the value "
+                            f"or the connection")
+    system.warnings = []
+    for inst in system.instances.values():
+        for var in inst.inputs:
+            if (inst.name, var) in fed or var in inst.parameters:
+                continue
+            start = inst.variables[var].start
+            msg = (f"{path}: instance '{inst.name}', variable '{var}': input not connected, "
+                   f"its start value {start} is used; connect it or set it under "
+                   f"[instances.{inst.name}.parameters] to silence this")
+            system.warnings.append(msg)
+            warnings.warn(msg, SystemWarning, stacklevel=4)
+    loop = find_algebraic_loop(system)
+    if loop:
+        chain = " -> ".join(loop + [loop[0]])
+        assumed = _undeclared_in_loop(system, loop)
+        hint = (f" ({', '.join(assumed)} declare no ModelStructure dependencies, which FMI 2.0 "
+                f"reads as depending on every input; declare dependencies=\"\" on outputs that do "
+                f"not feed through)" if assumed else "")
+        raise UserError(f"{path}: algebraic loop {chain}: each output in it depends on an input "
+                        f"at the same instant{hint}; break the loop with a block that has state "
+                        f"or a delay")
+
+
+def _check_value(path: Path, inst: Instance, var: str, value: Any, connected: set,
+                 *, from_text: bool) -> Any:
+    """Check that ``value`` may be set on ``inst.var`` and convert it to its type."""
+    sv = _get_variable(path, inst, var, "is given a value")
+    where = f"{path}: instance '{inst.name}', variable '{var}'"
+    if sv.causality not in ("parameter", "input") or sv.variability == "constant":
+        raise UserError(f"{where}: has causality {sv.causality} and variability "
+                        f"{sv.variability}; only parameters and inputs can be given a value")
+    if (inst.name, var) in connected:
+        raise UserError(f"{where}: the input is connected and also given a value; remove the "
+                        f"value or the connection")
+    t = sv.type
+    bad = UserError(f"{where}: value {value!r} is not a valid {t}; give a "
+                    + {"Real": "number", "Integer": "whole number", "Enumeration": "whole number",
+                       "Boolean": "true or false", "String": "string"}.get(t, "value"))
+    if from_text:
+        text = str(value).strip()
+        try:
+            if t == "Real":
+                return float(text)
+            if t in ("Integer", "Enumeration"):
+                return int(text)
+            if t == "Boolean":
+                if text.lower() in ("true", "1"):
+                    return True
+                if text.lower() in ("false", "0"):
+                    return False
+                raise bad
+            return text
+        except ValueError:
+            raise bad from None
+    if t == "Real" and isinstance(value, (int, float)) and not isinstance(value, bool):
+        return float(value)
+    if t in ("Integer", "Enumeration") and isinstance(value, int) and not isinstance(value, bool):
+        return value
+    if t == "Boolean" and isinstance(value, bool):
+        return value
+    if t == "String" and isinstance(value, str):
+        return value
+    raise bad
+
+
+def find_algebraic_loop(system: System) -> list[str]:
+    """One cycle of same-instant dependencies, as ``["a.y", "b.u", "b.y", "a.u"]``; [] if none.
+
+    Nodes are instance variables; edges run along every connection (output -> input) and,
+    inside an FMU, from each input to each output that depends on it (ModelStructure
+    ``dependencies``; a missing attribute means every input, per FMI 2.0).
+    """
+    graph: dict[str, list[str]] = {}
+    for c in system.connections:
+        graph.setdefault(f"{c.src_instance}.{c.src_variable}", []).append(
+            f"{c.dst_instance}.{c.dst_variable}")
+    for inst in system.instances.values():
+        for inp, outs in feedthrough(inst.model_description).items():
+            graph.setdefault(f"{inst.name}.{inp}", []).extend(f"{inst.name}.{o}" for o in outs)
+    for comp in strongly_connected_components(graph):
+        if len(comp) > 1:
+            return _cycle_in(graph, comp)
+    return []
+
+
+def feedthrough(md) -> dict[str, list[str]]:
+    """``{input: [outputs depending on it at the same instant]}`` from a model description."""
+    inputs = [v for v in md.modelVariables if v.causality == "input"]
+    result: dict[str, list[str]] = {v.name: [] for v in inputs}
+    for unknown in md.outputs:
+        deps = unknown.dependencies
+        sources = inputs if deps is None else [d for d in deps if d.causality == "input"]
+        for d in sources:
+            result[d.name].append(unknown.variable.name)
+    return result
+
+
+def _undeclared_in_loop(system: System, loop: list[str]) -> list[str]:
+    out = []
+    for node in loop:
+        inst_name, var = node.split(".", 1)
+        md = system.instances[inst_name].model_description
+        for u in md.outputs:
+            if u.variable.name == var and u.dependencies is None:
+                out.append(f"{inst_name}.{var}")
+    return out
+
+
+def strongly_connected_components(graph: dict[str, list[str]]) -> list[list[str]]:
+    """Tarjan's algorithm, iterative; components come out in reverse topological order
+    and each keeps the insertion order of ``graph``'s nodes."""
+    nodes = list(graph)
+    for targets in graph.values():
+        for t in targets:
+            if t not in graph:
+                nodes.append(t)
+    nodes = list(dict.fromkeys(nodes))
+    rank = {n: i for i, n in enumerate(nodes)}
+    index: dict[str, int] = {}
+    low: dict[str, int] = {}
+    on_stack: set[str] = set()
+    stack: list[str] = []
+    comps: list[list[str]] = []
+    counter = 0
+    for root in nodes:
+        if root in index:
+            continue
+        work = [(root, iter(graph.get(root, ())))]
+        index[root] = low[root] = counter
+        counter += 1
+        stack.append(root)
+        on_stack.add(root)
+        while work:
+            node, it = work[-1]
+            advanced = False
+            for nxt in it:
+                if nxt not in index:
+                    index[nxt] = low[nxt] = counter
+                    counter += 1
+                    stack.append(nxt)
+                    on_stack.add(nxt)
+                    work.append((nxt, iter(graph.get(nxt, ()))))
+                    advanced = True
+                    break
+                if nxt in on_stack:
+                    low[node] = min(low[node], index[nxt])
+            if advanced:
+                continue
+            work.pop()
+            if work:
+                parent = work[-1][0]
+                low[parent] = min(low[parent], low[node])
+            if low[node] == index[node]:
+                comp = []
+                while True:
+                    w = stack.pop()
+                    on_stack.discard(w)
+                    comp.append(w)
+                    if w == node:
+                        break
+                comps.append(sorted(comp, key=rank.__getitem__))
+    return comps
+
+
+def _cycle_in(graph: dict[str, list[str]], comp: list[str]) -> list[str]:
+    """A simple cycle through ``comp[0]`` staying inside the component (breadth-first,
+    so the reported loop is a shortest one through that node)."""
+    members = set(comp)
+    start = comp[0]
+    prev: dict[str, str] = {}
+    frontier = [start]
+    while frontier:
+        nxt_frontier = []
+        for node in frontier:
+            for nxt in graph.get(node, ()):
+                if nxt not in members:
+                    continue
+                if nxt == start:
+                    path = [node]
+                    while path[-1] != start:
+                        path.append(prev[path[-1]])
+                    return path[::-1]
+                if nxt not in prev:
+                    prev[nxt] = node
+                    nxt_frontier.append(nxt)
+        frontier = nxt_frontier
+    return list(comp)  # unreachable for a genuine component; kept total for safety
+
+
+def derived_order(names: list[str], connections: Iterable[Connection]) -> list[str]:
+    """Producers before consumers on the condensation of the instance graph; ties and
+    the inside of feedback loops by declaration order (see System.execution_order)."""
+    graph = {n: [] for n in names}
+    for c in connections:
+        if c.src_instance != c.dst_instance and c.dst_instance not in graph[c.src_instance]:
+            graph[c.src_instance].append(c.dst_instance)
+    rank = {n: i for i, n in enumerate(names)}
+    comps = strongly_connected_components(graph)
+    comp_of = {n: i for i, comp in enumerate(comps) for n in comp}
+    succ: dict[int, set[int]] = {i: set() for i in range(len(comps))}
+    indeg = {i: 0 for i in range(len(comps))}
+    for a, targets in graph.items():
+        for b in targets:
+            ca, cb = comp_of[a], comp_of[b]
+            if ca != cb and cb not in succ[ca]:
+                succ[ca].add(cb)
+                indeg[cb] += 1
+    # Kahn's algorithm choosing, among ready components, the one declared first.
+    ready = [i for i in indeg if indeg[i] == 0]
+    order: list[str] = []
+    while ready:
+        ready.sort(key=lambda i: rank[comps[i][0]])
+        i = ready.pop(0)
+        order.extend(comps[i])
+        for j in succ[i]:
+            indeg[j] -= 1
+            if indeg[j] == 0:
+                ready.append(j)
+    return order
+
+
+# ---------------------------------------------------------------------------------------
+# Parsing helpers
+
+
+def _parse_connections(path: Path, entries: Any, instances: dict[str, Instance]) -> list[Connection]:
+    if not isinstance(entries, list):
+        raise UserError(f"{path}: connections must be a list, e.g. "
+                        f"connections = [\"plant.x -> controller.x\"]")
+    result: list[Connection] = []
+    for entry in entries:
+        if isinstance(entry, str):
+            left, arrow, right = entry.partition("->")
+            if not arrow:
+                raise UserError(f"{path}: connection {entry!r} has no '->'; write "
+                                f"\"producer.output -> consumer.input\" or \"producer -> consumer\"")
+            src, dst = left.strip(), right.strip()
+        elif isinstance(entry, dict) and set(entry) == {"from", "to"}:
+            src, dst = str(entry["from"]).strip(), str(entry["to"]).strip()
+        else:
+            raise UserError(f"{path}: connection {entry!r} must be a string \"a.x -> b.x\" or a "
+                            f"table {{from = \"a.x\", to = \"b.x\"}}")
+        label = f"{src} -> {dst}"
+        s_inst, _, s_var = src.partition(".")
+        d_inst, _, d_var = dst.partition(".")
+        s = _get_instance(path, instances, s_inst, f"connection {label}")
+        d = _get_instance(path, instances, d_inst, f"connection {label}")
+        if bool(s_var) != bool(d_var):
+            raise UserError(f"{path}: connection {label}: name a variable on both sides, or on "
+                            f"neither for the same-name shorthand")
+        if not s_var:
+            d_inputs = set(d.inputs)
+            matched = [o for o in s.outputs if o in d_inputs]
+            if not matched:
+                raise UserError(f"{path}: connection {label}: no output of '{s_inst}' has the "
+                                f"name of an input of '{d_inst}'; connect variables explicitly")
+            result.extend(Connection(s_inst, o, d_inst, o) for o in matched)
+            continue
+        sv = _get_variable(path, s, s_var, f"in connection {label}")
+        if sv.causality != "output":
+            raise UserError(f"{path}: instance '{s_inst}', variable '{s_var}': connection {label} "
+                            f"starts at a variable of causality {sv.causality}; a connection "
+                            f"must start at an output")
+        dv = _get_variable(path, d, d_var, f"in connection {label}")
+        if dv.causality != "input":
+            raise UserError(f"{path}: instance '{d_inst}', variable '{d_var}': connection {label} "
+                            f"ends at a variable of causality {dv.causality}; a connection "
+                            f"must end at an input")
+        result.append(Connection(s_inst, s_var, d_inst, d_var))
+    return result
+
+
+def _get_instance(path: Path, instances: dict[str, Instance], name: str, context: str) -> Instance:
+    if name not in instances:
+        known = ", ".join(instances)
+        raise UserError(f"{path}: {context}: unknown instance '{name}'; the instances are {known}")
+    return instances[name]
+
+
+def _get_variable(path: Path, inst: Instance, var: str, context: str):
+    variables = inst.variables
+    if var not in variables:
+        close = [n for n in variables if n.lower() == var.lower()]
+        hint = (f"did you mean '{close[0]}'?" if close else
+                f"its inputs are {', '.join(inst.inputs) or 'none'} and its outputs "
+                f"{', '.join(inst.outputs) or 'none'}")
+        raise UserError(f"{path}: instance '{inst.name}', variable '{var}' {context} but "
+                        f"{inst.fmu.name} has no such variable; {hint}")
+    return variables[var]
+
+
+def _unknown_keys(path: Path, where: str, table: dict, allowed: set) -> None:
+    extra = sorted(set(table) - allowed)
+    if extra:
+        raise UserError(f"{path}: unknown key {extra[0]!r} in {where}; the keys are "
+                        f"{', '.join(sorted(allowed))}")
+
+
+def _number(path: Path, table: dict, key: str, default):
+    value = table.get(key, default)
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise UserError(f"{path}: [system] {key} = {value!r} must be a number of seconds")
+    return float(value)
+
+
+def variable_unit(sv) -> str | None:
+    """The unit of a model variable: its own, else its declared type's."""
+    if getattr(sv, "unit", None):
+        return sv.unit
+    dt = getattr(sv, "declaredType", None)
+    return getattr(dt, "unit", None) or None
