@@ -1,0 +1,390 @@
+"""The shared base of every slave class: FMI variables from a component's declarations.
+
+A slave class in ``fmus/`` is a thin wrapper over one pure component of ``components/``.
+It declares *what* to expose (the parameter dataclass, the input and output names with
+their units) and *how* to drive the component (build it, advance it one step, read its
+outputs); :class:`ComponentSlave` does the FMI side once for all of them:
+
+- parameters are registered from ``Params.specs()`` (so defaults, units, descriptions and
+  ranges are written once, in the component) as causality=parameter, variability=fixed,
+  Real/Integer/Boolean/String by the declared kind;
+- inputs and outputs are registered from name tuples with SI units; outputs carry
+  ``initial="exact"`` and a start value (the component's outputs at t = 0 with default
+  parameters), which ``fmpy validate`` needs for ModelStructure/InitialUnknowns;
+- the model description gets the ``UnitDefinitions`` of every unit used (pythonfmu 0.7.0
+  writes neither units nor their definitions);
+- the component is (re)built from the parameter values when initialisation ends;
+- the FMU state holds the component's hidden state (integrator, RNG, memories), not only
+  the registered variables, and serialises to JSON (exact for floats, no pickle);
+- bad input never escapes as a Python exception from ``do_step``: pythonfmu 0.7.0 turns any
+  exception into fmi2Fatal and drops the Python instance, so ``do_step`` logs an error that
+  names the block, the instance and the variable and returns False (fmi2Discard: the host may
+  restore a state or change the input and retry).
+
+Inside an FMU this module lives in a content-addressed package ``wmrfmu_<hash>`` next to a
+copy of ``components/`` (see ``fmus/build.py``), so FMUs built from different sources never
+share modules in one interpreter. In the repository it is ``fmus.base`` and the components
+come from the top-level ``components`` package.
+"""
+from __future__ import annotations
+
+import copy
+import importlib
+import json
+import math
+import re
+from pathlib import Path
+from typing import Any, ClassVar, Sequence
+from xml.etree.ElementTree import Element, SubElement
+
+from pythonfmu import Fmi2Causality, Fmi2Initial, Fmi2Slave, Fmi2Variability
+from pythonfmu.enums import Fmi2Status
+from pythonfmu.variables import Boolean, Integer, Real, String
+
+# Inside an FMU, ``components`` is bundled as a subpackage of this module's package.
+BUNDLED = (Path(__file__).resolve().parent / "components").is_dir() and bool(__package__) \
+    and __package__.startswith("wmrfmu_")
+
+STATE_FORMAT = "wmrfmu-state-1"
+
+
+def component_module(name: str):
+    """Import ``components.<name>``: the bundled copy inside an FMU, else the repository's."""
+    if BUNDLED:
+        return importlib.import_module(f"{__package__}.components.{name}")
+    return importlib.import_module(f"components.{name}")
+
+
+# ---------------------------------------------------------------------------------------------
+# Units: pythonfmu's Real has no unit attribute, and fmpy validate requires every unit used
+# to be defined in UnitDefinitions. Unit strings follow the components' convention
+# ("kg.m2", "N.m.s/rad", "rad/s2", "1" for dimensionless, "" for none).
+# ---------------------------------------------------------------------------------------------
+
+BASE_UNITS = ("kg", "m", "s", "A", "K", "mol", "cd", "rad")
+_SYMBOLS = {
+    "kg": {"kg": 1}, "m": {"m": 1}, "s": {"s": 1}, "A": {"A": 1}, "K": {"K": 1},
+    "mol": {"mol": 1}, "cd": {"cd": 1}, "rad": {"rad": 1},
+    "N": {"kg": 1, "m": 1, "s": -2}, "J": {"kg": 1, "m": 2, "s": -2}, "W": {"kg": 1, "m": 2, "s": -3},
+    "Hz": {"s": -1},
+}
+_TOKEN = re.compile(r"^([A-Za-z]+)(-?\d+)?$")
+
+
+def base_unit_exponents(unit: str) -> dict[str, int]:
+    """SI base-unit exponents of a unit string, e.g. "N.m.s/rad" -> {kg: 1, m: 2, s: -1, rad: -1}."""
+    parts = unit.split("/")
+    if len(parts) > 2:
+        raise ValueError(f"unit {unit!r}: at most one '/' is allowed")
+    exps: dict[str, int] = {}
+    for sign, part in zip((1, -1), parts):
+        for token in part.split("."):
+            if token == "1":
+                continue
+            m = _TOKEN.match(token)
+            if not m or m.group(1) not in _SYMBOLS:
+                raise ValueError(f"unit {unit!r}: unknown symbol {token!r} (known: {', '.join(_SYMBOLS)})")
+            power = int(m.group(2) or 1) * sign
+            for base, e in _SYMBOLS[m.group(1)].items():
+                exps[base] = exps.get(base, 0) + e * power
+    return {k: v for k, v in exps.items() if v}
+
+
+class UnitReal(Real):
+    """A pythonfmu Real with a ``unit`` attribute on its <Real> element."""
+
+    def __init__(self, name: str, unit: str = "", **kwargs):
+        super().__init__(name, **kwargs)
+        self.unit = unit
+
+    def to_xml(self) -> Element:
+        node = super().to_xml()
+        if self.unit:
+            node.find("Real").set("unit", self.unit)
+        return node
+
+
+# ---------------------------------------------------------------------------------------------
+# JSON state codec: exact for floats (repr round-trips), keeps tuples and numpy arrays.
+# ---------------------------------------------------------------------------------------------
+
+def _encode(obj: Any) -> Any:
+    if isinstance(obj, dict):
+        if not all(isinstance(k, str) for k in obj):
+            raise TypeError(f"FMU state: dict keys must be strings, got {list(obj)!r}")
+        return {k: _encode(v) for k, v in obj.items()}
+    if isinstance(obj, tuple):
+        return {"__tuple__": [_encode(v) for v in obj]}
+    if isinstance(obj, list):
+        return [_encode(v) for v in obj]
+    if obj is None or isinstance(obj, (bool, int, float, str)):
+        return obj
+    np = _numpy()
+    if isinstance(obj, np.ndarray):
+        return {"__ndarray__": _encode(obj.tolist()), "dtype": obj.dtype.str, "shape": list(obj.shape)}
+    if isinstance(obj, np.generic):
+        return obj.item()
+    raise TypeError(f"FMU state: cannot serialise a {type(obj).__name__}")
+
+
+def _decode(obj: Any) -> Any:
+    if isinstance(obj, dict):
+        if "__tuple__" in obj:
+            return tuple(_decode(v) for v in obj["__tuple__"])
+        if "__ndarray__" in obj:
+            np = _numpy()
+            return np.array(_decode(obj["__ndarray__"]), dtype=np.dtype(obj["dtype"])).reshape(obj["shape"])
+        return {k: _decode(v) for k, v in obj.items()}
+    if isinstance(obj, list):
+        return [_decode(v) for v in obj]
+    return obj
+
+
+def _numpy():
+    import numpy
+    return numpy
+
+
+def state_to_bytes(state: dict) -> bytes:
+    return json.dumps(_encode(state), allow_nan=True, separators=(",", ":")).encode("utf-8")
+
+
+def state_from_bytes(data: bytes) -> dict:
+    state = _decode(json.loads(bytes(data).decode("utf-8")))
+    if not isinstance(state, dict) or state.get("format") != STATE_FORMAT:
+        raise ValueError(f"not a serialised wmr-cosim FMU state (expected format {STATE_FORMAT!r})")
+    return state
+
+
+# ---------------------------------------------------------------------------------------------
+# The base slave
+# ---------------------------------------------------------------------------------------------
+
+_VARIABLE_CLASS = {float: UnitReal, int: Integer, bool: Boolean, str: String}
+_CONVERT = {float: float, int: int, bool: bool, str: str}
+
+
+class ComponentSlave(Fmi2Slave):
+    """FMI 2.0 co-simulation slave over one pure component.
+
+    Subclasses set the class attributes and implement :meth:`make_component`,
+    :meth:`component_outputs` and (for blocks with dynamics) :meth:`advance`. Time convention:
+    after ``do_step(t, h)`` the outputs are the component's at t + h; after initialisation they
+    are at the start time.
+    """
+
+    #: the component's parameter dataclass (a ``components.parameters.Params``); None: none
+    params_class: ClassVar[type | None] = None
+    input_names: ClassVar[tuple[str, ...]] = ()
+    input_units: ClassVar[dict[str, str]] = {}
+    output_names: ClassVar[tuple[str, ...]] = ()
+    output_units: ClassVar[dict[str, str]] = {}
+    #: variable descriptions for inputs and outputs (parameters carry their own)
+    variable_descriptions: ClassVar[dict[str, str]] = {}
+    author = "wmr-cosim"
+    license = "MIT"
+
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        self._specs = list(self.params_class.specs()) if self.params_class is not None else []
+        self._kinds = {s.name: s.kind for s in self._specs}
+        self._values: dict[str, Any] = {s.name: s.default for s in self._specs}
+        self._values.update({n: 0.0 for n in self.input_names})
+        self._start_time = 0.0
+        self._time = 0.0
+        self._initialized = False
+        self._failed: str | None = None
+        # The outputs' start values: the component with default parameters at t = 0, so the
+        # model description states what the FMU really outputs before its first step.
+        self.component = self.make_component(self._make_params())
+        self._refresh_outputs()
+        self._register_all()
+
+    # -- to implement ------------------------------------------------------------------------
+    def make_component(self, params):
+        """Build the component from a parameter dataclass instance (start time in self._start_time)."""
+        raise NotImplementedError
+
+    def component_outputs(self, t: float) -> Sequence[float]:
+        """The outputs at time t, in the order of ``output_names``."""
+        raise NotImplementedError
+
+    def advance(self, t: float, h: float, inputs: tuple[float, ...]) -> None:
+        """Advance the component from t to t + h with the inputs held. Default: nothing (the
+        block is a pure function of time)."""
+
+    def component_state(self) -> Any:
+        """The component's hidden state (JSON-able: dicts with str keys, lists, tuples, numbers,
+        strings, numpy arrays). Default: the component's ``get_state()`` if it has one."""
+        get = getattr(self.component, "get_state", None)
+        return get() if get is not None else None
+
+    def restore_component_state(self, state: Any) -> None:
+        set_ = getattr(self.component, "set_state", None)
+        if set_ is not None:
+            set_(state)
+
+    # -- registration --------------------------------------------------------------------------
+    def _register_all(self) -> None:
+        for s in self._specs:
+            cls = _VARIABLE_CLASS.get(s.kind)
+            if cls is None:
+                raise TypeError(f"{type(self).__name__}: parameter {s.name} has unsupported kind {s.kind.__name__}")
+            extra = {"unit": s.unit} if cls is UnitReal else {}
+            self.register_variable(cls(
+                s.name, causality=Fmi2Causality.parameter, variability=Fmi2Variability.fixed,
+                description=self._describe_param(s), getter=self._getter(s.name),
+                setter=self._param_setter(s.name), **extra))
+        for n in self.input_names:
+            self.register_variable(UnitReal(
+                n, unit=self.input_units.get(n, ""), causality=Fmi2Causality.input,
+                variability=Fmi2Variability.continuous, description=self.variable_descriptions.get(n),
+                getter=self._getter(n), setter=self._input_setter(n)))
+        for n in self.output_names:
+            self.register_variable(UnitReal(
+                n, unit=self.output_units.get(n, ""), causality=Fmi2Causality.output,
+                variability=Fmi2Variability.continuous, initial=Fmi2Initial.exact,
+                description=self.variable_descriptions.get(n),
+                getter=self._getter(n), setter=self._output_setter(n)))
+
+    @staticmethod
+    def _describe_param(s) -> str:
+        bounds = [f"{op} {v}" for op, v in ((">=", s.ge), (">", s.gt), ("<=", s.le), ("<", s.lt)) if v is not None]
+        return s.description + (f" (valid: {', '.join(bounds)})" if bounds else "")
+
+    def _getter(self, name: str):
+        return lambda: self._values[name]
+
+    def _param_setter(self, name: str):
+        convert = _CONVERT[self._kinds[name]]
+
+        def set_(value):
+            if self._initialized:
+                # Fixed parameters cannot change after initialisation (FMI 2.0 §2.2.7);
+                # pythonfmu cannot return fmi2Error from a setter, so refuse loudly instead.
+                self.log(f"{self._where()}: parameter {name} is fixed; set it before initialisation "
+                         f"(value {value!r} ignored)", Fmi2Status.error)
+                return
+            self._values[name] = convert(value)
+        return set_
+
+    def _input_setter(self, name: str):
+        def set_(value):
+            self._values[name] = float(value)
+        return set_
+
+    def _output_setter(self, name: str):
+        def set_(value):
+            self.log(f"{self._where()}: {name} is an output and cannot be set (value {value!r} ignored)",
+                     Fmi2Status.error)
+        return set_
+
+    def _where(self) -> str:
+        return f"{type(self).__name__} FMU (instance {self.instance_name!r})"
+
+    # -- model description: unit definitions ---------------------------------------------------
+    def to_xml(self, model_options: dict[str, str] = dict()) -> Element:
+        root = super().to_xml(model_options)
+        units = sorted({v.unit for v in self.vars.values() if isinstance(v, UnitReal) and v.unit})
+        if units:
+            defs = Element("UnitDefinitions")
+            for u in units:
+                node = SubElement(defs, "Unit", name=u)
+                exps = base_unit_exponents(u)
+                SubElement(node, "BaseUnit", {k: str(v) for k, v in exps.items()})
+            # The FMI 2.0 schema orders UnitDefinitions right after the CoSimulation element.
+            index = list(root).index(root.find("CoSimulation")) + 1
+            root.insert(index, defs)
+        return root
+
+    # -- life cycle ----------------------------------------------------------------------------
+    def _make_params(self):
+        if self.params_class is None:
+            return None
+        return self.params_class(**{s.name: self._values[s.name] for s in self._specs})
+
+    def _refresh_outputs(self) -> None:
+        for n, v in zip(self.output_names, self.component_outputs(self._time)):
+            self._values[n] = float(v)
+
+    def setup_experiment(self, start_time: float, stop_time=None, tolerance=None):
+        self._start_time = float(start_time)
+        self._time = self._start_time
+
+    def exit_initialization_mode(self):
+        try:
+            params = self._make_params()
+            self.component = self.make_component(params)
+        except (ValueError, TypeError) as e:
+            # pythonfmu can only signal a failed initialisation by an exception (-> fmi2Fatal);
+            # the message is what the host logs, so it names the block and the parameter.
+            raise ValueError(f"{self._where()}: bad parameter: {e}. Set it in range before "
+                             "initialisation.") from None
+        self._time = self._start_time
+        self._refresh_outputs()
+        self._initialized = True
+
+    def do_step(self, current_time: float, step_size: float) -> bool:
+        problem = self._check_step(current_time, step_size)
+        if problem is None:
+            inputs = tuple(self._values[n] for n in self.input_names)
+            try:
+                self.advance(current_time, step_size, inputs)
+                self._time = current_time + step_size
+                self._refresh_outputs()
+                return True
+            except Exception as e:  # noqa: BLE001 - never let an exception reach pythonfmu (fmi2Fatal)
+                problem = f"step from t = {current_time!r} s failed: {type(e).__name__}: {e}"
+        self.log(f"{self._where()}: {problem}", Fmi2Status.error)
+        return False
+
+    def _check_step(self, t: float, h: float) -> str | None:
+        if not self._initialized:
+            return "do_step called before initialisation ended (call exitInitializationMode first)"
+        if not (math.isfinite(h) and h > 0.0):
+            return f"communication step size must be > 0 and finite, got step_size = {h!r} s"
+        if not math.isfinite(t):
+            return f"current communication point must be finite, got {t!r} s"
+        for n in self.input_names:
+            v = self._values[n]
+            if not math.isfinite(v):
+                return f"input {n} must be finite, got {v!r} {self.input_units.get(n, '')}".rstrip()
+        return None
+
+    # -- FMU state -----------------------------------------------------------------------------
+    def _get_fmu_state(self) -> dict:
+        # pythonfmu keeps the returned object as the fmi2FMUstate; deep copies make it a
+        # snapshot that later steps cannot mutate.
+        return {
+            "format": STATE_FORMAT,
+            "model": type(self).__name__,
+            "values": dict(self._values),
+            "start_time": self._start_time,
+            "time": self._time,
+            "initialized": self._initialized,
+            "component": copy.deepcopy(self.component_state()) if self._initialized else None,
+        }
+
+    def _set_fmu_state(self, state: dict) -> None:
+        if state.get("format") != STATE_FORMAT or state.get("model") != type(self).__name__:
+            raise ValueError(f"{self._where()}: not a state of this FMU "
+                             f"(format {state.get('format')!r}, model {state.get('model')!r})")
+        params_before = self._make_params()
+        self._values = dict(state["values"])
+        self._start_time = float(state["start_time"])
+        self._time = float(state["time"])
+        self._initialized = bool(state["initialized"])
+        if self._initialized:
+            # Rebuild only when the parameters differ (e.g. a state restored after reset).
+            params = self._make_params()
+            if params != params_before or self.component is None:
+                self.component = self.make_component(params)
+            self.restore_component_state(copy.deepcopy(state["component"]))
+
+    @staticmethod
+    def _fmu_state_to_bytes(state: dict) -> bytes:
+        return state_to_bytes(state)
+
+    @staticmethod
+    def _fmu_state_from_bytes(state: bytes) -> dict:
+        return state_from_bytes(state)
