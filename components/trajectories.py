@@ -1,9 +1,20 @@
 """Reference trajectories for the point P_c: pose, velocity and acceleration at time t.
 
-Every trajectory gives the path of P_c and its derivatives up to third order; the reference
-heading is the path tangent phi_r = atan2(dy_r, dx_r) (wrapped to (-pi, pi]), with its rate
-and acceleration from the path curvature. v_r is the speed along the heading and
-omega_r = dphi_r.
+Every trajectory gives the path of P_c and its derivatives up to third order. Two reference
+headings are offered:
+
+* ``"constraint"`` (default): the heading a robot must have to follow the path of P_c exactly
+  under the nonholonomic constraint (first row of A(q)): -sin(phi) dx + cos(phi) dy = d dphi,
+  i.e. the axle midpoint P_o = P_c - d e_phi moves along the heading. With d > 0 this is not
+  the tangent of the P_c path: on the default circle it lags the tangent by asin(d / R)
+  (0.03 rad), and a tangent reference cannot be tracked in x, y and phi at once.
+  Circle: closed form; line: the tangent; other shapes: the ODE integrated once at build
+  time with RK4 on a fine grid (Hermite interpolation between nodes, with phi_dot and
+  phi_ddot evaluated from the ODE), so the trajectory is still a pure function of time.
+* ``"tangent"``: phi_r = atan2(dy_r, dx_r), exact only for d = 0.
+
+Headings are wrapped to (-pi, pi]. v_r is the speed of P_o along the heading
+(dx_r cos phi_r + dy_r sin phi_r) and omega_r = dphi_r.
 
 Shapes: circle (the paper's benchmark, model-notes §6: radius 1 m at 0.5 rad/s), straight
 line, figure-eight (lemniscate of Gerono), and a natural cubic spline through waypoints
@@ -44,7 +55,7 @@ REFERENCE_UNITS = {"x_r": "m", "y_r": "m", "phi_r": "rad", "dx_r": "m/s", "dy_r"
 
 
 def reference_from_path(p, dp, ddp, dddp) -> Reference:
-    """Heading and its derivatives from a path point and its first three derivatives."""
+    """Tangent heading and its derivatives from a path point and its first three derivatives."""
     x, y = p
     dx, dy = dp
     ddx, ddy = ddp
@@ -60,6 +71,17 @@ def reference_from_path(p, dp, ddp, dddp) -> Reference:
     return Reference(x, y, phi, dx, dy, dphi, ddx, ddy, ddphi, v, dphi)
 
 
+def reference_with_heading(p, dp, ddp, phi: float, dphi: float, ddphi: float) -> Reference:
+    """Reference from a path point and a given heading (with its derivatives)."""
+    v = dp[0] * math.cos(phi) + dp[1] * math.sin(phi)
+    return Reference(p[0], p[1], _wrap(phi), dp[0], dp[1], dphi, ddp[0], ddp[1], ddphi, v, dphi)
+
+
+def _wrap(a: float) -> float:
+    w = math.remainder(a, 2.0 * math.pi)
+    return math.pi if w == -math.pi else w
+
+
 class Trajectory:
     """Base class: subclasses implement :meth:`path` (position and 3 derivatives at t)."""
 
@@ -70,19 +92,98 @@ class Trajectory:
         return reference_from_path(*self.path(t))
 
 
+class ConstraintHeading(Trajectory):
+    """A path of P_c with the heading of the nonholonomic constraint for offset ``d`` (m).
+
+    phi_dot = (-sin(phi) dx + cos(phi) dy) / d, integrated with RK4 on a grid of ``dt`` over
+    [0, horizon] from the quasi-static start phi(0) = tangent - asin(d * curvature).
+    Beyond the horizon the quasi-static heading is used.
+    """
+
+    def __init__(self, base: Trajectory, d: float, horizon: float = 120.0, dt: float = 5e-3):
+        if not (math.isfinite(d) and d > 0.0):
+            raise ValueError(f"ConstraintHeading.d: must be > 0 m, got {d!r}")
+        if not (math.isfinite(horizon) and horizon > 0.0):
+            raise ValueError(f"ConstraintHeading.horizon: must be > 0 s, got {horizon!r}")
+        self.base, self.d, self.dt = base, d, dt
+        n = int(math.ceil(horizon / dt))
+        self.horizon = n * dt
+        phi = np.empty(n + 1)
+        phi[0] = self._quasi_static(0.0)
+        f = self._rate
+        y = phi[0]
+        for k in range(n):
+            t = k * dt
+            k1 = f(t, y)
+            k2 = f(t + 0.5 * dt, y + 0.5 * dt * k1)
+            k3 = f(t + 0.5 * dt, y + 0.5 * dt * k2)
+            k4 = f(t + dt, y + dt * k3)
+            y += dt / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
+            phi[k + 1] = y
+        self._phi = phi.tolist()
+
+    def path(self, t):
+        return self.base.path(t)
+
+    def _quasi_static(self, t: float) -> float:
+        (_, (dx, dy), (ddx, ddy), _) = self.base.path(t)
+        s2 = dx * dx + dy * dy
+        kappa = (dx * ddy - dy * ddx) / s2 ** 1.5
+        return math.atan2(dy, dx) - math.asin(max(-1.0, min(1.0, self.d * kappa)))
+
+    def _rate(self, t: float, phi: float) -> float:
+        _, (dx, dy), _, _ = self.base.path(t)
+        return (-math.sin(phi) * dx + math.cos(phi) * dy) / self.d
+
+    def heading(self, t: float) -> float:
+        if t < 0.0 or t >= self.horizon:
+            return self._quasi_static(t)
+        dt = self.dt
+        i = int(t / dt)
+        s = t / dt - i
+        p0, p1 = self._phi[i], self._phi[i + 1]
+        m0, m1 = dt * self._rate(i * dt, p0), dt * self._rate((i + 1) * dt, p1)
+        h00, h10 = 2 * s ** 3 - 3 * s ** 2 + 1, s ** 3 - 2 * s ** 2 + s
+        h01, h11 = -2 * s ** 3 + 3 * s ** 2, s ** 3 - s ** 2
+        return h00 * p0 + h10 * m0 + h01 * p1 + h11 * m1
+
+    def __call__(self, t: float) -> Reference:
+        p, (dx, dy), (ddx, ddy), _ = self.base.path(t)
+        phi = self.heading(t)
+        c, s = math.cos(phi), math.sin(phi)
+        dphi = (-s * dx + c * dy) / self.d
+        ddphi = (-c * dphi * dx - s * ddx - s * dphi * dy + c * ddy) / self.d
+        return reference_with_heading(p, (dx, dy), (ddx, ddy), phi, dphi, ddphi)
+
+
 class Circle(Trajectory):
-    """Circle of ``radius`` about (cx, cy), angular rate ``rate`` (sign = direction), phase ``phase``."""
+    """Circle of ``radius`` about (cx, cy), angular rate ``rate`` (sign = direction), phase ``phase``.
+
+    With ``d`` > 0 the heading is the constraint-consistent one, tangent - sign(rate) asin(d / R)
+    (exact: P_o then runs on the concentric circle of radius sqrt(R^2 - d^2)); with d = 0 the tangent.
+    """
 
     def __init__(self, radius: float = 1.0, rate: float = 0.5, phase: float = 0.0,
-                 cx: float = 0.0, cy: float = 0.0):
-        for name, val in (("radius", radius), ("rate", rate), ("phase", phase), ("cx", cx), ("cy", cy)):
+                 cx: float = 0.0, cy: float = 0.0, d: float = 0.0):
+        for name, val in (("radius", radius), ("rate", rate), ("phase", phase), ("cx", cx), ("cy", cy), ("d", d)):
             if not math.isfinite(val):
                 raise ValueError(f"Circle.{name}: must be finite, got {val!r}")
         if not radius > 0.0:
             raise ValueError(f"Circle.radius: must be > 0 m, got {radius!r}")
         if rate == 0.0:
             raise ValueError("Circle.rate: must be non-zero rad/s (its sign gives the direction)")
-        self.radius, self.rate, self.phase, self.cx, self.cy = radius, rate, phase, cx, cy
+        if not 0.0 <= d < radius:
+            raise ValueError(f"Circle.d: the offset of P_c must be in [0, radius), got {d!r}")
+        self.radius, self.rate, self.phase, self.cx, self.cy, self.d = radius, rate, phase, cx, cy, d
+        self.offset = -math.copysign(math.asin(d / radius), rate)
+
+    def __call__(self, t: float) -> Reference:
+        if self.d == 0.0:
+            return super().__call__(t)
+        p, dp, ddp, _ = self.path(t)
+        w = self.rate
+        phi = w * t + self.phase + math.copysign(0.5 * math.pi, w) + self.offset
+        return reference_with_heading(p, dp, ddp, phi, w, 0.0)
 
     def path(self, t):
         R, w = self.radius, self.rate
@@ -214,6 +315,7 @@ def _natural_spline_second_derivatives(t: np.ndarray, p: np.ndarray) -> np.ndarr
 
 
 SHAPES = ("circle", "line", "figure8", "waypoints")
+HEADING_MODES = ("constraint", "tangent")
 
 
 @dataclass(frozen=True)
@@ -231,20 +333,35 @@ class TrajectoryParams(Params):
     heading: float = param(0.0, "rad", "line heading")
     speed: float = param(0.5, "m/s", "speed along the line and the waypoint spline")
     waypoints: str = param("0,0; 1,1; 2,0", "", "waypoints as 'x1,y1; x2,y2; ...' (m)")
+    heading_mode: str = param("constraint", "", "reference heading: 'constraint' (feasible for offset d) or 'tangent' (of the P_c path)")
+    d: float = param(0.03, "m", "offset of P_c ahead of the axle used by the constraint heading (the plant's d)", ge=0.0)
+    horizon: float = param(120.0, "s", "time span over which the constraint heading ODE is precomputed (figure8, waypoints)", gt=0.0)
 
     def _validate(self) -> None:
         if self.shape not in SHAPES:
             raise ValueError(f"TrajectoryParams.shape: must be one of {', '.join(SHAPES)}, got {self.shape!r}")
-        self.build()  # raises ValueError naming the bad parameter
+        if self.heading_mode not in HEADING_MODES:
+            raise ValueError(f"TrajectoryParams.heading_mode: must be one of {', '.join(HEADING_MODES)}, "
+                             f"got {self.heading_mode!r}")
+        self._base()  # raises ValueError naming the bad parameter
 
-    def build(self) -> Trajectory:
+    def _base(self) -> Trajectory:
+        d = self.d if self.heading_mode == "constraint" else 0.0
         if self.shape == "circle":
-            return Circle(self.radius, self.rate, self.phase, self.cx, self.cy)
+            if d >= self.radius > 0:
+                raise ValueError(f"TrajectoryParams.d: must be below radius = {self.radius} m, got {d}")
+            return Circle(self.radius, self.rate, self.phase, self.cx, self.cy, d)
         if self.shape == "line":
             return Line(self.x0, self.y0, self.heading, self.speed)
         if self.shape == "figure8":
             return FigureEight(self.radius, self.rate, self.phase, self.cx, self.cy)
         return Waypoints(parse_waypoints(self.waypoints), self.speed)
+
+    def build(self) -> Trajectory:
+        base = self._base()
+        if self.heading_mode == "constraint" and self.d > 0.0 and self.shape in ("figure8", "waypoints"):
+            return ConstraintHeading(base, self.d, self.horizon)
+        return base
 
 
 def parse_waypoints(text: str) -> list[tuple[float, float]]:
