@@ -26,9 +26,11 @@ class InteropCounter(Fmi2Slave):
         self.register_variable(Real("k", causality=Fmi2Causality.parameter,
                                     variability=Fmi2Variability.tunable,
                                     description="rate constant [1/s]"))
+        # Setting x0 sets the state at once, so that the output x is right while the FMU is
+        # still in initialisation mode (hosts read outputs there, before exit_initialization_mode).
         self.register_variable(Real("x0", causality=Fmi2Causality.parameter,
                                     variability=Fmi2Variability.tunable,
-                                    description="initial state [1]"))
+                                    description="initial state [1]", setter=self._set_x0))
         self.register_variable(Real("u", causality=Fmi2Causality.input,
                                     description="input [1/s]"))
         self.register_variable(Real("x", causality=Fmi2Causality.output,
@@ -40,8 +42,9 @@ class InteropCounter(Fmi2Slave):
                                        variability=Fmi2Variability.discrete,
                                        description="number of steps taken"))
 
-    def exit_initialization_mode(self):
-        self.x = float(self.x0)
+    def _set_x0(self, value):
+        self.x0 = float(value)
+        self.x = self.x0
 
     def do_step(self, current_time, step_size):
         a = float(np.exp(-self.k * step_size))

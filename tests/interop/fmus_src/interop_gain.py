@@ -1,8 +1,9 @@
 """Interop test FMU: y = gain * u + offset, evaluated at each step from the input.
 
 Used only by ``tests/interop``; the module name ``interop_gain`` is unique project-wide.
-Outputs change only in ``do_step`` (pythonfmu has no event mode), so in a co-simulation
-``y(t_{n+1}) = gain * u(t_n) + offset``.
+The output changes only in ``do_step``, so in a co-simulation ``y(t_{n+1}) = gain * u(t_n) +
+offset`` and ``y(t_0) = 0`` whatever the parameters: its initial value then does not depend on
+the order in which a host initialises and connects the FMUs.
 """
 from pythonfmu import Fmi2Causality, Fmi2Initial, Fmi2Slave, Fmi2Variability, Real
 
@@ -24,9 +25,6 @@ class InteropGain(Fmi2Slave):
         self.register_variable(Real("u", causality=Fmi2Causality.input, description="input [1]"))
         self.register_variable(Real("y", causality=Fmi2Causality.output, initial=Fmi2Initial.exact,
                                     description="output [1]"))
-
-    def exit_initialization_mode(self):
-        self.y = self.gain * self.u + self.offset
 
     def do_step(self, current_time, step_size):
         self.y = self.gain * self.u + self.offset
