@@ -41,7 +41,7 @@ from typing import Any, Iterable
 import numpy as np
 
 __all__ = ["HOSTS", "HostUnavailable", "HostError", "host_version", "require_host",
-           "run_fmu", "run_ssp"]
+           "ecos_executable", "run_fmu", "run_ssp"]
 
 HOSTS = ("libcosimpy", "ecospy")
 _EXIT_UNAVAILABLE = 4
@@ -128,6 +128,38 @@ def require_host(host: str) -> str:
         raise HostUnavailable(f"{host} {version} is installed but cannot be loaded: {last}; "
                               f"{_INSTALL_HINT[host]}", host)
     return version
+
+
+def ecos_executable(name: str, scratch_dir: str | os.PathLike) -> Path:
+    """Return an executable path to one of ecospy's native programs (``ecos``, ``proxyfmu``).
+
+    The ecospy 0.7.2 wheel stores ``binaries/ecos`` and ``binaries/proxyfmu`` with mode
+    0644, so pip installs them non-executable. Rather than change the installed package,
+    this copies the program to ``scratch_dir`` with mode 0755 when needed.
+
+    Raises
+    ------
+    HostUnavailable
+        If ecospy or the program is not installed.
+    """
+    from importlib.util import find_spec
+
+    spec = find_spec("ecospy")
+    if spec is None or not spec.origin:
+        raise HostUnavailable(f"ecospy is not installed; {_INSTALL_HINT['ecospy']}", "ecospy")
+    src = Path(spec.origin).parent / "binaries" / name
+    if not src.is_file():
+        raise HostUnavailable(f"ecospy has no native program {src}", "ecospy")
+    if os.access(src, os.X_OK):
+        return src
+    scratch = Path(scratch_dir)
+    scratch.mkdir(parents=True, exist_ok=True)
+    dst = scratch / name
+    if not dst.is_file() or dst.stat().st_size != src.stat().st_size:
+        import shutil
+        shutil.copyfile(src, dst)
+    dst.chmod(0o755)
+    return dst
 
 
 # --------------------------------------------------------------------------- helpers
@@ -443,7 +475,13 @@ def _run_ecos(req: dict) -> dict[str, np.ndarray]:
     try:
         if req["mode"] == "fmu":
             structure = EcosSimulationStructure()
-            uri = f"proxyfmu://localhost?file={req['path']}" if req.get("proxy") else req["path"]
+            uri = req["path"]
+            if req.get("proxy"):
+                # ecos starts `proxyfmu` from PATH (ecospy prepends its binaries folder); the
+                # isolated worker runs in its own temporary folder, removed after the run
+                exe = ecos_executable("proxyfmu", Path.cwd() / "ecos_bin")
+                os.environ["PATH"] = f"{exe.parent}{os.pathsep}{os.environ.get('PATH', '')}"
+                uri = f"proxyfmu://localhost?file={req['path']}"
             structure.add_model(req["instance"], uri)
             if req["values"]:
                 from ecospy.EcosParameterSet import EcosParameterSet
