@@ -106,7 +106,10 @@ class ConstraintHeading(Trajectory):
         if not (math.isfinite(horizon) and horizon > 0.0):
             raise ValueError(f"ConstraintHeading.horizon: must be > 0 s, got {horizon!r}")
         self.base, self.d, self.dt = base, d, dt
-        n = int(math.ceil(horizon / dt))
+        self.end = getattr(base, "duration", None)  # a path that ends holds its end point
+        if self.end is not None:
+            horizon = min(horizon, self.end)
+        n = max(1, int(math.ceil(horizon / dt)))
         self.horizon = n * dt
         phi = np.empty(n + 1)
         phi[0] = self._quasi_static(0.0)
@@ -148,6 +151,9 @@ class ConstraintHeading(Trajectory):
         return h00 * p0 + h10 * m0 + h01 * p1 + h11 * m1
 
     def __call__(self, t: float) -> Reference:
+        if self.end is not None and not 0.0 <= t <= self.end:
+            held = self.base(t)
+            return held._replace(phi_r=_wrap(self.heading(min(max(t, 0.0), self.horizon - 1e-12))))
         p, (dx, dy), (ddx, ddy), _ = self.base.path(t)
         phi = self.heading(t)
         c, s = math.cos(phi), math.sin(phi)

@@ -1,0 +1,180 @@
+"""Controllers: tracking, the paper's qualitative claims, AFC stability band, state, saturation."""
+import math
+
+import numpy as np
+import pytest
+
+from components.closed_loop import plant_params_on_reference, simulate, table1_metrics
+from components.controllers import (
+    CONTROLLERS, AfcController, AfcLoop, AfcParams, DobController, FlController, IafcController,
+    IafcParams, RacController, RacParams, rac_wheel_accelerations,
+)
+from components.disturbances import paper_disturbance
+from components.metrics import max_position_error
+from components.plant import PlantOutputs, WmrPlant
+from components.trajectories import Circle, TrajectoryParams
+
+TRAJ = TrajectoryParams().build()   # the default circle, constraint heading
+
+
+def run(name, disturbance=None, params=None, stop=20.0, traj=TRAJ, plant_params=None):
+    ctrl = CONTROLLERS[name](params) if params is not None else CONTROLLERS[name]()
+    plant = WmrPlant(plant_params_on_reference(traj, plant_params))
+    return simulate(traj, ctrl, plant, disturbance, h=1e-3, stop_time=stop)
+
+
+@pytest.fixture(scope="module")
+def runs():
+    return {(n, c): run(n, paper_disturbance() if c == "with" else None)
+            for n in CONTROLLERS for c in ("without", "with")}
+
+
+@pytest.mark.parametrize("name", list(CONTROLLERS))
+def test_tracks_default_circle_below_1cm_without_disturbance(runs, name):
+    r = runs[(name, "without")]
+    assert max_position_error(r.time, r.x, r.y, r.x_r, r.y_r, t_start=5.0) < 0.01
+
+
+def test_fierro_lewis_degrades_at_least_tenfold_with_disturbance(runs):
+    a = table1_metrics(runs[("F&L", "without")])["avg_pct"]
+    b = table1_metrics(runs[("F&L", "with")])["avg_pct"]
+    assert b >= 10 * a
+
+
+@pytest.mark.parametrize("name", ["AFC", "IAFC", "DOB"])
+def test_compensated_controllers_keep_their_error_with_disturbance(runs, name):
+    a = table1_metrics(runs[(name, "without")])["avg_pct"]
+    b = table1_metrics(runs[(name, "with")])["avg_pct"]
+    assert b <= 2 * a or b < 0.1
+
+
+def test_uncompensated_rac_is_pushed_off_by_the_disturbance(runs):
+    b = table1_metrics(runs[("RAC", "with")])["avg_pct"]
+    assert b > 5.0
+
+
+def test_afc_estimates_the_disturbance(runs):
+    r = runs[("AFC", "with")]
+    w = r.time > 5
+    # tau_d* estimates what the motor must cover beyond IN * accel: the disturbance torque plus
+    # the part of the dynamics IN does not model. Check it follows the harmonic disturbance.
+    corr = np.corrcoef(r.tau_dstar_r[w], r.tau_d_r[w])[0, 1]
+    assert corr > 0.99
+
+
+def _scalar_afc(IN, J=0.34, steps=400, h=1e-3):
+    """One wheel J dw = tau - tau_d under the discrete AFC loop; returns |tau_d* - tau_d| at the end."""
+    loop = AfcLoop()
+    w = acc = tau_applied = 0.0
+    td = 2.0
+    for _ in range(steps):
+        (tau, _), _ = loop.step(h, (0.0, 0.0), (IN, IN), (tau_applied, 0.0), (acc, 0.0))
+        tau_applied = tau
+        acc = (tau - td) / J
+        w += h * acc
+        if not math.isfinite(tau) or abs(tau) > 1e12:
+            return math.inf
+    return abs(loop.est[0] - td)
+
+
+@pytest.mark.parametrize("ratio", [0.05, 0.5, 1.0, 1.5, 1.9])
+def test_scalar_afc_stable_inside_zero_to_2J(ratio):
+    assert _scalar_afc(ratio * 0.34) < 1e-6
+
+
+@pytest.mark.parametrize("ratio", [2.1, 3.0])
+def test_scalar_afc_unstable_above_2J(ratio):
+    assert _scalar_afc(ratio * 0.34) > 1.0
+
+
+def test_afc_filter_slows_but_converges():
+    loop = AfcLoop(filter_tc=0.01)
+    (tau, _), est = loop.step(1e-3, (0.0, 0.0), (0.2, 0.2), (1.0, 1.0), (0.0, 0.0))
+    assert est[0] == pytest.approx(1.0 - math.exp(-0.1))
+
+
+def test_fuzzy_in_stays_in_band_during_a_run(runs):
+    r = runs[("IAFC", "with")]
+    assert np.all((r.IN_r[1:] >= 0.12) & (r.IN_r[1:] <= 0.36))
+    assert np.all((r.IN_l[1:] >= 0.12) & (r.IN_l[1:] <= 0.36))
+
+
+def meas_at(ref, **changes):
+    base = dict(x=ref.x_r, y=ref.y_r, phi=ref.phi_r, dx=ref.dx_r, dy=ref.dy_r, dphi=ref.dphi_r, v=ref.v_r,
+                omega=ref.omega_r, theta_r=0.0, theta_l=0.0, dtheta_r=0.0, dtheta_l=0.0, ddtheta_r=0.0,
+                ddtheta_l=0.0, tau_meas_r=0.0, tau_meas_l=0.0)
+    base.update(changes)
+    return PlantOutputs(**base)
+
+
+def test_rac_zero_error_gives_feedforward_only():
+    ref = Circle()(0.3)
+    p = RacParams()
+    ar, al = rac_wheel_accelerations(p, ref, meas_at(ref))
+    # on the reference with alpha on feedback only: local x acceleration 0, yaw acceleration 0
+    assert ar == pytest.approx(0.0, abs=1e-12) and al == pytest.approx(0.0, abs=1e-12)
+    ar2, al2 = rac_wheel_accelerations(RacParams(alpha_on_feedforward=True), ref, meas_at(ref))
+    # printed eq. 13: the centripetal 0.25 m/s^2 enters the yaw channel
+    assert (ar2 - al2) * p.r / (2 * p.b) == pytest.approx(0.25, rel=1e-9)
+
+
+def test_printed_eq13_leaves_a_standing_error():
+    r = run("AFC", params=AfcParams(alpha_on_feedforward=True), traj=TRAJ)
+    err = max_position_error(r.time, r.x, r.y, r.x_r, r.y_r)
+    assert 0.01 < err < 0.05
+
+
+@pytest.mark.parametrize("name", list(CONTROLLERS))
+def test_state_save_restore_reproduces(name):
+    ctrl = CONTROLLERS[name]()
+    traj = Circle()
+    plant = WmrPlant(plant_params_on_reference(traj))
+    y = plant.outputs()
+    outs = []
+    for k in range(60):
+        if k == 30:
+            saved, psaved = ctrl.get_state(), plant.get_state()
+        u = ctrl.step(traj((k + 1) * 1e-3), y, 1e-3)
+        plant.step(k * 1e-3, 1e-3, u.tau_r, u.tau_l, 6.0, 6.0)
+        y = plant.outputs()
+        outs.append(u)
+    ctrl.set_state(saved)
+    plant.set_state(psaved)
+    y = plant.outputs()
+    for k in range(30, 60):
+        u = ctrl.step(traj((k + 1) * 1e-3), y, 1e-3)
+        plant.step(k * 1e-3, 1e-3, u.tau_r, u.tau_l, 6.0, 6.0)
+        y = plant.outputs()
+        assert u == outs[k]
+
+
+@pytest.mark.parametrize("name", list(CONTROLLERS))
+def test_saturation_limits_torque_and_counts_time(name):
+    p = CONTROLLERS[name].params_class(tau_max=5.0)
+    r = run(name, paper_disturbance(), params=p, stop=3.0)
+    assert np.max(np.abs(r.tau_r)) <= 5.0 + 1e-12 and np.max(np.abs(r.tau_l)) <= 5.0 + 1e-12
+    assert r.time_saturated[-1] > 0.0
+    assert r.time_saturated[-1] == pytest.approx(np.sum(r.saturated) * 1e-3, abs=1e-9)
+
+
+def test_no_saturation_by_default(runs):
+    assert runs[("AFC", "with")].time_saturated[-1] == 0.0
+
+
+def test_bad_inputs_rejected():
+    ctrl = AfcController()
+    ref = Circle()(0.0)
+    with pytest.raises(ValueError, match="ddtheta_r"):
+        ctrl.step(ref, meas_at(ref, ddtheta_r=float("nan")), 1e-3)
+    with pytest.raises(ValueError, match="step size"):
+        ctrl.step(ref, meas_at(ref), 0.0)
+    with pytest.raises(ValueError, match="IN_fixed"):
+        AfcParams(IN_fixed=0.0)
+    with pytest.raises(TypeError, match="AfcParams"):
+        AfcController(IafcParams())
+
+
+def test_jacobi_scheme_adds_one_sample_delay_but_tracks():
+    ctrl = AfcController()
+    r = simulate(TRAJ, ctrl, WmrPlant(plant_params_on_reference(TRAJ)), paper_disturbance(), scheme="jacobi")
+    assert max_position_error(r.time, r.x, r.y, r.x_r, r.y_r) < 0.01

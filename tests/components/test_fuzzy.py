@@ -1,0 +1,56 @@
+"""Fuzzy IN estimator: fast path against scikit-fuzzy's ControlSystemSimulation, and its shape."""
+import numpy as np
+import pytest
+
+from components.fuzzy import FuzzyInertia, FuzzyInertiaParams, evaluate_exact, reference_simulation
+
+
+@pytest.fixture(scope="module")
+def reference_values():
+    xs = np.concatenate([np.linspace(-1.0, 1.0, 1001), np.random.default_rng(5).uniform(-1, 1, 300)])
+    sim = reference_simulation()
+    out = []
+    for v in xs:
+        sim.input["sin_phi_error"] = v
+        sim.compute()
+        out.append((sim.output["IN_R"], sim.output["IN_L"]))
+    return xs, np.array(out)
+
+
+def test_fast_path_equals_skfuzzy(reference_values):
+    xs, ref = reference_values
+    fast = FuzzyInertia()
+    got = np.array([fast.from_input(v) for v in xs])
+    assert np.max(np.abs(got - ref)) <= 1e-6
+
+
+def test_vectorised_algorithm_equals_skfuzzy_to_rounding(reference_values):
+    xs, ref = reference_values
+    assert np.max(np.abs(evaluate_exact(FuzzyInertiaParams(), xs) - ref)) <= 1e-12
+
+
+def test_out_of_range_inputs_are_clipped():
+    f = FuzzyInertia()
+    assert f.from_input(5.0) == f.from_input(1.0)
+    assert f.from_input(-3.0) == f.from_input(-1.0)
+    with pytest.raises(ValueError, match="NaN"):
+        f.from_input(float("nan"))
+
+
+def test_equal_at_zero_error_monotone_and_in_band():
+    f = FuzzyInertia()
+    r0, l0 = f.from_input(0.0)
+    assert r0 == pytest.approx(l0, abs=1e-12) == pytest.approx(0.24)
+    xs = np.linspace(-1, 1, 2001)
+    vals = np.array([f.from_input(v) for v in xs])
+    assert np.all(np.diff(vals[:, 0]) >= -1e-15)   # IN_R rises with sin(phi_error)
+    assert np.all(np.diff(vals[:, 1]) <= 1e-15)    # IN_L falls
+    assert vals.min() >= 0.12 and vals.max() <= 0.36
+
+
+def test_band_and_scale_are_parameters():
+    f = FuzzyInertia(FuzzyInertiaParams(IN_min=0.2, IN_max=0.4, input_scale=2.0))
+    assert f.from_input(0.0)[0] == pytest.approx(0.3)
+    assert f.estimate(np.arcsin(0.25)) == f.from_input(0.5)
+    with pytest.raises(ValueError, match="IN_max"):
+        FuzzyInertiaParams(IN_min=0.3, IN_max=0.2)
