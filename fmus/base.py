@@ -16,10 +16,15 @@ outputs); :class:`ComponentSlave` does the FMI side once for all of them:
 - the component is (re)built from the parameter values when initialisation ends;
 - the FMU state holds the component's hidden state (integrator, RNG, memories), not only
   the registered variables, and serialises to JSON (exact for floats, no pickle);
-- bad input never escapes as a Python exception from ``do_step``: pythonfmu 0.7.0 turns any
-  exception into fmi2Fatal and drops the Python instance, so ``do_step`` logs an error that
-  names the block, the instance and the variable and returns False (fmi2Discard: the host may
-  restore a state or change the input and retry).
+- no Python exception ever reaches pythonfmu. pythonfmu 0.7.0 turns one into fmi2Fatal and
+  releases the instance's Python objects twice (once when handling the exception, once when
+  the instance is freed), which later crashes the whole interpreter in the garbage collector.
+  So every FMI entry point catches, logs an error naming the block, the instance and the
+  variable, and reports failure the only ways pythonfmu allows: ``do_step`` returns False
+  (fmi2Discard: the host may restore a state or change the input and retry). A bad parameter
+  is reported when initialisation ends (logged with fmi2Error status; pythonfmu cannot make
+  fmi2ExitInitializationMode itself fail without an exception) and then every ``do_step``
+  fails with the same message, and the outputs are NaN.
 
 Inside an FMU this module lives in a content-addressed package ``wmrfmu_<hash>`` next to a
 copy of ``components/`` (see ``fmus/build.py``), so FMUs built from different sources never
@@ -312,17 +317,21 @@ class ComponentSlave(Fmi2Slave):
         self._time = self._start_time
 
     def exit_initialization_mode(self):
-        try:
-            params = self._make_params()
-            self.component = self.make_component(params)
-        except (ValueError, TypeError) as e:
-            # pythonfmu can only signal a failed initialisation by an exception (-> fmi2Fatal);
-            # the message is what the host logs, so it names the block and the parameter.
-            raise ValueError(f"{self._where()}: bad parameter: {e}. Set it in range before "
-                             "initialisation.") from None
-        self._time = self._start_time
-        self._refresh_outputs()
         self._initialized = True
+        self._time = self._start_time
+        try:
+            self.component = self.make_component(self._make_params())
+            self._refresh_outputs()
+            self._failed = None
+        except Exception as e:  # noqa: BLE001 - see the module docstring: never raise into pythonfmu
+            self._fail(f"bad parameter: {e}. Set it in range before initialisation")
+
+    def _fail(self, problem: str) -> None:
+        """Enter the failed state: every later step is refused with this message."""
+        self._failed = problem
+        for n in self.output_names:
+            self._values[n] = math.nan
+        self.log(f"{self._where()}: {problem}", Fmi2Status.error)
 
     def do_step(self, current_time: float, step_size: float) -> bool:
         problem = self._check_step(current_time, step_size)
@@ -341,6 +350,8 @@ class ComponentSlave(Fmi2Slave):
     def _check_step(self, t: float, h: float) -> str | None:
         if not self._initialized:
             return "do_step called before initialisation ended (call exitInitializationMode first)"
+        if self._failed is not None:
+            return f"cannot step: {self._failed}"
         if not (math.isfinite(h) and h > 0.0):
             return f"communication step size must be > 0 and finite, got step_size = {h!r} s"
         if not math.isfinite(t):
@@ -366,14 +377,23 @@ class ComponentSlave(Fmi2Slave):
         }
 
     def _set_fmu_state(self, state: dict) -> None:
+        try:
+            self._restore(state)
+        except Exception as e:  # noqa: BLE001 - never raise into pythonfmu
+            self._fail(f"cannot restore the FMU state: {type(e).__name__}: {e}")
+
+    def _restore(self, state: dict) -> None:
+        if not isinstance(state, dict) or "error" in state:
+            raise ValueError(state.get("error") if isinstance(state, dict) else "not a state")
         if state.get("format") != STATE_FORMAT or state.get("model") != type(self).__name__:
-            raise ValueError(f"{self._where()}: not a state of this FMU "
-                             f"(format {state.get('format')!r}, model {state.get('model')!r})")
-        params_before = self._make_params()
+            raise ValueError(f"not a state of this FMU (format {state.get('format')!r}, "
+                             f"model {state.get('model')!r})")
+        params_before = self._make_params() if self._failed is None else None
         self._values = dict(state["values"])
         self._start_time = float(state["start_time"])
         self._time = float(state["time"])
         self._initialized = bool(state["initialized"])
+        self._failed = None
         if self._initialized:
             # Rebuild only when the parameters differ (e.g. a state restored after reset).
             params = self._make_params()
@@ -387,4 +407,47 @@ class ComponentSlave(Fmi2Slave):
 
     @staticmethod
     def _fmu_state_from_bytes(state: bytes) -> dict:
-        return state_from_bytes(state)
+        # A static method has no instance to log to: a bad byte string becomes a state that
+        # _set_fmu_state reports.
+        try:
+            return state_from_bytes(state)
+        except Exception as e:  # noqa: BLE001 - never raise into pythonfmu
+            return {"error": f"cannot deserialise the FMU state: {type(e).__name__}: {e}"}
+
+    # -- variable access: a wrong value reference or type must not raise either ----------------
+    def _guarded_get(self, getter, vrs, fallback):
+        try:
+            return getter(vrs)
+        except Exception as e:  # noqa: BLE001
+            self.log(f"{self._where()}: cannot get value references {list(vrs)}: {e}", Fmi2Status.error)
+            return [fallback] * len(vrs)
+
+    def _guarded_set(self, setter, vrs, values):
+        try:
+            setter(vrs, values)
+        except Exception as e:  # noqa: BLE001
+            self.log(f"{self._where()}: cannot set value references {list(vrs)}: {e}", Fmi2Status.error)
+
+    def get_real(self, vrs):
+        return self._guarded_get(super().get_real, vrs, math.nan)
+
+    def get_integer(self, vrs):
+        return self._guarded_get(super().get_integer, vrs, 0)
+
+    def get_boolean(self, vrs):
+        return self._guarded_get(super().get_boolean, vrs, False)
+
+    def get_string(self, vrs):
+        return self._guarded_get(super().get_string, vrs, "")
+
+    def set_real(self, vrs, values):
+        self._guarded_set(super().set_real, vrs, values)
+
+    def set_integer(self, vrs, values):
+        self._guarded_set(super().set_integer, vrs, values)
+
+    def set_boolean(self, vrs, values):
+        self._guarded_set(super().set_boolean, vrs, values)
+
+    def set_string(self, vrs, values):
+        self._guarded_set(super().set_string, vrs, values)
