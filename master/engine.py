@@ -1,0 +1,663 @@
+"""The stepping engine: runs a validated :class:`master.system.System` over fmpy's FMU2Slave.
+
+Algorithm
+---------
+* Time is ``t_k = t0 + k*h`` with an integer step count ``k``: it never drifts.
+* Set-up, per instance: extract the FMU (once per file and process), instantiate,
+  ``setupExperiment(t0, t_stop)``, set the system file's values by value reference,
+  ``enterInitializationMode``.  Then, in execution order, the connected inputs are set
+  from the producers' current outputs (start values for producers that come later) and
+  the instance's outputs are read; then every instance exits initialization, all
+  outputs are read again and the row for ``t0`` is recorded.
+* Gauss-Seidel (default): for each macro step, in :meth:`System.execution_order`, each
+  instance gets its inputs from the newest outputs (already at ``t_{k+1}`` for producers
+  that stepped before it in this macro step, at ``t_k`` for the others), steps, and its
+  outputs are read.  In a feedback loop the instance that comes later sees the earlier
+  one's new outputs, the earlier one sees the later one's outputs of the previous step:
+  that is the loop's one-step delay.
+* Jacobi: all inputs are set from the outputs at ``t_k``, then all instances step,
+  then all outputs are read (every connection has a one-step delay; order is irrelevant).
+* Decimation ``n``: the instance steps only when ``k % n == 0``, from ``t_k`` with step
+  ``n*h`` (shortened to end exactly at the stop time); in between its outputs hold.
+* After every macro step the recorded variables are appended to the results.
+
+Hot path
+--------
+Value references are resolved once.  All outputs live in three global arrays (Real,
+Integer, Boolean); each instance reads its outputs with one ``fmi2GetReal`` (and
+``fmi2GetInteger``/``fmi2GetBoolean`` only if it has such outputs) straight into its
+slice, and sets its inputs with one ``fmi2SetReal`` from a buffer gathered by
+``numpy.take`` (or straight from the producer's slice when the inputs are one contiguous
+run of it).  All ctypes arrays and pointers are created once.  Time spent inside FMU
+calls is measured per instance so the master's own overhead is known (:class:`RunStats`).
+
+Failures
+--------
+An FMU returning discard, error or fatal, raising in its slave code, or producing a NaN
+or infinite output stops the run with a :class:`master.errors.SimulationError` naming
+the instance, the time and (for NaN/inf) the variable.  Ctrl-C stops the run too and
+re-raises :class:`KeyboardInterrupt`.  In both cases the CSV holds every completed step.
+"""
+from __future__ import annotations
+
+import atexit
+import ctypes
+import math
+import shutil
+import sys
+import tempfile
+import time
+from collections import deque
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .errors import SimulationError, UserError
+from .results import CsvRecorder, write_mat
+from .system import System
+
+_KIND_OF_TYPE = {"Real": "r", "Integer": "i", "Enumeration": "i", "Boolean": "b"}
+
+
+@dataclass
+class RunStats:
+    """What a run did and how long it took.
+
+    Times are wall-clock seconds.  ``overhead`` is the stepping loop's time outside FMU
+    calls (gathering inputs, recording, writing the CSV, bookkeeping), i.e. the
+    master's own cost.
+    """
+
+    steps: int = 0                 # base steps completed
+    n_steps: int = 0               # base steps requested
+    step: float = 0.0              # base step h [s]
+    t_end: float = 0.0             # simulation time reached [s]
+    setup_time: float = 0.0        # extract, instantiate, initialize
+    loop_time: float = 0.0         # the stepping loop, recording included
+    fmu_time: float = 0.0          # inside FMU calls during the loop
+    fmu_time_by_instance: dict[str, float] = field(default_factory=dict)
+    record_time: float = 0.0       # handing rows to the CSV writer during the loop
+    finish_time: float = 0.0       # after the loop: last rows to disk, FMUs freed
+    realtime_factor: float | None = None
+    overruns: int = 0              # macro steps that finished after their wall-clock slot
+    worst_lateness: float = 0.0    # s
+    stopped_by: str | None = None  # None, "error" or "interrupt"
+    results_path: Path | None = None
+
+    @property
+    def overhead(self) -> float:
+        return max(self.loop_time - self.fmu_time, 0.0)
+
+    @property
+    def overhead_per_step_us(self) -> float:
+        return self.overhead / self.steps * 1e6 if self.steps else float("nan")
+
+    @property
+    def realtime_ratio(self) -> float:
+        """Simulated time over wall time of the loop (how much faster than real time)."""
+        return (self.steps * self.step) / self.loop_time if self.loop_time > 0 else float("inf")
+
+    def summary(self) -> list[str]:
+        lines = [
+            f"{self.steps} steps of {self.step:g} s to t = {self.t_end:g} s in "
+            f"{self.loop_time:.3f} s wall ({self.realtime_ratio:.1f}x real time), "
+            f"set-up {self.setup_time:.3f} s, finish {self.finish_time:.3f} s",
+            f"inside FMUs {self.fmu_time:.3f} s ("
+            + ", ".join(f"{k} {v:.3f}" for k, v in self.fmu_time_by_instance.items())
+            + f"); master overhead {self.overhead_per_step_us:.1f} us/step "
+            f"({100 * self.overhead / self.loop_time if self.loop_time else 0:.0f} %), "
+            f"of which CSV {1e6 * self.record_time / max(self.steps, 1):.1f} us/step",
+        ]
+        if self.realtime_factor is not None:
+            lines.append(f"real-time pacing x{self.realtime_factor:g}: {self.overruns} overruns, "
+                         f"worst lateness {1e3 * self.worst_lateness:.3f} ms")
+        return lines
+
+
+# ---------------------------------------------------------------------------------------
+# FMU extraction: once per file (path, size, mtime) and process.
+
+_EXTRACTED: dict[tuple, str] = {}
+
+
+def _extract(fmu: Path) -> str:
+    st = fmu.stat()
+    key = (str(fmu), st.st_size, st.st_mtime_ns)
+    d = _EXTRACTED.get(key)
+    if d is None:
+        import fmpy
+
+        d = fmpy.extract(str(fmu), tempfile.mkdtemp(prefix=f"wmrcosim_{fmu.stem}_"))
+        _EXTRACTED[key] = str(d)
+    return _EXTRACTED[key]
+
+
+@atexit.register
+def _remove_extracted() -> None:
+    for d in _EXTRACTED.values():
+        shutil.rmtree(d, ignore_errors=True)
+    _EXTRACTED.clear()
+
+
+# ---------------------------------------------------------------------------------------
+
+
+class _Slot:
+    """One instance at run time: its slave, value references and preallocated buffers."""
+
+    def __init__(self, name: str, slave, decimation: int):
+        self.name = name
+        self.slave = slave
+        self.comp = slave.component
+        self.decimation = decimation
+        self.log: deque = deque(maxlen=20)
+        self.getters: list[tuple] = []   # (fmi function, vr array, n, value pointer)
+        self.setters: list[tuple] = []   # (take index or None, buffer, fmi function, vrs, n, ptr, src)
+        self.real_slice = (0, 0)
+        self.real_names: list[str] = []
+        self.initialized = False
+        self.fatal = False
+
+    def last_log(self) -> str:
+        for status, msg in reversed(self.log):
+            if status >= 2:
+                return msg
+        return self.log[-1][1] if self.log else ""
+
+
+def _make_callbacks(slots_by_name: dict[str, _Slot], debug: bool):
+    """fmi2CallbackFunctions whose logger stores each instance's last messages."""
+    from fmpy import calloc, free
+    from fmpy.fmi2 import (fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE,
+                           fmi2CallbackFunctions, fmi2CallbackLoggerTYPE)
+
+    def logger(env, instance_name, status, category, message):
+        name = instance_name.decode(errors="replace") if instance_name else "?"
+        text = " ".join((message or b"").decode(errors="replace").split())
+        slot = slots_by_name.get(name)
+        if slot is not None:
+            slot.log.append((status, text))
+        if debug:
+            label = ["OK", "WARNING", "DISCARD", "ERROR", "FATAL", "PENDING"][min(status, 5)]
+            print(f"[{label}] {name}: {text}", file=sys.stderr)
+
+    cb = fmi2CallbackFunctions()
+    cb.logger = fmi2CallbackLoggerTYPE(logger)
+    cb.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
+    cb.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
+    try:
+        # fmpy's C proxy formats printf-style messages before they reach Python.
+        from fmpy.logging import addLoggerProxy
+
+        addLoggerProxy(ctypes.byref(cb))
+    except Exception:  # the proxy is optional; messages then arrive unformatted
+        pass
+    return cb
+
+
+def _pointer(array: np.ndarray, offset: int, ctype):
+    return ctypes.cast(array.ctypes.data + offset * array.itemsize, ctypes.POINTER(ctype))
+
+
+def run(system: System, *, stop_time: float | None = None, step: float | None = None,
+        start_time: float | None = None, values: dict[str, Any] | None = None,
+        out: str | Path | None = None, mat: bool | str | Path = False,
+        realtime: float | None = None, progress: bool | None = None,
+        debug: bool = False) -> np.ndarray:
+    """Simulate ``system`` and return the recorded results as a structured array.
+
+    Parameters
+    ----------
+    system : System
+    stop_time, step, start_time : float, optional
+        Override the system file's times [s].
+    values : dict, optional
+        ``{"instance.variable": value}`` set before initialization (like ``--set``).
+    out : path, optional
+        The results CSV; default the system's ``output``.
+    mat : bool or path
+        Also write a .mat file (True: next to the CSV).
+    realtime : float, optional
+        Pace the steps to the wall clock, ``realtime`` simulated seconds per wall second
+        (1.0 is real time); overruns are counted in :attr:`System.stats`.
+    progress : bool, optional
+        Show a tqdm progress bar (after 1 s); default: only if stderr is a terminal.
+    debug : bool
+        Print every FMU log message to stderr.
+
+    Statistics of the run (:class:`RunStats`) are left in ``system.stats``.
+    """
+    if start_time is not None or stop_time is not None or step is not None:
+        system_run = system.with_times(start=start_time, stop=stop_time, step=step)
+    else:
+        system_run = system
+    if values:
+        system_run = system_run.with_values(values)
+    if realtime is not None and not (realtime > 0 and math.isfinite(realtime)):
+        raise UserError(f"{system.path}: realtime factor {realtime} must be a positive number")
+    stats = RunStats(realtime_factor=realtime)
+    system.stats = stats
+    try:
+        return _run(system_run, stats, Path(out) if out is not None else system_run.output,
+                    mat, realtime, progress, debug)
+    finally:
+        system_run.stats = stats
+
+
+def _run(system: System, stats: RunStats, out_path: Path, mat, realtime, progress, debug):
+    from fmpy.fmi1 import FMICallException
+    from fmpy.fmi2 import FMU2Slave, fmi2Boolean, fmi2Integer, fmi2Real, fmi2ValueReference
+
+    t_setup = time.perf_counter()
+    t0, h = system.start, system.step
+    n_steps = system.n_steps
+    stats.n_steps, stats.step, stats.t_end = n_steps, h, t0
+    names = list(system.instances)
+    if system.algorithm == "jacobi":
+        order = names
+    else:
+        order = system.execution_order()
+
+    # -- global layout of the output values ------------------------------------------
+    # Every variable an instance must read (connected outputs and recorded variables)
+    # gets a position in the global array of its kind.
+    position: dict[tuple[str, str], tuple[str, int]] = {}
+    per_kind_vars: dict[str, list[tuple[str, Any]]] = {"r": [], "i": [], "b": []}
+    needed: dict[str, list[str]] = {n: [] for n in names}
+    for c in system.connections:
+        needed[c.src_instance].append(c.src_variable)
+    for n, inst in system.instances.items():
+        needed[n].extend(inst.record)
+    for n in order:
+        inst = system.instances[n]
+        for var in dict.fromkeys(needed[n]):
+            sv = inst.variables[var]
+            kind = _KIND_OF_TYPE[sv.type]
+            position[(n, var)] = (kind, len(per_kind_vars[kind]))
+            per_kind_vars[kind].append((n, sv))
+    values = {
+        "r": np.zeros(len(per_kind_vars["r"]), dtype=np.float64),
+        "i": np.zeros(len(per_kind_vars["i"]), dtype=np.int32),
+        "b": np.zeros(len(per_kind_vars["b"]), dtype=np.int32),
+    }
+    for kind, entries in per_kind_vars.items():
+        for j, (_, sv) in enumerate(entries):
+            values[kind][j] = _start_value(sv)
+    ctype = {"r": fmi2Real, "i": fmi2Integer, "b": fmi2Boolean}
+
+    # -- recorder --------------------------------------------------------------------
+    col_names, col_units = ["time"], ["s"]
+    rec_real_idx, rec_other = [], []   # other: (column, kind, index)
+    for n in names:
+        inst = system.instances[n]
+        for var in inst.record:
+            kind, j = position[(n, var)]
+            col = len(col_names)
+            col_names.append(f"{n}.{var}")
+            col_units.append(inst.unit(var))
+            if kind == "r":
+                rec_real_idx.append((col, j))
+            else:
+                rec_other.append((col, kind, j))
+    # Real columns are filled with one np.take when they form one block after the
+    # time column (the usual case); otherwise by index.
+    real_cols = [c for c, _ in rec_real_idx]
+    real_block = real_cols == list(range(1, 1 + len(real_cols)))
+    rec_take = np.array([j for _, j in rec_real_idx], dtype=np.intp)
+    rec_cols = np.array(real_cols, dtype=np.intp)
+    recorder = CsvRecorder(out_path, col_names, col_units, n_steps + 1)
+    stats.results_path = recorder.path
+    data = recorder.data
+
+    slots: dict[str, _Slot] = {}
+    callbacks = _make_callbacks(slots, debug)
+    current: list = [None, "set-up"]   # the instance and FMI call in progress, for messages
+    t = t0
+    wall0 = None
+    bar = None
+    fmu_time: dict[str, float] = {}
+    t_rec = 0.0
+    try:
+        # -- instantiate and initialize ---------------------------------------------
+        for n in names:
+            inst = system.instances[n]
+            md = inst.model_description
+            current[:] = [n, "instantiate"]
+            unzip = _extract(inst.fmu)
+            slave = FMU2Slave(guid=md.guid, unzipDirectory=unzip,
+                              modelIdentifier=md.coSimulation.modelIdentifier, instanceName=n)
+            slot = _Slot(n, slave, inst.decimation)
+            slots[n] = slot
+            try:
+                slave.instantiate(callbacks=callbacks, loggingOn=True)
+            except Exception as e:
+                slave.freeLibrary()
+                del slots[n]
+                raise SimulationError(f"{system.path}: instance '{n}': {inst.fmu.name} failed to "
+                                      f"instantiate ({e}) {slot.last_log()}".rstrip()
+                                      + "; check the FMU with `fmpy validate`", instance=n,
+                                      time=t0) from None
+            slot.comp = slave.component
+            current[1] = "fmi2SetupExperiment"
+            slave.setupExperiment(startTime=t0, stopTime=t0 + n_steps * h)
+            current[1] = "setting parameters"
+            _set_values(slave, inst)
+            current[1] = "fmi2EnterInitializationMode"
+            slave.enterInitializationMode()
+            slot.initialized = True
+
+        # -- buffers: getters (one call per kind) and setters (gathered inputs) ------
+        getfn = {"r": "fmi2GetReal", "i": "fmi2GetInteger", "b": "fmi2GetBoolean"}
+        setfn = {"r": "fmi2SetReal", "i": "fmi2SetInteger", "b": "fmi2SetBoolean"}
+        for n in names:
+            inst, slot = system.instances[n], slots[n]
+            by_kind: dict[str, list[tuple[int, int]]] = {}
+            for var in dict.fromkeys(needed[n]):
+                kind, j = position[(n, var)]
+                by_kind.setdefault(kind, []).append((j, inst.variables[var].valueReference))
+            for kind, entries in by_kind.items():
+                js = [j for j, _ in entries]
+                # positions of one instance are consecutive by construction
+                assert js == list(range(js[0], js[0] + len(js)))
+                vrs = (fmi2ValueReference * len(entries))(*[vr for _, vr in entries])
+                slot.getters.append((_raw(slot.slave, getfn[kind]), vrs, len(entries),
+                                     _pointer(values[kind], js[0], ctype[kind])))
+                if kind == "r":
+                    slot.real_slice = (js[0], js[0] + len(js))
+                    slot.real_names = [per_kind_vars["r"][j][1].name for j in js]
+            inputs: dict[str, list[tuple[int, int]]] = {}
+            for c in system.inputs_of(n):
+                kind, j = position[(c.src_instance, c.src_variable)]
+                inputs.setdefault(kind, []).append((j, inst.variables[c.dst_variable].valueReference))
+            for kind, entries in inputs.items():
+                # Sorting by source position makes a shorthand connection one contiguous
+                # run of the producer's slice, which is passed without a copy.
+                entries.sort()
+                js = [j for j, _ in entries]
+                vrs = (fmi2ValueReference * len(entries))(*[vr for _, vr in entries])
+                if js == list(range(js[0], js[0] + len(js))):
+                    slot.setters.append((None, None, _raw(slot.slave, setfn[kind]), vrs,
+                                         len(entries), _pointer(values[kind], js[0], ctype[kind]),
+                                         None))
+                else:
+                    buf = np.zeros(len(entries), dtype=values[kind].dtype)
+                    slot.setters.append((np.array(js, dtype=np.intp), buf,
+                                         _raw(slot.slave, setfn[kind]), vrs, len(entries),
+                                         _pointer(buf, 0, ctype[kind]), values[kind]))
+
+        def set_inputs(slot):
+            comp = slot.comp
+            for idx, buf, fn, vrs, nv, ptr, src in slot.setters:
+                if idx is not None:
+                    src.take(idx, out=buf)
+                status = fn(comp, vrs, nv, ptr)
+                if status > 1:
+                    raise FMICallException("fmi2SetXxx", status)
+
+        def get_outputs(slot):
+            comp = slot.comp
+            for fn, vrs, nv, ptr in slot.getters:
+                status = fn(comp, vrs, nv, ptr)
+                if status > 1:
+                    raise FMICallException("fmi2GetXxx", status)
+
+        vreal = values["r"]
+
+        def check_finite(slot, when):
+            a, b = slot.real_slice
+            if b > a:
+                bad = [nm for nm, v in zip(slot.real_names, vreal[a:b]) if not math.isfinite(v)]
+                if bad:
+                    stats.stopped_by = "error"
+                    raise SimulationError(
+                        f"{system.path}: instance '{slot.name}', variable '{bad[0]}': output is "
+                        f"{vreal[a + slot.real_names.index(bad[0])]} at t = {when:.9g} s; the run "
+                        f"stopped, results up to t = {stats.t_end:.9g} s are in {recorder.path}; "
+                        f"check the block's parameters and inputs before that time",
+                        instance=slot.name, time=when, variable=bad[0],
+                        results_path=recorder.path)
+
+        # Initial exchange in execution order: each instance sees the outputs of the
+        # ones before it (start values of those after it).
+        for n in order:
+            slot = slots[n]
+            current[:] = [n, "initial exchange"]
+            set_inputs(slot)
+            get_outputs(slot)
+        for n in names:
+            current[:] = [n, "fmi2ExitInitializationMode"]
+            slots[n].slave.exitInitializationMode()
+        for n in order:
+            current[:] = [n, "reading initial outputs"]
+            get_outputs(slots[n])
+            check_finite(slots[n], t0)
+
+        row = data[0]
+        row[0] = t0
+        row[rec_cols] = vreal[rec_take]
+        for col, kind, j in rec_other:
+            row[col] = values[kind][j]
+        recorder.rows = 1
+        recorder.flush()
+        stats.setup_time = time.perf_counter() - t_setup
+
+        # -- the stepping loop ------------------------------------------------------
+        # Everything the loop touches is bound to locals once: attribute and global
+        # look-ups are a measurable part of a few-microsecond step.
+        ordered = [slots[n] for n in order]
+        plan = [(s, s.name, s.decimation, s.decimation * h, s.setters, s.getters, s.comp,
+                 _raw(s.slave, "fmi2DoStep"), s.real_slice[0], s.real_slice[1]) for s in ordered]
+        fmu_time.update({s.name: 0.0 for s in ordered})
+        spent = [0.0] * len(plan)
+        jacobi = system.algorithm == "jacobi"
+        flush_every = max(1, min(512, round(0.01 / h))) if realtime else 512
+        bar = _progress_bar(n_steps, progress)
+        perf = time.perf_counter
+        sleep = time.sleep
+        isfinite = math.isfinite
+        n_take = len(rec_take)
+        pace = realtime is not None
+        wall0 = perf()
+        for k in range(n_steps):
+            t = t0 + k * h
+            if jacobi:
+                # All inputs from the outputs at t_k, then all steps, then all outputs.
+                active = [(i, p) for i, p in enumerate(plan) if k % p[2] == 0]
+                for i, p in active:
+                    current[:] = [p[1], "fmi2SetXxx"]
+                    ta = perf()
+                    set_inputs(p[0])
+                    spent[i] += perf() - ta
+                for i, (slot, name, dec, hn, setters, getters, comp, do_step, a, b) in active:
+                    current[:] = [name, "fmi2DoStep"]
+                    if k + dec > n_steps:
+                        hn = (n_steps - k) * h
+                    ta = perf()
+                    status = do_step(comp, t, hn, 1)
+                    spent[i] += perf() - ta
+                    if status > 1:
+                        raise FMICallException("fmi2DoStep", status)
+                for i, (slot, name, dec, hn, setters, getters, comp, do_step, a, b) in active:
+                    current[:] = [name, "fmi2GetXxx"]
+                    ta = perf()
+                    get_outputs(slot)
+                    spent[i] += perf() - ta
+                    if b > a and not isfinite(vreal[a:b] @ vreal[a:b]):
+                        check_finite(slot, t + hn)
+            else:
+                i = -1
+                for slot, name, dec, hn, setters, getters, comp, do_step, a, b in plan:
+                    i += 1
+                    if dec != 1 and k % dec:
+                        continue
+                    current[0] = name
+                    # Gather before starting the clock: numpy's work is the master's.
+                    for idx, buf, fn, vrs, nv, ptr, src in setters:
+                        if idx is not None:
+                            src.take(idx, out=buf)
+                    ta = perf()
+                    for idx, buf, fn, vrs, nv, ptr, src in setters:
+                        status = fn(comp, vrs, nv, ptr)
+                        if status > 1:
+                            current[1] = "fmi2SetXxx"
+                            raise FMICallException("fmi2SetXxx", status)
+                    if k + dec > n_steps:
+                        hn = (n_steps - k) * h
+                    status = do_step(comp, t, hn, 1)
+                    if status > 1:
+                        current[1] = "fmi2DoStep"
+                        raise FMICallException("fmi2DoStep", status)
+                    for fn, vrs, nv, ptr in getters:
+                        status = fn(comp, vrs, nv, ptr)
+                        if status > 1:
+                            current[1] = "fmi2GetXxx"
+                            raise FMICallException("fmi2GetXxx", status)
+                    spent[i] += perf() - ta
+                    # Cheap finiteness test (a NaN or inf makes the dot product
+                    # non-finite); the exact per-variable check runs only when it fails.
+                    if b > a and not isfinite(vreal[a:b] @ vreal[a:b]):
+                        check_finite(slot, t + hn)
+            # Record the row for t_{k+1}.
+            t_next = t0 + (k + 1) * h
+            row = data[k + 1]
+            row[0] = t_next
+            if real_block:
+                vreal.take(rec_take, out=row[1:1 + n_take])
+            else:
+                row[rec_cols] = vreal[rec_take]
+            for col, kind, j in rec_other:
+                row[col] = values[kind][j]
+            recorder.rows = k + 2
+            stats.steps = k + 1
+            stats.t_end = t_next
+            if (k + 1) % flush_every == 0:
+                tr = perf()
+                recorder.flush()
+                t_rec += perf() - tr
+                if bar is not None:
+                    bar.update(flush_every)
+            if pace:
+                target = wall0 + (k + 1) * h / realtime
+                now = perf()
+                if now < target:
+                    sleep(target - now)
+                else:
+                    late = now - target
+                    # Lateness below 50 us is scheduling noise, not an overrun.
+                    if late > 5e-5:
+                        stats.overruns += 1
+                        if late > stats.worst_lateness:
+                            stats.worst_lateness = late
+        stats.loop_time = perf() - wall0
+        if bar is not None:
+            bar.update(n_steps - bar.n)
+    except FMICallException as e:
+        stats.stopped_by = "error"
+        inst_name, call = current
+        slot = slots.get(inst_name)
+        if slot is not None and e.status >= 4:
+            slot.fatal = True
+        detail = slot.last_log() if slot is not None else ""
+        status = ["ok", "warning", "discard", "error", "fatal", "pending"][min(e.status, 5)]
+        raise SimulationError(
+            f"{system.path}: instance '{inst_name}': {call.replace('Xxx', 'Real')} returned {status} at t = {t:.9g} s"
+            + (f" ({detail[:300]})" if detail else "")
+            + f"; the run stopped, results up to t = {stats.t_end:.9g} s are in {recorder.path}",
+            instance=inst_name, time=t, results_path=recorder.path) from None
+    except KeyboardInterrupt:
+        stats.stopped_by = "interrupt"
+        raise
+    finally:
+        if wall0 is not None and stats.loop_time == 0.0:
+            stats.loop_time = time.perf_counter() - wall0
+        if wall0 is not None:
+            for (slot, *_), dt in zip(plan, spent):
+                fmu_time[slot.name] = dt
+        stats.fmu_time_by_instance = fmu_time
+        stats.fmu_time = sum(fmu_time.values())
+        stats.record_time = t_rec
+        if bar is not None:
+            bar.close()
+        t_fin = time.perf_counter()
+        try:
+            recorder.close()
+        finally:
+            _free(slots)
+            stats.finish_time = time.perf_counter() - t_fin
+    results = recorder.structured()
+    if mat:
+        mat_path = out_path.with_suffix(".mat") if mat is True else Path(mat)
+        write_mat(mat_path, results, dict(zip(col_names, col_units)))
+    return results
+
+
+def _raw(slave, name: str):
+    """The ctypes function behind ``slave.<name>``, which returns the fmi2Status.
+
+    fmpy's wrapper methods add a dictionary look-up and a logger test per call; the hot
+    path calls the function itself and tests the status.  Falls back to the wrapper
+    (which raises on failure itself) if this fmpy version keeps its functions elsewhere.
+    """
+    fn = getattr(slave, "_functions", {}).get(name)
+    return fn if fn is not None else getattr(slave, name)
+
+
+def _start_value(sv) -> float | int:
+    s = sv.start
+    if s is None:
+        return 0
+    if sv.type == "Boolean":
+        return 1 if str(s).lower() in ("true", "1") else 0
+    if sv.type in ("Integer", "Enumeration"):
+        return int(s)
+    return float(s)
+
+
+def _set_values(slave, inst) -> None:
+    """Set the instance's parameter and input values, batched per type."""
+    groups: dict[str, tuple[list, list]] = {}
+    for var, value in inst.parameters.items():
+        sv = inst.variables[var]
+        t = "Integer" if sv.type == "Enumeration" else sv.type
+        vrs, vals = groups.setdefault(t, ([], []))
+        vrs.append(sv.valueReference)
+        vals.append(value)
+    for t, (vrs, vals) in groups.items():
+        if t == "Real":
+            slave.setReal(vrs, [float(v) for v in vals])
+        elif t == "Integer":
+            slave.setInteger(vrs, [int(v) for v in vals])
+        elif t == "Boolean":
+            slave.setBoolean(vrs, [bool(v) for v in vals])
+        else:
+            slave.setString(vrs, [str(v) for v in vals])
+
+
+def _free(slots: dict[str, _Slot]) -> None:
+    for slot in slots.values():
+        try:
+            if slot.initialized and not slot.fatal:
+                slot.slave.terminate()
+        except Exception:  # a failed FMU may refuse terminate; freeing it still matters
+            pass
+        try:
+            if not slot.fatal:
+                slot.slave.freeInstance()
+            else:
+                slot.slave.freeLibrary()
+        except Exception:
+            pass
+
+
+def _progress_bar(total: int, progress: bool | None):
+    if progress is None:
+        progress = sys.stderr.isatty()
+    if not progress:
+        return None
+    from tqdm import tqdm
+
+    # delay=1: runs shorter than about a second never show a bar.
+    return tqdm(total=total, unit="step", delay=1.0, file=sys.stderr, leave=False,
+                mininterval=0.25)

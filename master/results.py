@@ -1,0 +1,229 @@
+"""Results: an incrementally written, flushed CSV file with units in its header, an
+optional MATLAB .mat copy, and a reader that returns a numpy structured array.
+
+CSV format
+----------
+One header row, then one row per recorded time, comma separated, numbers written with
+``repr`` (the shortest text that reads back to the same float64, so a result read back
+is bit-identical to the one computed)::
+
+    time [s],plant.x [m],plant.phi [rad],controller.IN_r [kg.m2],gain.n
+    0.0,0.0,0.0,0.5,0
+    0.001,1.2e-07,...
+
+A column is named ``instance.variable``; its unit, when the FMU declares one, follows
+after a space in square brackets.  Integer and Boolean variables are written as numbers
+(``1``/``0`` for Booleans).  The file is written in chunks and flushed after every
+chunk, so after a failed or interrupted run it holds every completed step; a process
+killed mid-write leaves at most one partial last line, which :func:`read_results` skips.
+"""
+from __future__ import annotations
+
+import csv
+import io
+import re
+import subprocess
+import sys
+from pathlib import Path
+from typing import Sequence
+
+import numpy as np
+
+_HEADER_RE = re.compile(r"^(.*?) \[([^\[\]]*)\]$")
+
+#: Formatting floats as text costs about 0.5 us per value in CPython, which for a few
+#: dozen columns is as much as the FMUs' own work per step.  Long runs therefore hand
+#: the raw float64 rows through a pipe to a small stdlib-only child process that formats
+#: and appends them, on the other core.  It ignores Ctrl-C (the parent flushes and then
+#: closes the pipe) and writes whatever it received when the pipe closes, even if the
+#: parent died.
+_WRITER_CODE = r"""
+import array, signal, sys
+signal.signal(signal.SIGINT, signal.SIG_IGN)
+path, ncols = sys.argv[1], int(sys.argv[2])
+fmt = ",".join(["%r"] * ncols) + "\n"
+rowbytes = 8 * ncols
+inp = sys.stdin.buffer
+pending = b""
+with open(path, "a", newline="") as f:
+    while True:
+        chunk = inp.read1(1 << 20)
+        if not chunk:
+            break
+        pending += chunk
+        n = len(pending) // rowbytes
+        if n:
+            a = array.array("d")
+            a.frombytes(pending[:n * rowbytes])
+            pending = pending[n * rowbytes:]
+            v = a.tolist()
+            f.write("".join(fmt % tuple(v[i * ncols:(i + 1) * ncols]) for i in range(n)))
+            f.flush()
+"""
+
+#: Runs with fewer values than this (rows x columns) are formatted in-process: starting
+#: the writer costs more than it saves.
+BACKGROUND_MIN_VALUES = 50_000
+
+
+def column_header(name: str, unit: str | None) -> str:
+    """The CSV header cell of a column: ``"plant.x [m]"`` or ``"gain.n"``."""
+    return f"{name} [{unit}]" if unit else name
+
+
+def parse_header(cell: str) -> tuple[str, str | None]:
+    """Split a header cell into ``(name, unit)``; the unit is None when absent."""
+    m = _HEADER_RE.match(cell)
+    return (m.group(1), m.group(2)) if m else (cell, None)
+
+
+class CsvRecorder:
+    """Keeps every recorded row in a preallocated array and appends new rows to a CSV.
+
+    The engine writes row ``i`` directly into ``data[i]`` (no per-step allocation) and
+    calls :meth:`flush` every few steps; :meth:`flush` formats only the rows not yet
+    written and flushes the file.
+
+    Parameters
+    ----------
+    path : Path
+        The CSV file (its folder is created).
+    names, units : sequence of str
+        Column names (``"time"`` first) and units (None for none).
+    n_rows : int
+        The number of rows the run will produce at most.
+    background : bool or None
+        Format rows in a child process (see ``_WRITER_CODE``); None: for long runs only.
+    """
+
+    def __init__(self, path: Path, names: Sequence[str], units: Sequence[str | None], n_rows: int,
+                 background: bool | None = None):
+        self.path = Path(path)
+        self.names = list(names)
+        self.units = list(units)
+        self.data = np.zeros((n_rows, len(self.names)))
+        self.rows = 0          # rows filled by the engine
+        self._written = 0      # rows already in the file
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self._file = self.path.open("w", newline="")
+        buf = io.StringIO()
+        csv.writer(buf, lineterminator="\n").writerow(
+            column_header(n, u) for n, u in zip(self.names, self.units))
+        self._file.write(buf.getvalue())
+        self._file.flush()
+        self._fmt = ",".join(["%r"] * len(self.names)) + "\n"
+        self._child = None
+        if background is None:
+            background = n_rows * len(self.names) >= BACKGROUND_MIN_VALUES
+        if background:
+            self._file.close()
+            try:
+                self._child = subprocess.Popen(
+                    [sys.executable, "-I", "-c", _WRITER_CODE, str(self.path), str(len(self.names))],
+                    stdin=subprocess.PIPE)
+            except OSError:
+                self._child = None  # no child process here: format in-process instead
+            if self._child is None:
+                self._file = self.path.open("a", newline="")
+
+    @property
+    def background(self) -> bool:
+        return self._child is not None
+
+    def flush(self) -> None:
+        """Append the rows filled since the last flush and flush the file (or the pipe)."""
+        if self.rows > self._written:
+            block = self.data[self._written:self.rows]
+            if self._child is not None:
+                self._child.stdin.write(block.tobytes())
+            else:
+                fmt = self._fmt
+                self._file.write("".join(fmt % tuple(r) for r in block.tolist()))
+            self._written = self.rows
+        if self._child is not None:
+            self._child.stdin.flush()
+        else:
+            self._file.flush()
+
+    def close(self) -> None:
+        """Write everything recorded and wait until it is in the file."""
+        if self._child is not None:
+            if not self._child.stdin.closed:
+                self.flush()
+                self._child.stdin.close()
+            if self._child.wait() != 0:
+                raise OSError(f"{self.path}: the CSV writer process failed "
+                              f"(exit status {self._child.returncode})")
+        elif not self._file.closed:
+            self.flush()
+            self._file.close()
+
+    def structured(self) -> np.ndarray:
+        """The rows recorded so far as a structured array (a copy)."""
+        return to_structured(self.data[:self.rows], self.names)
+
+
+def to_structured(data: np.ndarray, names: Sequence[str]) -> np.ndarray:
+    """A 2-D float array with one column per name -> a structured array."""
+    out = np.empty(data.shape[0], dtype=[(n, "f8") for n in names])
+    for i, n in enumerate(names):
+        out[n] = data[:, i]
+    return out
+
+
+def read_results(path: str | Path) -> np.ndarray:
+    """Read a results CSV into a numpy structured array (one float64 field per column,
+    named as in the header without the unit, e.g. ``r["plant.x"]``)."""
+    names, _ = _read_header(path)
+    raw = Path(path).read_bytes()
+    body_start = raw.find(b"\n") + 1
+    body = raw[body_start:] if body_start > 0 else b""
+    if body and not body.endswith(b"\n"):
+        # A run killed mid-write leaves a partial line; every complete line is valid.
+        body = body[:body.rfind(b"\n") + 1]
+    if not body.strip():
+        return np.empty(0, dtype=[(n, "f8") for n in names])
+    data = np.loadtxt(io.StringIO(body.decode()), delimiter=",", ndmin=2)
+    return to_structured(data, names)
+
+
+def read_units(path: str | Path) -> dict[str, str | None]:
+    """``{column name: unit or None}`` from a results CSV header."""
+    names, units = _read_header(path)
+    return dict(zip(names, units))
+
+
+def _read_header(path: str | Path) -> tuple[list[str], list[str | None]]:
+    with Path(path).open(newline="") as f:
+        header = next(csv.reader(f), None)
+    if not header:
+        raise ValueError(f"{path}: empty results file (no header row)")
+    pairs = [parse_header(c) for c in header]
+    return [p[0] for p in pairs], [p[1] for p in pairs]
+
+
+def write_mat(path: str | Path, results: np.ndarray, units: dict[str, str | None]) -> Path:
+    """Write results to a MATLAB .mat file (scipy.io.savemat).
+
+    MATLAB names cannot hold dots, so the file holds ``data`` (rows x columns),
+    ``names`` and ``units`` (cell arrays of the CSV column names and units) and, for
+    convenience, ``time`` and one struct per instance (``plant.x`` is ``plant.x``).
+    """
+    from scipy.io import savemat
+
+    names = list(results.dtype.names)
+    data = np.column_stack([results[n] for n in names]) if len(results) else np.zeros((0, len(names)))
+    content: dict = {
+        "data": data,
+        "names": np.array(names, dtype=object),
+        "units": np.array([units.get(n) or "" for n in names], dtype=object),
+    }
+    for n in names:
+        inst, _, var = n.partition(".")
+        if var:
+            content.setdefault(inst, {})[var] = results[n]
+        else:
+            content[inst] = results[n]
+    path = Path(path)
+    savemat(path, content, long_field_names=True)
+    return path
