@@ -310,3 +310,37 @@ def test_fixed_parameter_cannot_change_after_initialisation(run):
     r.set(r=0.5)
     assert any("parameter r is fixed" in msg for _, msg in r.logs), r.logs
     assert r.fmu.getReal([r.vars["r"].valueReference]) == [WmrParams().r]
+
+
+def test_reset_recovers_from_a_bad_parameter(run):
+    r = run("WmrPlant", params=dict(substeps=0))
+    with pytest.raises(FMICallException):
+        r.step(H)
+    r.fmu.reset()
+    r.set_clock((0, 0.0))
+    r.initialize({})
+    r.step(H)
+    assert r.get(("x",)) == [WmrParams().x0]
+
+
+def test_garbage_state_bytes_fail_softly(run):
+    r = run("WmrPlant")
+    state = r.fmu.deSerializeFMUstate(b"\x00garbage")
+    r.fmu.setFMUstate(state)
+    r.fmu.freeFMUstate(state)
+    with pytest.raises(FMICallException):
+        r.step(H)
+    assert any("cannot restore the FMU state" in msg for _, msg in r.logs), r.logs
+
+
+def test_many_instances_in_sequence(unpacked):
+    """Regression: pythonfmu 0.7.0 releases a reference to the slave script's globals at every
+    instantiation; without the compensation in the generated script this crashes after a few."""
+    from tests.fmus.conftest import FmuRun
+    for i in range(40):
+        for name in ("WmrPlant", "Trajectory", "Disturbance"):
+            r = FmuRun(unpacked, name, instance=f"{name}{i}")
+            r.step(H)
+            r.close()
+    import gc
+    gc.collect()
