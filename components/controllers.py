@@ -30,23 +30,20 @@ one-step delay of co-simulation between the plant's outputs and the controller's
 """
 from __future__ import annotations
 
-import dataclasses
 import math
 from dataclasses import dataclass
 from typing import NamedTuple
 
 from .fuzzy import FuzzyInertia, FuzzyInertiaParams
 from .kinematics import body_to_wheel, global_to_local, wheel_acceleration_command, wrap_angle
-from .parameters import Params, param
+from .parameters import Params, param, param_like
 from .plant import PlantOutputs, WmrParams, mass_matrix
 from .trajectories import Reference
 
 
 def _nominal(name: str):
     """A controller's nominal-model parameter: same default and unit as the plant's."""
-    f = WmrParams.__dataclass_fields__[name]
-    m = f.metadata
-    return param(f.default, m["unit"], "nominal model: " + m["description"], ge=m["ge"], gt=m["gt"])
+    return param_like(WmrParams, name, prefix="nominal model: ")
 
 
 @dataclass(frozen=True)
@@ -95,9 +92,9 @@ class IafcParams(RacParams):
     """RAC + AFC with the fuzzy IN estimator (the paper's IAFC)."""
 
     afc_filter_tc: float = param(0.0, "s", "time constant of the low-pass filter on tau_d* (0 = off)", ge=0.0)
-    IN_min: float = dataclasses.field(default=FuzzyInertiaParams.IN_min, metadata=FuzzyInertiaParams.__dataclass_fields__["IN_min"].metadata)
-    IN_max: float = dataclasses.field(default=FuzzyInertiaParams.IN_max, metadata=FuzzyInertiaParams.__dataclass_fields__["IN_max"].metadata)
-    input_scale: float = dataclasses.field(default=FuzzyInertiaParams.input_scale, metadata=FuzzyInertiaParams.__dataclass_fields__["input_scale"].metadata)
+    IN_min: float = param_like(FuzzyInertiaParams, "IN_min")
+    IN_max: float = param_like(FuzzyInertiaParams, "IN_max")
+    input_scale: float = param_like(FuzzyInertiaParams, "input_scale")
 
     def fuzzy(self) -> FuzzyInertiaParams:
         return FuzzyInertiaParams(IN_min=self.IN_min, IN_max=self.IN_max, input_scale=self.input_scale)
@@ -441,3 +438,91 @@ CONTROLLERS = {
     "RAC": RacController,
     "DOB": DobController,
 }
+
+
+# ---------------------------------------------------------------------------------------------
+# The paper's Fig. 2 split into its own blocks (so a user can swap only the IN estimator)
+# ---------------------------------------------------------------------------------------------
+
+RAC_BLOCK_OUTPUTS = ("ddtheta_cmd_r", "ddtheta_cmd_l", "e_x", "e_y", "e_phi")
+RAC_BLOCK_UNITS = {"ddtheta_cmd_r": "rad/s2", "ddtheta_cmd_l": "rad/s2", "e_x": "m", "e_y": "m", "e_phi": "rad"}
+
+
+class RacBlock:
+    """RAC with the motion transforms (eqs. 12-16, 13): wheel acceleration commands and errors."""
+
+    def __init__(self, params: RacParams | None = None):
+        self.params = params or RacParams()
+
+    def step(self, ref: Reference, meas: PlantOutputs) -> tuple[float, ...]:
+        _check_inputs(ref, meas)
+        ar, al = rac_wheel_accelerations(self.params, ref, meas)
+        return (ar, al) + tracking_errors(ref, meas)
+
+
+@dataclass(frozen=True)
+class InertiaEstimatorParams(Params):
+    """The IN source of the AFC loop: the fuzzy estimator (IAFC) or a fixed value (AFC)."""
+
+    source: str = param("fuzzy", "", "'fuzzy' (the paper's IAFC) or 'fixed' (IN = IN_fixed)")
+    IN_fixed: float = param_like(AfcParams, "IN_fixed")
+    IN_min: float = param_like(FuzzyInertiaParams, "IN_min")
+    IN_max: float = param_like(FuzzyInertiaParams, "IN_max")
+    input_scale: float = param_like(FuzzyInertiaParams, "input_scale")
+
+    def _validate(self) -> None:
+        if self.source not in ("fuzzy", "fixed"):
+            raise ValueError(f"InertiaEstimatorParams.source: must be 'fuzzy' or 'fixed', got {self.source!r}")
+        FuzzyInertiaParams(IN_min=self.IN_min, IN_max=self.IN_max, input_scale=self.input_scale)
+
+
+class InertiaEstimatorBlock:
+    """IN_r, IN_l from the heading error e_phi (rad)."""
+
+    def __init__(self, params: InertiaEstimatorParams | None = None):
+        self.params = p = params or InertiaEstimatorParams()
+        self.fuzzy = (FuzzyInertia(FuzzyInertiaParams(IN_min=p.IN_min, IN_max=p.IN_max, input_scale=p.input_scale))
+                      if p.source == "fuzzy" else None)
+
+    def step(self, e_phi: float) -> tuple[float, float]:
+        if not math.isfinite(e_phi):
+            raise ValueError(f"input e_phi must be finite, got {e_phi!r}")
+        if self.fuzzy is None:
+            return self.params.IN_fixed, self.params.IN_fixed
+        return self.fuzzy.estimate(e_phi)
+
+
+@dataclass(frozen=True)
+class AfcBlockParams(Params):
+    afc_filter_tc: float = param(0.0, "s", "time constant of the low-pass filter on tau_d* (0 = off)", ge=0.0)
+    tau_max: float = param(0.0, "N.m", "actuator torque limit per wheel (0 = unlimited)", ge=0.0)
+
+
+AFC_BLOCK_INPUTS = ("ddtheta_cmd_r", "ddtheta_cmd_l", "IN_r", "IN_l", "tau_meas_r", "tau_meas_l", "ddtheta_r", "ddtheta_l")
+AFC_BLOCK_OUTPUTS = ("tau_r", "tau_l", "tau_dstar_r", "tau_dstar_l", "saturated", "time_saturated")
+
+
+class AfcBlock:
+    """The AFC inner loop (eq. 17) with the actuator limit, as a block of its own."""
+
+    def __init__(self, params: AfcBlockParams | None = None):
+        self.params = params or AfcBlockParams()
+        self.afc = AfcLoop(self.params.afc_filter_tc)
+        self.sat = Saturation(self.params.tau_max)
+
+    def reset(self) -> None:
+        self.afc.reset()
+        self.sat.time = 0.0
+
+    def get_state(self) -> dict:
+        return {"afc": self.afc.get_state(), "sat_time": self.sat.time}
+
+    def set_state(self, s: dict) -> None:
+        self.afc.set_state(s["afc"])
+        self.sat.time = float(s["sat_time"])
+
+    def step(self, h: float, acc_r, acc_l, IN_r, IN_l, tau_meas_r, tau_meas_l, ddtheta_r, ddtheta_l):
+        (tr, tl), dstar = self.afc.step(h, (acc_r, acc_l), (IN_r, IN_l), (tau_meas_r, tau_meas_l),
+                                        (ddtheta_r, ddtheta_l))
+        tr, tl, sat = self.sat.apply(h, tr, tl)
+        return tr, tl, dstar[0], dstar[1], sat, self.sat.time

@@ -37,6 +37,15 @@ def param(default, unit: str, description: str, *, ge=None, gt=None, le=None, lt
     return field(default=default, metadata=meta)
 
 
+def param_like(owner, name: str, description: str | None = None, prefix: str = ""):
+    """A parameter declared like ``owner``'s field ``name`` (same default, unit and range), so a
+    parameter shared by two blocks is still defined once."""
+    f = owner.__dataclass_fields__[name]
+    m = f.metadata
+    return param(f.default, m["unit"], description or prefix + m["description"],
+                 ge=m["ge"], gt=m["gt"], le=m["le"], lt=m["lt"])
+
+
 class Params:
     """Mixin for frozen parameter dataclasses: range checks and introspection."""
 
@@ -110,4 +119,4 @@ def markdown_table(cls) -> str:
     return "\n".join(rows)
 
 
-__all__ = ["ParamSpec", "Params", "param", "markdown_table", "dataclass"]
+__all__ = ["ParamSpec", "Params", "param", "param_like", "markdown_table", "dataclass"]
