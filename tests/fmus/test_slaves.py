@@ -212,3 +212,4 @@ def test_wrong_value_reference_does_not_raise():
     assert math.isnan(s.get_real([10_000])[0])
     s.set_real([10_000], [1.0])
     assert len(errors(s)) == 2
+
