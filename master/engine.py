@@ -562,7 +562,8 @@ def _run(system: System, stats: RunStats, out_path: Path, mat, realtime, progres
         detail = slot.last_log() if slot is not None else ""
         status = ["ok", "warning", "discard", "error", "fatal", "pending"][min(e.status, 5)]
         raise SimulationError(
-            f"{system.path}: instance '{inst_name}': {call.replace('Xxx', 'Real')} returned {status} at t = {t:.9g} s"
+            f"{system.path}: instance '{inst_name}': {call.replace('Xxx', 'Real')} returned {status} "
+            + (f"in the step from t = {t:.9g} s" if call.endswith("DoStep") else f"at t = {t:.9g} s")
             + (f" ({detail[:300]})" if detail else "")
             + f"; the run stopped, results up to t = {stats.t_end:.9g} s are in {recorder.path}",
             instance=inst_name, time=t, results_path=recorder.path) from None

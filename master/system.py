@@ -809,3 +809,84 @@ def variable_unit(sv) -> str | None:
         return sv.unit
     dt = getattr(sv, "declaredType", None)
     return getattr(dt, "unit", None) or None
+
+
+# ---------------------------------------------------------------------------------------
+# Conversion to and from the engine-neutral dict (used by master.ssp) and TOML writing
+
+
+def system_to_dict(system: System) -> dict:
+    """The engine-neutral dict of :mod:`master.ssp`: instances (fmu, parameters,
+    decimation), connections as ``("a.x", "b.x")`` pairs, start, stop, step."""
+    return {
+        "instances": {
+            n: {"fmu": str(i.fmu), "parameters": dict(i.parameters),
+                **({"decimation": i.decimation} if i.decimation != 1 else {})}
+            for n, i in system.instances.items()
+        },
+        "connections": [(f"{c.src_instance}.{c.src_variable}", f"{c.dst_instance}.{c.dst_variable}")
+                        for c in system.connections],
+        "start": system.start, "stop": system.stop, "step": system.step,
+    }
+
+
+def _toml_value(v: Any) -> str:
+    import json
+
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, int):
+        return str(v)
+    if isinstance(v, float):
+        return repr(v)
+    if isinstance(v, str):
+        return json.dumps(v, ensure_ascii=False)  # a JSON string is a TOML basic string
+    if isinstance(v, (list, tuple)):
+        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
+    raise TypeError(f"cannot write {v!r} to TOML")
+
+
+def _toml_key(k: str) -> str:
+    return k if re.fullmatch(r"[A-Za-z0-9_-]+", k) else _toml_value(k)
+
+
+def write_system_toml(spec: dict, path: str | Path, *, name: str | None = None,
+                      algorithm: str | None = None) -> Path:
+    """Write an engine-neutral system dict (see :func:`system_to_dict`) as a system file.
+
+    FMU paths are written relative to the file's folder when they lie below it, so
+    the folder can be moved as a whole.  The result loads with :func:`load_system`.
+    """
+    import os
+
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    base = path.parent.resolve()
+    lines = ["# Co-simulation system file (schema: master/system.py).", ""]
+    conns = [f"{a} -> {b}" for a, b in spec.get("connections", [])]
+    lines.append("connections = [")
+    lines.extend(f"    {_toml_value(c)}," for c in conns)
+    lines += ["]", "", "[system]"]
+    if name:
+        lines.append(f"name = {_toml_value(name)}")
+    lines.append(f"start = {_toml_value(float(spec.get('start', 0.0)))}")
+    lines.append(f"stop = {_toml_value(float(spec['stop']))}")
+    lines.append(f"step = {_toml_value(float(spec['step']))}")
+    if algorithm:
+        lines.append(f"algorithm = {_toml_value(algorithm)}")
+    for inst, ispec in spec["instances"].items():
+        fmu = Path(ispec["fmu"]).resolve()
+        try:
+            rel = os.path.relpath(fmu, base)
+        except ValueError:  # another drive on Windows
+            rel = str(fmu)
+        fmu_text = Path(rel).as_posix() if not rel.startswith("..") else str(fmu)
+        lines += ["", f"[instances.{inst}]", f"fmu = {_toml_value(fmu_text)}"]
+        if ispec.get("decimation", 1) != 1:
+            lines.append(f"decimation = {int(ispec['decimation'])}")
+        params = ispec.get("parameters") or {}
+        if params:
+            lines.append(f"[instances.{inst}.parameters]")
+            lines.extend(f"{_toml_key(k)} = {_toml_value(v)}" for k, v in params.items())
+    path.write_text("\n".join(lines) + "\n")
+    return path

@@ -1,0 +1,189 @@
+"""The ``wmr-cosim`` command line.
+
+Subcommands: ``run``, ``validate``, ``plot``, ``build``, ``host-env``, ``export-ssp``,
+``import-ssp``.  Exit status 0 on success, 2 on a user error (one line on stderr, no
+traceback unless ``--debug``), 130 when interrupted by Ctrl-C (results kept).
+The modules behind ``build``, ``host-env`` and the SSP commands are imported only when
+those commands run, so the rest works without them.
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+import warnings
+from pathlib import Path
+
+from .errors import SystemWarning, UserError
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="wmr-cosim",
+                                description="FMI 2.0 co-simulation of a wheeled mobile robot")
+    p.add_argument("--debug", action="store_true", help="show tracebacks and FMU log messages")
+    sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
+
+    r = sub.add_parser("run", help="simulate a system file")
+    r.add_argument("system", type=Path, metavar="SYSTEM.toml")
+    r.add_argument("--stop-time", type=float, metavar="T", help="stop time [s]")
+    r.add_argument("--step", type=float, metavar="H", help="base communication step [s]")
+    r.add_argument("--set", action="append", default=[], metavar="INST.VAR=VALUE",
+                   help="set a parameter or unconnected input (repeatable)")
+    r.add_argument("--out", type=Path, metavar="FILE", help="results CSV (default from the system file)")
+    r.add_argument("--mat", action="store_true", help="also write a .mat file next to the CSV")
+    r.add_argument("--realtime", type=float, nargs="?", const=1.0, default=None, metavar="F",
+                   help="pace to the wall clock, F simulated seconds per second (default 1)")
+    r.add_argument("--quiet", action="store_true", help="no progress bar, no summary")
+    r.add_argument("--debug", action="store_true", default=argparse.SUPPRESS,
+                   help="show tracebacks and FMU log messages")
+
+    v = sub.add_parser("validate", help="check a system file without running it")
+    v.add_argument("system", type=Path, metavar="SYSTEM.toml")
+    v.add_argument("--debug", action="store_true", default=argparse.SUPPRESS)
+
+    pl = sub.add_parser("plot", help="plot a results CSV (PNG and PDF)")
+    pl.add_argument("results", type=Path, metavar="RESULT.csv")
+    pl.add_argument("--out", type=Path, metavar="DIR", help="folder for the figures (default: the CSV's)")
+    pl.add_argument("--debug", action="store_true", default=argparse.SUPPRESS)
+
+    b = sub.add_parser("build", help="build the project's FMUs")
+    b.add_argument("--out", type=Path, default=Path("build/fmus"), metavar="DIR")
+    b.add_argument("--debug", action="store_true", default=argparse.SUPPRESS)
+
+    h = sub.add_parser("host-env", help="print the environment a non-Python FMI host needs")
+    h.add_argument("--debug", action="store_true", default=argparse.SUPPRESS)
+
+    e = sub.add_parser("export-ssp", help="write a system file as an SSP 1.0 archive")
+    e.add_argument("system", type=Path, metavar="SYSTEM.toml")
+    e.add_argument("ssp", type=Path, metavar="OUT.ssp")
+    e.add_argument("--debug", action="store_true", default=argparse.SUPPRESS)
+
+    i = sub.add_parser("import-ssp", help="turn an SSP 1.0 archive into a system file")
+    i.add_argument("ssp", type=Path, metavar="IN.ssp")
+    i.add_argument("toml", type=Path, metavar="OUT.toml")
+    i.add_argument("--debug", action="store_true", default=argparse.SUPPRESS)
+    return p
+
+
+def _parse_sets(items: list[str]) -> dict[str, str]:
+    values = {}
+    for item in items:
+        key, eq, value = item.partition("=")
+        if not eq or "." not in key:
+            raise UserError(f"--set {item!r}: expected INSTANCE.VARIABLE=VALUE, e.g. --set plant.m=10")
+        values[key.strip()] = value.strip()
+    return values
+
+
+def _load(path: Path, values=None):
+    from .system import load_system
+
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always", SystemWarning)
+        system = load_system(path, values=values)
+    for w in caught:
+        print(f"warning: {w.message}", file=sys.stderr)
+    return system
+
+
+def _cmd_run(args) -> int:
+    system = _load(args.system, _parse_sets(args.set))
+    progress = False if args.quiet else None
+    try:
+        system.run(stop_time=args.stop_time, step=args.step, out=args.out, mat=args.mat,
+                   realtime=args.realtime, progress=progress, debug=args.debug)
+    except KeyboardInterrupt:
+        st = system.stats
+        where = f"; results up to t = {st.t_end:.9g} s are in {st.results_path}" if st else ""
+        print(f"wmr-cosim: interrupted{where}", file=sys.stderr)
+        return 130
+    if not args.quiet:
+        for line in system.stats.summary():
+            print(line, file=sys.stderr)
+        print(f"results: {system.stats.results_path}", file=sys.stderr)
+    return 0
+
+
+def _cmd_validate(args) -> int:
+    system = _load(args.system)
+    order = " -> ".join(system.execution_order())
+    print(f"{args.system}: OK, {len(system.instances)} instances, {len(system.connections)} "
+          f"connections, {system.n_steps} steps of {system.step:g} s, {system.algorithm} "
+          f"order {order}")
+    return 0
+
+
+def _cmd_plot(args) -> int:
+    from .plot import plot_results
+
+    for p in plot_results(args.results, args.out):
+        print(p)
+    return 0
+
+
+def _cmd_build(args) -> int:
+    from fmus.build import build_all
+
+    for p in build_all(args.out):
+        print(p)
+    return 0
+
+
+def _cmd_host_env(args) -> int:
+    from .hostenv import host_env_lines
+
+    for line in host_env_lines():
+        print(line)
+    return 0
+
+
+def _cmd_export_ssp(args) -> int:
+    from .ssp import export_ssp
+    from .system import system_to_dict
+
+    system = _load(args.system)
+    print(export_ssp(system_to_dict(system), args.ssp, name=system.name))
+    return 0
+
+
+def _cmd_import_ssp(args) -> int:
+    from .ssp import import_ssp
+    from .system import write_system_toml
+
+    # The FMUs are extracted beside the new system file, which refers to them relatively.
+    spec = import_ssp(args.ssp, args.toml.parent)
+    print(write_system_toml(spec, args.toml, name=args.toml.stem))
+    return 0
+
+
+_COMMANDS = {"run": _cmd_run, "validate": _cmd_validate, "plot": _cmd_plot, "build": _cmd_build,
+             "host-env": _cmd_host_env, "export-ssp": _cmd_export_ssp,
+             "import-ssp": _cmd_import_ssp}
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of ``wmr-cosim``; returns the exit status."""
+    args = _parser().parse_args(argv)
+    try:
+        return _COMMANDS[args.command](args)
+    except UserError as e:
+        if args.debug:
+            raise
+        print(f"wmr-cosim: error: {e}", file=sys.stderr)
+        return 2
+    except Exception as e:
+        # Errors of the optional modules (build, SSP, host-env) that describe a user
+        # problem are ValueError/RuntimeError subclasses with one-line messages.
+        if args.debug or not _is_user_problem(e):
+            raise
+        print(f"wmr-cosim: error: {' '.join(str(e).split())}", file=sys.stderr)
+        return 2
+
+
+def _is_user_problem(e: Exception) -> bool:
+    names = {c.__name__ for c in type(e).__mro__}
+    return bool(names & {"SspError", "HostEnvError", "FileNotFoundError"}) or (
+        type(e) is ValueError and type(e).__module__ == "builtins")
+
+
+if __name__ == "__main__":
+    sys.exit(main())
