@@ -388,7 +388,10 @@ class ComponentSlave(Fmi2Slave):
         if state.get("format") != STATE_FORMAT or state.get("model") != type(self).__name__:
             raise ValueError(f"not a state of this FMU (format {state.get('format')!r}, "
                              f"model {state.get('model')!r})")
-        params_before = self._make_params() if self._failed is None else None
+        try:
+            params_before = self._make_params()
+        except ValueError:  # the current values are bad (e.g. a failed initialisation)
+            params_before = None
         self._values = dict(state["values"])
         self._start_time = float(state["start_time"])
         self._time = float(state["time"])
