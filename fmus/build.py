@@ -39,6 +39,14 @@ REGISTRY: dict[str, str] = {
     "WmrPlant": "plant_fmu",
     "Trajectory": "trajectory_fmu",
     "Disturbance": "disturbance_fmu",
+    "IafcController": "controller_fmu",
+    "AfcController": "controller_fmu",
+    "FlController": "controller_fmu",
+    "RacController": "controller_fmu",
+    "DobController": "controller_fmu",
+    "Rac": "controller_fmu",
+    "InertiaEstimator": "controller_fmu",
+    "Afc": "controller_fmu",
 }
 
 #: pythonfmu model options (the CLI's --handle-state, --serialize-state; Python is needed).
