@@ -1,4 +1,5 @@
-"""Test FMU: the Dahlquist equation dx/dt = -k x + u, integrated exactly over each step."""
+"""Test FMU: a first-order lag dx/dt = k (u - x) (with u = 0 the Dahlquist equation
+dx/dt = -k x), integrated exactly over each step with u held constant."""
 import math
 
 from pythonfmu import Fmi2Causality, Fmi2Slave, Fmi2Variability, Real
@@ -9,7 +10,7 @@ from mstest_common import augment_xml
 
 class MsTestDahlquist(Fmi2Slave):
     author = "wmr-cosim tests"
-    description = "dx/dt = -k x + u (exact zero-order-hold step)"
+    description = "dx/dt = k (u - x) (exact zero-order-hold step)"
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
@@ -27,14 +28,14 @@ class MsTestDahlquist(Fmi2Slave):
 
     def to_xml(self, model_options=dict()):
         return augment_xml(self, super().to_xml(model_options),
-                           units={"k": "1/s", "x0": "m", "u": "m/s", "x": "m"},
+                           units={"k": "1/s", "x0": "m", "u": "m", "x": "m"},
                            deps={"x": []})
 
     def exit_initialization_mode(self):
         self.x = self.x0
 
     def do_step(self, current_time, step_size):
-        # Exact solution of dx/dt = -k x + u with u held constant over the step.
+        # Exact solution of dx/dt = k (u - x) with u held constant over the step.
         a = math.exp(-self.k * step_size)
-        self.x = a * self.x + (1.0 - a) * self.u / self.k
+        self.x = self.u + (self.x - self.u) * a
         return True
