@@ -7,8 +7,9 @@ Algorithm
   ``setupExperiment(t0, t_stop)``, set the system file's values by value reference,
   ``enterInitializationMode``.  Then, in execution order, the connected inputs are set
   from the producers' current outputs (start values for producers that come later) and
-  the instance's outputs are read; then every instance exits initialization, all
-  outputs are read again and the row for ``t0`` is recorded.
+  the instance's outputs are read; then every instance exits initialization, the same
+  exchange runs once more (outputs may change when initialization ends) and the row
+  for ``t0`` is recorded.
 * Gauss-Seidel (default): for each macro step, in :meth:`System.execution_order`, each
   instance gets its inputs from the newest outputs (already at ``t_{k+1}`` for producers
   that stepped before it in this macro step, at ``t_k`` for the others), steps, and its
@@ -18,7 +19,10 @@ Algorithm
 * Jacobi: all inputs are set from the outputs at ``t_k``, then all instances step,
   then all outputs are read (every connection has a one-step delay; order is irrelevant).
 * Decimation ``n``: the instance steps only when ``k % n == 0``, from ``t_k`` with step
-  ``n*h`` (shortened to end exactly at the stop time); in between its outputs hold.
+  ``n*h`` (shortened to end exactly at the stop time).  As in libcosim, the outputs of
+  that step (the FMU's values at ``t_{k+n}``) are visible to the others and recorded
+  from ``t_{k+1}`` on and hold until its next step: a zero-order hold, which is what a
+  sampled controller does; a decimated plant's outputs run up to ``(n-1)*h`` ahead.
 * After every macro step the recorded variables are appended to the results.
 
 Hot path
@@ -44,6 +48,8 @@ import atexit
 import ctypes
 import math
 import shutil
+import signal
+import threading
 import sys
 import tempfile
 import time
@@ -315,6 +321,7 @@ def _run(system: System, stats: RunStats, out_path: Path, mat, realtime, progres
     callbacks = _make_callbacks(slots, debug)
     current: list = [None, "set-up"]   # the instance and FMI call in progress, for messages
     t = t0
+    old_sigint = None
     wall0 = None
     bar = None
     fmu_time: dict[str, float] = {}
@@ -429,8 +436,15 @@ def _run(system: System, stats: RunStats, out_path: Path, mat, realtime, progres
         for n in names:
             current[:] = [n, "fmi2ExitInitializationMode"]
             slots[n].slave.exitInitializationMode()
+        # Outputs may change when initialization ends (an FMU that computes them from
+        # its parameters then), so exchange once more: the row recorded at t0 and the
+        # inputs of the first step are then consistent.
         for n in order:
-            current[:] = [n, "reading initial outputs"]
+            current[:] = [n, "reading outputs after initialization"]
+            get_outputs(slots[n])
+        for n in order:
+            current[:] = [n, "exchange after initialization"]
+            set_inputs(slots[n])
             get_outputs(slots[n])
             check_finite(slots[n], t0)
 
@@ -459,8 +473,21 @@ def _run(system: System, stats: RunStats, out_path: Path, mat, realtime, progres
         isfinite = math.isfinite
         n_take = len(rec_take)
         pace = realtime is not None
+        # Ctrl-C would raise KeyboardInterrupt inside an FMU's Python code, which
+        # pythonfmu turns into a fatal error.  So the first Ctrl-C only sets a flag that
+        # stops the run between two macro steps; a second one interrupts at once.
+        stop_flag = [False]
+        if threading.current_thread() is threading.main_thread():
+            def on_sigint(signum, frame):
+                if stop_flag[0]:
+                    raise KeyboardInterrupt
+                stop_flag[0] = True
+
+            old_sigint = signal.signal(signal.SIGINT, on_sigint)
         wall0 = perf()
         for k in range(n_steps):
+            if stop_flag[0]:
+                raise KeyboardInterrupt
             t = t0 + k * h
             if jacobi:
                 # All inputs from the outputs at t_k, then all steps, then all outputs.
@@ -571,6 +598,8 @@ def _run(system: System, stats: RunStats, out_path: Path, mat, realtime, progres
         stats.stopped_by = "interrupt"
         raise
     finally:
+        if old_sigint is not None:
+            signal.signal(signal.SIGINT, old_sigint)
         if wall0 is not None and stats.loop_time == 0.0:
             stats.loop_time = time.perf_counter() - wall0
         if wall0 is not None:

@@ -161,7 +161,7 @@ def test_input_connected_and_set(make_system):
 def test_unconnected_input_is_a_warning(make_system):
     p = make_system(BASE + '[instances.d]\nfmu = "{fmus}/MsTestDahlquist.fmu"\n')
     with pytest.warns(SystemWarning, match=r"instance 'd', variable 'u': input not connected, its "
-                                           r"start value 0\.0 is used; connect it or set it"):
+                                           r"start value 0 is used; connect it or set it"):
         s = load_system(p)
     assert len(s.warnings) == 1 and str(p) in s.warnings[0]
 

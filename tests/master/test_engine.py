@@ -1,0 +1,212 @@
+"""The stepping engine against analytic solutions and the exact co-simulation recurrences."""
+from __future__ import annotations
+
+import _thread
+import threading
+
+import numpy as np
+import pytest
+
+from master import SimulationError, UserError, load_system, read_results
+
+M, C, X0 = 2.0, 8.0, 0.5      # kg, N/m, m
+W = np.sqrt(C / M)            # rad/s
+
+
+def mass_spring_recurrence(n, h, *, jacobi=False):
+    """What the master must compute: the mass steps exactly under the force the spring
+    gave it, -c x_k (Gauss-Seidel, either order) or -c x_{k-1} (Jacobi)."""
+    x, v = np.empty(n + 1), np.empty(n + 1)
+    x[0], v[0] = X0, 0.0
+    for k in range(n):
+        f = -C * (x[k - 1] if (jacobi and k > 0) else x[k])
+        x[k + 1] = x[k] + v[k] * h + 0.5 * f / M * h * h
+        v[k + 1] = v[k] + f / M * h
+    return x, v
+
+
+def test_time_axis_has_no_drift(mass_spring):
+    s = load_system(mass_spring(stop=10.0, step=0.001))
+    r = s.run()
+    k = np.arange(10001)
+    assert np.array_equal(r["time"], 0.0 + k * 0.001)
+    assert r["time"][-1] == 10.0
+
+
+@pytest.mark.parametrize("mass_first", [True, False])
+def test_mass_spring_gauss_seidel_equals_recurrence_and_analytic(mass_spring, mass_first):
+    h, T = 0.01, 2.0
+    s = load_system(mass_spring(stop=T, step=h, mass_first=mass_first))
+    assert s.execution_order() == (["mass", "spring"] if mass_first else ["spring", "mass"])
+    r = s.run()
+    x, v = mass_spring_recurrence(200, h)
+    np.testing.assert_allclose(r["mass.x"], x, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(r["mass.v"], v, rtol=0, atol=1e-12)
+    # The recorded force shows the order: after the mass it is -c x_{k+1}, before it -c x_k.
+    expected_f = -C * x if mass_first else -C * np.concatenate([[x[0]], x[:-1]])
+    np.testing.assert_allclose(r["spring.F"], expected_f, rtol=0, atol=1e-12)
+    # Against the analytic solution: the one-step force delay is a first-order error,
+    # bounded by X0 * W^2 * h * T (energy drift of a ZOH force) with margin.
+    err = np.max(np.abs(r["mass.x"] - X0 * np.cos(W * r["time"])))
+    assert err < X0 * W**2 * h * T
+    assert err > 1e-4  # and it is really there: the co-simulation is not exact
+
+
+def test_mass_spring_first_order_convergence(mass_spring):
+    errs = []
+    for h in (0.01, 0.005):
+        r = load_system(mass_spring(stop=2.0, step=h)).run()
+        errs.append(np.max(np.abs(r["mass.x"] - X0 * np.cos(W * r["time"]))))
+    assert 1.8 < errs[0] / errs[1] < 2.2
+
+
+def test_jacobi_adds_a_step_of_delay(mass_spring):
+    h = 0.01
+    r = load_system(mass_spring(step=h, algorithm="jacobi")).run()
+    x, v = mass_spring_recurrence(200, h, jacobi=True)
+    np.testing.assert_allclose(r["mass.x"], x, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(r["spring.F"], -C * np.concatenate([[x[0]], x[:-1]]), atol=1e-12)
+    gs, _ = mass_spring_recurrence(200, h)
+    assert np.max(np.abs(x - gs)) > 1e-3
+
+
+CHAIN = """
+    connections = ["d1.x -> d2.u"]
+    [system]
+    stop = 1.0
+    step = 0.1
+    {order}
+    [instances.d2]
+    fmu = "{fmus}/MsTestDahlquist.fmu"
+    parameters = {{ k = 3.0, x0 = 0.0 }}
+    [instances.d1]
+    fmu = "{fmus}/MsTestDahlquist.fmu"
+    parameters = {{ k = 2.0, x0 = 1.0, u = 0.0 }}
+"""
+
+
+@pytest.mark.parametrize("order", ["", 'order = ["d2", "d1"]'])
+def test_gauss_seidel_order_in_a_chain(make_system, order):
+    s = load_system(make_system(CHAIN.format(order=order, fmus="{fmus}")))
+    r = s.run()
+    h, n = 0.1, 10
+    t = np.arange(n + 1) * h
+    x1 = np.exp(-2.0 * t)  # exact: the Dahlquist FMU integrates exactly
+    np.testing.assert_allclose(r["d1.x"], x1, rtol=1e-13, atol=0)
+    a = np.exp(-3.0 * h)
+    x2 = np.zeros(n + 1)
+    for k in range(n):
+        # Derived order (d1 first): d2 sees d1's new output x1(t_{k+1}); reversed: x1(t_k).
+        u = x1[k + 1] if not order else x1[k]
+        x2[k + 1] = u + (x2[k] - u) * a
+    np.testing.assert_allclose(r["d2.x"], x2, rtol=0, atol=1e-14)
+
+
+def test_decimation_steps_every_n_and_ends_at_stop(make_system):
+    p = make_system("""
+        [system]
+        stop = 1.0
+        step = 0.1
+        [instances.d]
+        fmu = "{fmus}/MsTestDahlquist.fmu"
+        decimation = 4
+        parameters = { k = 1.5, x0 = 2.0, u = 0.0 }
+    """)
+    r = load_system(p).run()
+    # Steps at k = 0, 4, 8 (the last one shortened to 2 h to end at the stop time); the
+    # outputs of the step from t_k are visible from t_{k+1} on and hold until the next.
+    held = np.array([0, 4, 4, 4, 4, 8, 8, 8, 8, 10, 10]) * 0.1
+    np.testing.assert_allclose(r["d.x"], 2.0 * np.exp(-1.5 * held), rtol=1e-13)
+
+
+def test_parameters_from_run_and_times(mass_spring):
+    s = load_system(mass_spring())
+    r = s.run(values={"mass.m": "4.0"}, stop_time=0.5, step=0.05)
+    assert len(r) == 11 and r["time"][-1] == pytest.approx(0.5, abs=1e-15)
+    # heavier mass: slower; x(0.05) = X0 - 0.5 * c X0 / m h^2
+    assert r["mass.x"][1] == pytest.approx(X0 - 0.5 * C * X0 / 4.0 * 0.05**2, abs=1e-15)
+    assert s.instances["mass"].parameters["m"] == 2.0, "run(values=...) does not change the system"
+    with pytest.raises(UserError, match="not a whole number of steps"):
+        s.run(stop_time=0.55, step=0.1)
+
+
+FAULTY = """
+    [system]
+    stop = 2.0
+    step = 0.1
+    [instances.f]
+    fmu = "{fmus}/MsTestFaulty.fmu"
+    parameters = {{ mode = {mode}, t_fail = 1.0 }}
+"""
+
+
+@pytest.mark.parametrize("mode, fragment", [
+    (1, r"instance 'f', variable 'y': output is nan at t = 1 s"),
+    (2, r"instance 'f', variable 'y': output is inf at t = 1 s"),
+    (3, r"instance 'f': fmi2DoStep returned discard in the step from t = 0\.9 s"),
+    (4, r"instance 'f': fmi2DoStep returned fatal in the step from t = 0\.9 s .*deliberate failure"),
+])
+def test_failing_fmu_stops_with_results_on_disk(make_system, tmp_path, mode, fragment):
+    p = make_system(FAULTY.format(mode=mode, fmus="{fmus}"))
+    out = tmp_path / "partial.csv"
+    with pytest.raises(SimulationError, match=fragment) as info:
+        load_system(p).run(out=out)
+    e = info.value
+    assert str(p) in str(e) and "results up to t = 0.9 s are in" in str(e)
+    assert e.instance == "f" and e.results_path == out
+    r = read_results(out)
+    np.testing.assert_allclose(r["time"], np.arange(10) * 0.1, atol=1e-15)
+    np.testing.assert_allclose(r["f.y"], np.arange(10) * 0.1, atol=1e-15)
+
+
+def test_system_runs_again_after_a_failure(make_system):
+    s = load_system(make_system(FAULTY.format(mode=4, fmus="{fmus}")))
+    with pytest.raises(SimulationError):
+        s.run()
+    r = s.run(values={"f.mode": 0})
+    assert r["f.y"][-1] == pytest.approx(2.0, abs=1e-12)
+
+
+@pytest.mark.slow
+def test_ctrl_c_keeps_results(mass_spring, tmp_path):
+    s = load_system(mass_spring(stop=200.0, step=0.001))
+    out = tmp_path / "interrupted.csv"
+    timer = threading.Timer(0.5, _thread.interrupt_main)
+    timer.start()
+    try:
+        with pytest.raises(KeyboardInterrupt):
+            s.run(out=out)
+    finally:
+        timer.cancel()
+    st = s.stats
+    assert st.stopped_by == "interrupt" and 0 < st.steps < 200_000
+    r = read_results(out)
+    assert len(r) == st.steps + 1
+    x, _ = mass_spring_recurrence(st.steps, 0.001)
+    np.testing.assert_allclose(r["mass.x"], x, atol=1e-12)
+
+
+def test_realtime_pacing(mass_spring):
+    s = load_system(mass_spring(stop=0.3, step=0.01))
+    import time
+
+    t = time.perf_counter()
+    s.run(realtime=2.0)
+    wall = time.perf_counter() - t
+    st = s.stats
+    assert st.realtime_factor == 2.0
+    assert wall >= 0.15 - 0.01          # 0.3 s simulated at twice real time
+    assert st.loop_time < 0.15 + 0.1
+    assert st.overruns >= 0 and st.worst_lateness >= 0.0
+    assert any("real-time pacing x2" in line for line in st.summary())
+    with pytest.raises(UserError, match="realtime factor"):
+        s.run(realtime=0.0)
+
+
+def test_stats_account_for_fmu_time(mass_spring):
+    s = load_system(mass_spring(stop=2.0, step=0.001))
+    s.run()
+    st = s.stats
+    assert st.steps == 2000 and set(st.fmu_time_by_instance) == {"mass", "spring"}
+    assert 0 < st.fmu_time < st.loop_time
+    assert st.overhead_per_step_us > 0
