@@ -1,0 +1,168 @@
+"""Results files (CSV round trip, units, partial lines, .mat) and the wmr-cosim CLI."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from master import load_system, read_results, read_units
+from master.cli import main
+from master.results import CsvRecorder, parse_header, column_header
+
+
+def test_csv_round_trip_is_exact_with_units(mass_spring, tmp_path):
+    s = load_system(mass_spring(stop=1.0, step=0.001))
+    out = tmp_path / "r.csv"
+    r = s.run(out=out)
+    back = read_results(out)
+    assert back.dtype.names == ("time", "mass.x", "mass.v", "spring.F")
+    for n in back.dtype.names:
+        assert np.array_equal(back[n], r[n]), n   # repr-formatted floats read back bit-exactly
+    assert read_units(out) == {"time": "s", "mass.x": "m", "mass.v": "m/s", "spring.F": "N"}
+    assert out.read_text().splitlines()[0] == "time [s],mass.x [m],mass.v [m/s],spring.F [N]"
+
+
+@pytest.mark.parametrize("background", [False, True])
+def test_recorder_inline_and_background_write_the_same(tmp_path, background):
+    data = np.random.default_rng(1).normal(size=(1000, 3)) * 1e3
+    rec = CsvRecorder(tmp_path / "x.csv", ["time", "a.x", "a.n"], ["s", "m", None], 1000,
+                      background=background)
+    assert rec.background is background
+    for i in range(1000):
+        rec.data[i] = data[i]
+        rec.rows = i + 1
+        if i % 97 == 0:
+            rec.flush()
+    rec.close()
+    back = read_results(tmp_path / "x.csv")
+    assert np.array_equal(np.column_stack([back[n] for n in back.dtype.names]), data)
+
+
+def test_partial_last_line_is_skipped(tmp_path):
+    p = tmp_path / "cut.csv"
+    p.write_text("time [s],a.x [m]\n0.0,1.0\n0.1,2.0\n0.2,3")
+    r = read_results(p)
+    assert len(r) == 2 and r["a.x"][-1] == 2.0
+    p.write_text("time [s],a.x [m]\n")
+    assert len(read_results(p)) == 0
+
+
+def test_header_cells():
+    assert column_header("a[1]", "m") == "a[1] [m]"
+    assert parse_header("a[1] [m]") == ("a[1]", "m")
+    assert parse_header("a[1]") == ("a[1]", None)
+    assert parse_header("gain.n") == ("gain.n", None)
+
+
+def test_mat_file(mass_spring, tmp_path):
+    from scipy.io import loadmat
+
+    s = load_system(mass_spring(stop=0.1, step=0.01))
+    r = s.run(out=tmp_path / "r.csv", mat=True)
+    m = loadmat(tmp_path / "r.mat")
+    np.testing.assert_array_equal(m["data"][:, 1], r["mass.x"])
+    np.testing.assert_array_equal(m["mass"]["x"][0, 0].ravel(), r["mass.x"])
+    assert [str(u[0]) for u in m["units"].ravel()] == ["s", "m", "m/s", "N"]
+
+
+# -- CLI ----------------------------------------------------------------------------------
+
+
+def test_cli_run_and_validate(mass_spring, tmp_path, capsys):
+    p = mass_spring(stop=0.5, step=0.01)
+    assert main(["validate", str(p)]) == 0
+    assert "OK, 2 instances, 2 connections, 50 steps" in capsys.readouterr().out
+    out = tmp_path / "cli.csv"
+    assert main(["run", str(p), "--out", str(out), "--set", "mass.m=4", "--stop-time", "0.2"]) == 0
+    err = capsys.readouterr().err
+    assert "20 steps of 0.01 s" in err and "master overhead" in err
+    r = read_results(out)
+    assert len(r) == 21
+    assert r["mass.x"][1] == pytest.approx(0.5 - 0.5 * 8.0 * 0.5 / 4.0 * 0.01**2, abs=1e-15)
+    assert main(["run", str(p), "--out", str(out), "--quiet"]) == 0
+    assert capsys.readouterr().err == ""  # no progress bar (not a terminal), no summary
+
+
+@pytest.mark.parametrize("argv_tail, fragment", [
+    (["--set", "mass.nothing=1"], "instance 'mass', variable 'nothing'"),
+    (["--set", "mass.m"], "expected INSTANCE.VARIABLE=VALUE"),
+    (["--set", "mass.m=heavy"], "value 'heavy' is not a valid Real"),
+    (["--step", "0.07"], "is not a whole number of steps"),
+    (["--realtime", "-1"], "realtime factor -1.0 must be a positive number"),
+])
+def test_cli_user_errors_exit_2_with_one_line(mass_spring, capsys, argv_tail, fragment):
+    p = mass_spring(stop=0.3, step=0.01)
+    assert main(["run", str(p)] + argv_tail) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("wmr-cosim: error: ") and fragment in err
+    assert err.count("\n") == 1 and "Traceback" not in err
+
+
+def test_cli_failing_fmu_exit_2(make_system, capsys, tmp_path):
+    p = make_system('[system]\nstop = 2.0\nstep = 0.1\n[instances.f]\nfmu = "{fmus}/MsTestFaulty.fmu"\n'
+                    'parameters = { mode = 1, t_fail = 1.0 }\n')
+    out = tmp_path / "f.csv"
+    assert main(["run", str(p), "--out", str(out)]) == 2
+    assert "variable 'y': output is nan at t = 1 s" in capsys.readouterr().err
+    assert len(read_results(out)) == 10
+
+
+def test_cli_debug_shows_traceback(mass_spring):
+    p = mass_spring()
+    with pytest.raises(Exception, match="no such variable"):
+        main(["--debug", "run", str(p), "--set", "mass.nothing=1"])
+
+
+def test_cli_missing_system_file(tmp_path, capsys):
+    assert main(["validate", str(tmp_path / "none.toml")]) == 2
+    assert "system file not found" in capsys.readouterr().err
+
+
+def test_cli_warning_for_unconnected_input(make_system, capsys):
+    p = make_system('[system]\nstop = 1.0\nstep = 0.1\n[instances.d]\nfmu = "{fmus}/MsTestDahlquist.fmu"\n')
+    assert main(["validate", str(p)]) == 0
+    assert "warning: " in capsys.readouterr().err
+
+
+def _closed_loop_csv(path, n=200):
+    t = np.linspace(0, 2, n)
+    cols = {
+        "time": (t, "s"), "trajectory.x_r": (np.cos(t), "m"), "trajectory.y_r": (np.sin(t), "m"),
+        "trajectory.phi_r": (t + np.pi / 2, "rad"), "plant.x": (1.02 * np.cos(t), "m"),
+        "plant.y": (1.02 * np.sin(t), "m"), "plant.phi": (t + 1.6, "rad"),
+        "controller.tau_r": (np.sin(3 * t), "N.m"), "controller.tau_l": (np.cos(3 * t), "N.m"),
+        "controller.IN_r": (0.1 + 0 * t, "kg.m2"), "controller.IN_l": (0.1 + 0 * t, "kg.m2"),
+    }
+    rec = CsvRecorder(path, list(cols), [u for _, u in cols.values()], n)
+    rec.data[:] = np.column_stack([v for v, _ in cols.values()])
+    rec.rows = n
+    rec.close()
+
+
+def test_cli_plot_writes_png_and_pdf(tmp_path, capsys):
+    csv = tmp_path / "loop.csv"
+    _closed_loop_csv(csv)
+    assert main(["plot", str(csv), "--out", str(tmp_path / "fig")]) == 0
+    files = sorted(p.name for p in (tmp_path / "fig").iterdir())
+    assert files == sorted(f"loop_{n}.{e}" for n in ("trajectory", "errors", "torques", "inertia")
+                           for e in ("png", "pdf"))
+    assert all((tmp_path / "fig" / f).stat().st_size > 1000 for f in files)
+
+
+def test_cli_plot_without_known_columns(mass_spring, tmp_path, capsys):
+    out = tmp_path / "ms.csv"
+    load_system(mass_spring(stop=0.1)).run(out=out)
+    assert main(["plot", str(out)]) == 2
+    assert "nothing to plot" in capsys.readouterr().err
+
+
+def test_cli_export_and_import_ssp(mass_spring, tmp_path, capsys):
+    pytest.importorskip("master.ssp")
+    p = mass_spring(stop=0.2, step=0.01)
+    ssp = tmp_path / "ms.ssp"
+    assert main(["export-ssp", str(p), str(ssp)]) == 0
+    toml = tmp_path / "imported" / "ms.toml"
+    assert main(["import-ssp", str(ssp), str(toml)]) == 0
+    a = load_system(p).run(out=tmp_path / "a.csv")
+    b = load_system(toml).run(out=tmp_path / "b.csv")
+    for n in a.dtype.names:
+        assert np.array_equal(a[n], b[n])
