@@ -11,6 +11,12 @@ import sys
 from pathlib import Path
 
 import pytest
+# Import the installed pythonfmu before any FMU is loaded into this process. A pythonfmu FMU
+# bundles a copy of the pythonfmu package (without its binaries) in resources/, and loading
+# the FMU puts resources/ on sys.path: if `pythonfmu` were not imported yet, the FMU's copy
+# would become sys.modules["pythonfmu"], and a later in-process build would silently write
+# FMUs without binaries/.
+import pythonfmu  # noqa: F401
 
 from master.external_hosts import HOSTS, HostUnavailable, require_host
 
