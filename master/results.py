@@ -123,6 +123,8 @@ class CsvRecorder:
                     stdin=subprocess.PIPE)
             except OSError:
                 self._child = None  # no child process here: format in-process instead
+            else:
+                _widen_pipe(self._child.stdin)
             if self._child is None:
                 self._file = self.path.open("a", newline="")
 
@@ -161,6 +163,17 @@ class CsvRecorder:
     def structured(self) -> np.ndarray:
         """The rows recorded so far as a structured array (a copy)."""
         return to_structured(self.data[:self.rows], self.names)
+
+
+def _widen_pipe(stream) -> None:
+    """Give the pipe room for a whole chunk of rows (Linux only; 64 KiB by default), so
+    the parent never waits while the writer formats the previous chunk."""
+    try:
+        import fcntl
+
+        fcntl.fcntl(stream.fileno(), getattr(fcntl, "F_SETPIPE_SZ", 1031), 1 << 20)
+    except (ImportError, OSError):
+        pass  # a smaller pipe only means the parent may wait now and then
 
 
 def to_structured(data: np.ndarray, names: Sequence[str]) -> np.ndarray:
