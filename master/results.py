@@ -233,6 +233,8 @@ def write_mat(path: str | Path, results: np.ndarray, units: dict[str, str | None
     }
     for n in names:
         inst, _, var = n.partition(".")
+        if inst in ("data", "names", "units"):
+            continue  # an instance with one of these names is only in data/names/units
         if var:
             content.setdefault(inst, {})[var] = results[n]
         else:
