@@ -300,6 +300,17 @@ class ComponentSlave(Fmi2Slave):
             # The FMI 2.0 schema orders UnitDefinitions right after the CoSimulation element.
             index = list(root).index(root.find("CoSimulation")) + 1
             root.insert(index, defs)
+        # No output feeds through: outputs change only in do_step. Without an explicit empty
+        # dependency list FMI 2.0 means "depends on every input", and a master sees the
+        # controller-plant feedback as an algebraic loop.
+        structure = root.find("ModelStructure")
+        if structure is not None:
+            for section in ("Outputs", "InitialUnknowns"):
+                node = structure.find(section)
+                if node is None:
+                    continue
+                for unknown in node.findall("Unknown"):
+                    unknown.set("dependencies", "")
         return root
 
     # -- life cycle ----------------------------------------------------------------------------

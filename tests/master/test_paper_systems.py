@@ -1,0 +1,66 @@
+"""The shipped systems/ files over the project's own FMUs: they validate, the paper's closed
+loop through the master equals the in-process loop, and controllers swap without rewiring."""
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from components.closed_loop import plant_params_on_reference, simulate
+from components.controllers import CONTROLLERS
+from components.disturbances import paper_disturbance
+from components.plant import PLANT_OUTPUTS, WmrPlant
+from components.trajectories import TrajectoryParams
+from fmus.build import build_all
+from master import load_system
+
+ROOT = Path(__file__).resolve().parents[2]
+SYSTEMS = {"IAFC": "iafc_circle", "AFC": "afc_circle", "F&L": "fl_circle", "RAC": "rac_circle", "DOB": "dob_circle"}
+
+
+@pytest.fixture(scope="module")
+def systems_dir(tmp_path_factory):
+    """systems/*.toml copied beside a fresh build of every FMU, FMU paths pointed at it."""
+    out = tmp_path_factory.mktemp("paper_systems")
+    build_all(out / "fmus")
+    for f in (ROOT / "systems").glob("*.toml"):
+        text = f.read_text().replace('"../build/fmus/', f'"{(out / "fmus").as_posix()}/')
+        text = text.replace('output = "../results/', f'output = "{out.as_posix()}/results/')
+        (out / f.name).write_text(text)
+    return out
+
+
+@pytest.mark.parametrize("name", sorted(p.stem for p in (ROOT / "systems").glob("*.toml")))
+def test_shipped_systems_validate(systems_dir, name):
+    system = load_system(systems_dir / f"{name}.toml")
+    order = system.execution_order()
+    assert order[-1] in ("plant",) and order[0] == "trajectory"
+
+
+@pytest.mark.parametrize("controller", list(SYSTEMS))
+def test_master_equals_in_process_loop(systems_dir, controller):
+    stop = 2.0
+    res = load_system(systems_dir / f"{SYSTEMS[controller]}.toml").run(stop_time=stop, progress=False)
+    traj = TrajectoryParams().build()
+    ref = simulate(traj, CONTROLLERS[controller](), WmrPlant(plant_params_on_reference(traj)),
+                   paper_disturbance(), h=1e-3, stop_time=stop)
+    assert len(res) == len(ref)
+    for var in PLANT_OUTPUTS:
+        np.testing.assert_allclose(res[f"plant.{var}"], getattr(ref, var), rtol=0, atol=1e-9, err_msg=var)
+    np.testing.assert_allclose(res["controller.tau_r"], ref.tau_r, rtol=0, atol=1e-9)
+
+
+def test_swapping_the_controller_needs_no_rewiring():
+    texts = {c: (ROOT / "systems" / f"{s}.toml").read_text() for c, s in SYSTEMS.items()}
+    strip = [lambda t: "\n".join(l for l in t.splitlines()
+                                 if not l.startswith(("#", "fmu = ", "name = ", "output = ")))]
+    bodies = {c: strip[0](t) for c, t in texts.items()}
+    assert len(set(bodies.values())) == 1
+
+
+def test_fig2_split_equals_iafc_through_the_master(systems_dir):
+    a = load_system(systems_dir / "iafc_split_circle.toml").run(stop_time=1.0, progress=False)
+    b = load_system(systems_dir / "iafc_circle.toml").run(stop_time=1.0, progress=False)
+    for var in ("x", "y", "phi", "dtheta_r", "dtheta_l"):
+        np.testing.assert_allclose(a[f"plant.{var}"], b[f"plant.{var}"], rtol=0, atol=1e-12)
