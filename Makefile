@@ -4,7 +4,7 @@ VENV   := .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 
-.PHONY: setup test test-fast bench clean
+.PHONY: setup paper test test-fast bench clean
 
 $(STAMP): pyproject.toml
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -13,6 +13,10 @@ $(STAMP): pyproject.toml
 	touch $(STAMP)
 
 setup: $(STAMP)
+
+## The main job: reproduce the paper (Table 1, Figures 5-8, report) into results/paper/.
+paper: $(STAMP)
+	$(VENV)/bin/wmr-cosim paper --out results/paper
 
 ## The whole test suite, slow tests included (this is what CI runs).
 test: $(STAMP)

@@ -1,6 +1,6 @@
 """The ``wmr-cosim`` command line.
 
-Subcommands: ``run``, ``validate``, ``plot``, ``build``, ``host-env``, ``export-ssp``,
+Subcommands: ``paper``, ``run``, ``validate``, ``plot``, ``build``, ``host-env``, ``export-ssp``,
 ``import-ssp``.  Exit status 0 on success, 2 on a user error (one line on stderr, no
 traceback unless ``--debug``), 130 when interrupted by Ctrl-C (results kept).
 The modules behind ``build``, ``host-env`` and the SSP commands are imported only when
@@ -56,6 +56,11 @@ def _parser() -> argparse.ArgumentParser:
     e.add_argument("system", type=Path, metavar="SYSTEM.toml")
     e.add_argument("ssp", type=Path, metavar="OUT.ssp")
     e.add_argument("--debug", action="store_true", default=argparse.SUPPRESS)
+
+    pa = sub.add_parser("paper", help="reproduce the paper: Table 1, Figures 5-8, report")
+    pa.add_argument("--out", type=Path, default=Path("results/paper"), metavar="DIR")
+    pa.add_argument("--quick", action="store_true", help="8 s runs instead of 20 s (for tests)")
+    pa.add_argument("--debug", action="store_true", default=argparse.SUPPRESS)
 
     i = sub.add_parser("import-ssp", help="turn an SSP 1.0 archive into a system file")
     i.add_argument("ssp", type=Path, metavar="IN.ssp")
@@ -155,7 +160,15 @@ def _cmd_import_ssp(args) -> int:
     return 0
 
 
-_COMMANDS = {"run": _cmd_run, "validate": _cmd_validate, "plot": _cmd_plot, "build": _cmd_build,
+def _cmd_paper(args) -> int:
+    from .paper import main_paper
+
+    for p in main_paper(args.out, quick=args.quick):
+        print(p)
+    return 0
+
+
+_COMMANDS = {"paper": _cmd_paper, "run": _cmd_run, "validate": _cmd_validate, "plot": _cmd_plot, "build": _cmd_build,
              "host-env": _cmd_host_env, "export-ssp": _cmd_export_ssp,
              "import-ssp": _cmd_import_ssp}
 

@@ -6,6 +6,14 @@ module name into one interpreter). It imports numpy and scikit-fuzzy on purpose:
 host must then find the site-packages of the project's environment (scikit-fuzzy is
 installed only there, not in the base interpreter), which is the point of the test.
 """
+# pythonfmu 0.7.0 re-executes this script at every fmi2Instantiate and then releases a
+# reference to the module globals it never owned; without adding it back the dict is freed
+# early and a native host crashes at random ("corrupted double-linked list"). Same workaround
+# as the generated slave scripts of fmus/build.py.
+import ctypes as _ctypes  # noqa: E402
+
+_ctypes.pythonapi.Py_IncRef(_ctypes.py_object(globals()))
+
 import numpy as np
 import skfuzzy  # noqa: F401  (probe: proves the host found the project's site-packages)
 from pythonfmu import Fmi2Causality, Fmi2Initial, Fmi2Slave, Fmi2Variability, Real, Integer

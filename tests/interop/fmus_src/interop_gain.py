@@ -5,6 +5,14 @@ The output changes only in ``do_step``, so in a co-simulation ``y(t_{n+1}) = gai
 offset`` and ``y(t_0) = 0`` whatever the parameters: its initial value then does not depend on
 the order in which a host initialises and connects the FMUs.
 """
+# pythonfmu 0.7.0 re-executes this script at every fmi2Instantiate and then releases a
+# reference to the module globals it never owned; without adding it back the dict is freed
+# early and a native host crashes at random ("corrupted double-linked list"). Same workaround
+# as the generated slave scripts of fmus/build.py.
+import ctypes as _ctypes  # noqa: E402
+
+_ctypes.pythonapi.Py_IncRef(_ctypes.py_object(globals()))
+
 from pythonfmu import Fmi2Causality, Fmi2Initial, Fmi2Slave, Fmi2Variability, Real
 
 

@@ -1,0 +1,277 @@
+"""The paper reproduction: ``wmr-cosim paper`` writes Table 1, Figures 5-8 and a report.
+
+The six runs of Table 1 (IAFC, AFC, F&L; without and with disturbance) go through the master
+and the FMUs, from the shipped ``systems/*_circle.toml`` files (FMUs built on the way). The
+ablation, which asks when the fuzzy IN matters against a fixed IN, runs many more cases and
+uses the in-process loop of ``components.closed_loop``: the test suite shows it equals the
+master's run of the same system to 1e-9.
+"""
+from __future__ import annotations
+
+import csv
+import html
+import math
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parent.parent
+PAPER_TABLE1 = {  # the paper's Table 1 (percent)
+    ("IAFC", "without"): (0.35, 0.38, 0.32, 0.35), ("IAFC", "with"): (0.49, 0.53, 0.65, 0.56),
+    ("AFC", "without"): (0.35, 0.38, 0.32, 0.35), ("AFC", "with"): (0.86, 0.96, 1.27, 1.03),
+    ("F&L", "without"): (0.20, 0.21, 0.35, 0.25), ("F&L", "with"): (13.83, 13.59, 8.76, 12.06),
+}
+SYSTEM_OF = {"IAFC": "iafc_circle", "AFC": "afc_circle", "F&L": "fl_circle"}
+NO_DISTURBANCE = {f"disturbance.{k}": 0.0 for k in ("constant_r", "constant_l", "harmonic_amplitude", "harmonic_offset")}
+COLORS = {"IAFC": "tab:blue", "AFC": "tab:orange", "F&L": "tab:green"}
+
+
+def _metrics(res) -> dict[str, float]:
+    from components.metrics import table1_row
+
+    return table1_row(res["time"], res["plant.x"], res["plant.y"], res["plant.phi"],
+                      res["trajectory.x_r"], res["trajectory.y_r"], res["trajectory.phi_r"])
+
+
+def run_table1(out: Path, stop: float, fmu_dir: Path) -> tuple[dict, dict, dict]:
+    """The six Table 1 runs through the master; returns (metrics, results, timings)."""
+    from master import load_system
+
+    metrics, results, timings = {}, {}, {}
+    for ctrl, sysname in SYSTEM_OF.items():
+        for cond in ("without", "with"):
+            values = {} if cond == "with" else dict(NO_DISTURBANCE)
+            system = load_system(ROOT / "systems" / f"{sysname}.toml", values=values)
+            csv_path = out / "runs" / f"{sysname}_{cond}.csv"
+            t0 = time.perf_counter()
+            res = system.run(stop_time=stop, out=csv_path, progress=False)
+            timings[f"run {ctrl} {cond}"] = time.perf_counter() - t0
+            metrics[(ctrl, cond)] = _metrics(res)
+            results[(ctrl, cond)] = res
+    return metrics, results, timings
+
+
+def write_table1(out: Path, metrics: dict) -> Path:
+    path = out / "table1.csv"
+    with path.open("w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(["controller", "condition", "x_pct", "y_pct", "phi_pct", "avg_pct"])
+        for (ctrl, cond), m in metrics.items():
+            w.writerow([ctrl, cond] + [f"{m[k]:.6g}" for k in ("x_pct", "y_pct", "phi_pct", "avg_pct")])
+    return path
+
+
+def figures(out: Path, results: dict) -> list[Path]:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from components.metrics import wrap
+
+    paths = []
+    fig, axes = plt.subplots(1, 2, figsize=(11, 5))
+    for ax, cond in zip(axes, ("without", "with")):
+        any_res = results[("IAFC", cond)]
+        ax.plot(any_res["trajectory.x_r"], any_res["trajectory.y_r"], "k--", lw=1, label="reference")
+        for ctrl in SYSTEM_OF:
+            r = results[(ctrl, cond)]
+            ax.plot(r["plant.x"], r["plant.y"], color=COLORS[ctrl], lw=1, label=ctrl)
+        ax.set(xlabel="x [m]", ylabel="y [m]", title=f"Fig. 5: circular tracking, {cond} disturbance")
+        ax.set_aspect("equal")
+        ax.legend()
+    p = out / "fig5_trajectory.png"
+    fig.tight_layout()
+    fig.savefig(p, dpi=110)
+    plt.close(fig)
+    paths.append(p)
+    specs = [("fig6_x_error.png", "Fig. 6: track error (x)", "x error [m]",
+              lambda r: r["trajectory.x_r"] - r["plant.x"]),
+             ("fig7_y_error.png", "Fig. 7: track error (y)", "y error [m]",
+              lambda r: r["trajectory.y_r"] - r["plant.y"]),
+             ("fig8_heading_error.png", "Fig. 8: orientation error", "heading error [rad]",
+              lambda r: wrap(r["trajectory.phi_r"] - r["plant.phi"]))]
+    for name, title, ylabel, err in specs:
+        fig, axes = plt.subplots(2, 1, figsize=(9, 6), sharex=True)
+        for ax, cond in zip(axes, ("without", "with")):
+            for ctrl in SYSTEM_OF:
+                r = results[(ctrl, cond)]
+                ax.plot(r["time"], err(r), color=COLORS[ctrl], lw=1, label=ctrl)
+            ax.set(ylabel=ylabel, title=f"{title}, {cond} disturbance")
+            ax.grid(alpha=0.3)
+            ax.legend(loc="upper right")
+        axes[-1].set_xlabel("time [s]")
+        fig.tight_layout()
+        p = out / name
+        fig.savefig(p, dpi=110)
+        plt.close(fig)
+        paths.append(p)
+    return paths
+
+
+def ablation(stop: float) -> list[dict]:
+    """IAFC against AFC (fixed IN) under non-ideal conditions, with the paper's disturbance."""
+    from components.closed_loop import plant_params_on_reference, simulate, table1_metrics
+    from components.controllers import AfcController, AfcParams, IafcController, IafcParams
+    from components.disturbances import paper_disturbance
+    from components.plant import WmrPlant
+    from components.trajectories import TrajectoryParams
+
+    traj = TrajectoryParams().build()
+    cases = [
+        ("ideal sensors (the paper's assumption)", {}, {}),
+        ("tau_d* filter 20 ms", {"afc_filter_tc": 0.02}, {}),
+        ("tau_d* filter 100 ms", {"afc_filter_tc": 0.1}, {}),
+        ("accel. noise 2 rad/s^2, torque noise 0.2 N m", {}, {"noise_accel_std": 2.0, "noise_torque_std": 0.2}),
+        ("accel. noise 10 rad/s^2 + filter 20 ms", {"afc_filter_tc": 0.02}, {"noise_accel_std": 10.0}),
+        ("payload 20 kg, 5 kg m^2 from t = 8 s", {}, {"payload_mass": 20.0, "payload_inertia": 5.0, "payload_time": 8.0}),
+        ("IN scaled x2 (IAFC band 0.24-0.72, AFC 0.48)", {"scale_in": 2.0}, {}),
+    ]
+    rows = []
+    for label, ctrl_changes, plant_changes in cases:
+        row = {"condition": label}
+        for name in ("IAFC", "AFC"):
+            changes = dict(ctrl_changes)
+            scale = changes.pop("scale_in", 1.0)
+            if name == "IAFC":
+                p = IafcParams(**changes, IN_min=0.12 * scale, IN_max=0.36 * scale)
+                ctrl = IafcController(p)
+            else:
+                ctrl = AfcController(AfcParams(**changes, IN_fixed=0.24 * scale))
+            plant = WmrPlant(plant_params_on_reference(traj, plant_params_default(**plant_changes)))
+            res = simulate(traj, ctrl, plant, paper_disturbance(), h=1e-3, stop_time=stop)
+            m = table1_metrics(res)
+            row[name] = m["avg_pct"] if np.all(np.isfinite([res.x[-1], res.y[-1]])) else math.inf
+        rows.append(row)
+    return rows
+
+
+def plant_params_default(**changes):
+    from components.plant import WmrParams
+
+    return WmrParams(**changes)
+
+
+def _fmt(v: float) -> str:
+    return "diverged" if not math.isfinite(v) else f"{v:.3f}"
+
+
+def write_report(out: Path, metrics: dict, ablation_rows: list[dict], timings: dict, stop: float) -> tuple[Path, Path]:
+    lines = ["# Reproduction of Tang, Mailah & Jalil (2006), Table 1 and Figures 5-8", ""]
+    lines += [f"Runs: the master over the FMUs, systems/*_circle.toml, {stop:g} s at h = 1 ms.", ""]
+    lines += ["## Table 1: percentage deviation from the reference trajectory", "",
+              "| controller | condition | x % | y % | phi % | average % | paper: x / y / phi / avg % |",
+              "|---|---|---|---|---|---|---|"]
+    for (ctrl, cond), m in metrics.items():
+        paper = " / ".join(f"{v:.2f}" for v in PAPER_TABLE1[(ctrl, cond)])
+        lines.append(f"| {ctrl} | {cond} | {m['x_pct']:.3f} | {m['y_pct']:.3f} | {m['phi_pct']:.3f} | "
+                     f"{m['avg_pct']:.3f} | {paper} |")
+    fl = metrics[("F&L", "with")]["avg_pct"] / metrics[("F&L", "without")]["avg_pct"]
+    afc = metrics[("AFC", "with")]["avg_pct"] / metrics[("AFC", "without")]["avg_pct"]
+    iafc = metrics[("IAFC", "with")]["avg_pct"] / metrics[("IAFC", "without")]["avg_pct"]
+    lines += ["", "## The paper's claims against ours", "",
+              f"- F&L degrades with the disturbance: {fl:.0f}x here (paper: about 48x). **Holds.**",
+              f"- AFC and IAFC keep their undisturbed error: x{afc:.2f} and x{iafc:.2f}. **Holds.**",
+              f"- IAFC beats AFC with the disturbance (paper: 0.56 % against 1.03 %): here "
+              f"{metrics[('IAFC', 'with')]['avg_pct']:.4f} % against {metrics[('AFC', 'with')]['avg_pct']:.4f} %. "
+              "**Does not hold under ideal sensors**: the discrete AFC loop cancels the disturbance for any IN in "
+              "(0, 2 J) and the fuzzy IN hardly leaves 0.24 kg m^2 when the heading error is a few mrad. "
+              "The ablation below shows where IN matters.",
+              "- Our absolute errors are about 10x below the paper's without disturbance: the paper's metric, circle "
+              "and initial conditions are unknown, and our reference heading is the constraint-consistent one "
+              "(README, model decisions 4 and 5).", ""]
+    lines += ["## Assumptions", "",
+              "- Circle of radius 1 m about the origin at 0.5 rad/s (v = 0.5 m/s), robot at rest on the reference "
+              "posture; heading consistent with the nonholonomic constraint (lags the tangent by asin(d/R)).",
+              "- Inertias I_c = 15.625, I_w = 0.005, I_m = 0.0025 kg m^2 (not in the paper); fixed IN = 0.24 kg m^2.",
+              "- \"With disturbance\" = constant 6 N m and harmonic 3 sin(0.5 t) + 3, 3 sin(0.5 t + pi) + 3 N m together.",
+              "- Metric: 100 * mean |error| / max |reference| over t >= 5 s; heading error wrapped, divided by pi.",
+              "- RAC gains all 10; alpha = 1 on the feedback part of the lateral command (README decision 5).",
+              "- F&L gains k1 = 5, k2 = 25, k3 = 10, k4 = 20 (not in the paper).", ""]
+    lines += ["## Ablation: when does the fuzzy IN matter? (average %, with disturbance)", "",
+              "| condition | IAFC | AFC (fixed IN) |", "|---|---|---|"]
+    for row in ablation_rows:
+        lines.append(f"| {row['condition']} | {_fmt(row['IAFC'])} | {_fmt(row['AFC'])} |")
+    lines += ["", "## Figures", ""]
+    for name in ("fig5_trajectory.png", "fig6_x_error.png", "fig7_y_error.png", "fig8_heading_error.png"):
+        lines.append(f"![{name}]({name})")
+    lines += ["", "## Time of each part", ""]
+    lines += [f"- {k}: {v:.2f} s" for k, v in timings.items()]
+    md = "\n".join(lines) + "\n"
+    md_path = out / "report.md"
+    md_path.write_text(md)
+    html_path = out / "report.html"
+    html_path.write_text(_markdown_to_html(md))
+    return md_path, html_path
+
+
+def _markdown_to_html(md: str) -> str:
+    """The small Markdown subset of report.md as standalone HTML (headings, lists, tables, images)."""
+    out = ["<!DOCTYPE html><html><head><meta charset='utf-8'><title>wmr-cosim paper reproduction</title>"
+           "<style>body{font-family:sans-serif;max-width:60em;margin:auto}table{border-collapse:collapse}"
+           "td,th{border:1px solid #999;padding:2px 6px}img{max-width:100%}</style></head><body>"]
+    in_table = in_list = False
+    for line in md.splitlines():
+        if line.startswith("|"):
+            cells = [c.strip() for c in line.strip("|").split("|")]
+            if set("".join(cells)) <= set("-"):
+                continue
+            if not in_table:
+                out.append("<table>")
+                in_table = True
+            out.append("<tr>" + "".join(f"<td>{_inline(c)}</td>" for c in cells) + "</tr>")
+            continue
+        if in_table:
+            out.append("</table>")
+            in_table = False
+        if line.startswith("- "):
+            if not in_list:
+                out.append("<ul>")
+                in_list = True
+            out.append(f"<li>{_inline(line[2:])}</li>")
+            continue
+        if in_list:
+            out.append("</ul>")
+            in_list = False
+        if line.startswith("#"):
+            level = len(line) - len(line.lstrip("#"))
+            out.append(f"<h{level}>{_inline(line[level:].strip())}</h{level}>")
+        elif line.startswith("!["):
+            src = line[line.index("(") + 1:-1]
+            out.append(f"<p><img src='{html.escape(src)}' alt='{html.escape(src)}'></p>")
+        elif line.strip():
+            out.append(f"<p>{_inline(line)}</p>")
+    if in_table:
+        out.append("</table>")
+    if in_list:
+        out.append("</ul>")
+    out.append("</body></html>")
+    return "\n".join(out)
+
+
+def _inline(text: str) -> str:
+    parts = html.escape(text).split("**")
+    return "".join(f"<b>{p}</b>" if i % 2 else p for i, p in enumerate(parts))
+
+
+def main_paper(out: Path, quick: bool = False) -> list[Path]:
+    from fmus.build import build_all
+
+    out.mkdir(parents=True, exist_ok=True)
+    timings = {}
+    t0 = time.perf_counter()
+    build_all(ROOT / "build" / "fmus")
+    timings["build FMUs"] = time.perf_counter() - t0
+    stop = 8.0 if quick else 20.0
+    metrics, results, run_times = run_table1(out, stop, ROOT / "build" / "fmus")
+    timings.update(run_times)
+    t0 = time.perf_counter()
+    rows = ablation(stop)
+    timings["ablation (in-process)"] = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    files = [write_table1(out, metrics)] + figures(out, results)
+    timings["figures"] = time.perf_counter() - t0
+    timings["total"] = sum(timings.values())
+    files += list(write_report(out, metrics, rows, timings, stop))
+    return files

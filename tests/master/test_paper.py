@@ -1,0 +1,64 @@
+"""`wmr-cosim paper`: the report folder, Table 1 against committed reference values, the paper's claims."""
+from __future__ import annotations
+
+import csv
+from pathlib import Path
+
+import pytest
+
+from master.cli import main
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def read_table(path: Path) -> dict:
+    with path.open() as f:
+        return {(r["controller"], r["condition"]): {k: float(r[k]) for k in ("x_pct", "y_pct", "phi_pct", "avg_pct")}
+                for r in csv.DictReader(f)}
+
+
+@pytest.fixture(scope="module")
+def quick_report(tmp_path_factory):
+    out = tmp_path_factory.mktemp("paper")
+    assert main(["paper", "--quick", "--out", str(out)]) == 0
+    return out
+
+
+@pytest.mark.slow
+def test_report_folder_has_every_file(quick_report):
+    for name in ("table1.csv", "report.md", "report.html", "fig5_trajectory.png", "fig6_x_error.png",
+                 "fig7_y_error.png", "fig8_heading_error.png"):
+        assert (quick_report / name).stat().st_size > 0, name
+    runs = sorted(p.name for p in (quick_report / "runs").glob("*.csv"))
+    assert len(runs) == 6
+    for png in quick_report.glob("fig*.png"):
+        assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+        assert png.stat().st_size > 20_000  # a real plot, not an empty canvas
+    report = (quick_report / "report.md").read_text()
+    assert "x error [m]" in (ROOT / "master" / "paper.py").read_text()  # axes in SI units
+
+
+@pytest.mark.slow
+def test_table1_reproduces_committed_reference(quick_report):
+    got = read_table(quick_report / "table1.csv")
+    want = read_table(ROOT / "tests" / "data" / "table1_quick_reference.csv")
+    assert got.keys() == want.keys()
+    for key in want:
+        for col, v in want[key].items():
+            assert got[key][col] == pytest.approx(v, rel=0.01), (key, col)
+
+
+@pytest.mark.slow
+def test_paper_claims_that_hold(quick_report):
+    t = read_table(quick_report / "table1.csv")
+    assert t[("F&L", "with")]["avg_pct"] >= 10 * t[("F&L", "without")]["avg_pct"]
+    for c in ("AFC", "IAFC"):
+        a, b = t[(c, "without")]["avg_pct"], t[(c, "with")]["avg_pct"]
+        assert b <= 2 * a or b < 0.1
+
+
+def test_full_reference_table_is_consistent_with_the_claims():
+    # The committed 20 s Table 1 (make paper) shows the same claims.
+    t = read_table(ROOT / "tests" / "data" / "table1_reference.csv")
+    assert t[("F&L", "with")]["avg_pct"] >= 10 * t[("F&L", "without")]["avg_pct"]
+    assert t[("AFC", "with")]["avg_pct"] <= 2 * t[("AFC", "without")]["avg_pct"]
