@@ -10,12 +10,10 @@ Usage: .venv/bin/python benchmarks/bench_master.py [--stop-time T] [--controller
 from __future__ import annotations
 
 import argparse
-import re
 import sys
 import tempfile
 import time
 import warnings
-import zipfile
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -48,28 +46,6 @@ fmu = "{fmus}/Disturbance.fmu"
 """
 
 
-def declare_no_feedthrough(src: Path, dst: Path) -> bool:
-    """Copy an FMU, giving every output without a ``dependencies`` attribute an empty one.
-
-    pythonfmu slaves compute their outputs in do_step, so none feeds an input through at
-    the same instant; FMI 2.0 reads a missing attribute as "depends on every input",
-    which the master reports as an algebraic loop.  Returns True if anything changed.
-    """
-    changed = False
-    with zipfile.ZipFile(src) as zin, zipfile.ZipFile(dst, "w", zipfile.ZIP_DEFLATED) as zout:
-        for item in zin.infolist():
-            data = zin.read(item.filename)
-            if item.filename == "modelDescription.xml":
-                xml = data.decode()
-                head, sep, tail = xml.partition("<Outputs>")
-                body, sep2, rest = tail.partition("</Outputs>")
-                new_body = re.sub(r'<Unknown index="(\d+)"\s*/>', r'<Unknown index="\1" dependencies=""/>', body)
-                changed = new_body != body
-                data = (head + sep + new_body + sep2 + rest).encode()
-            zout.writestr(item, data)
-    return changed
-
-
 def toml_table(d: dict) -> str:
     from master.system import _toml_key, _toml_value
 
@@ -95,12 +71,7 @@ def main() -> None:
         t = time.perf_counter()
         built = build_all(tmp / "built", names=["Trajectory", "WmrPlant", "Disturbance", args.controller])
         print(f"built {len(built)} FMUs in {time.perf_counter() - t:.1f} s")
-        fmus = tmp / "fmus"
-        fmus.mkdir()
-        patched = [p.stem for p in built if declare_no_feedthrough(p, fmus / p.name)]
-        if patched:
-            print(f"note: {', '.join(patched)} declare no ModelStructure dependencies; the benchmark "
-                  f"uses copies with dependencies=\"\" (no direct feedthrough)")
+        fmus = tmp / "built"
         traj = TrajectoryParams().build()
         plant_p = plant_params_on_reference(traj)
         text = SYSTEM.format(stop=args.stop_time, fmus=fmus.as_posix(), controller=args.controller,

@@ -147,6 +147,60 @@ def ablation(stop: float) -> list[dict]:
     return rows
 
 
+BEYOND = [  # (label, plant changes, disturbance changes, trajectory changes)
+    ("paper disturbance", {}, {}, {}),
+    ("+ payload 20 kg, 5 kg m^2 at 8 s", {"payload_mass": 20.0, "payload_inertia": 5.0, "payload_time": 8.0}, {}, {}),
+    ("+ friction 0.05 N m s/rad, 0.5 N m", {"friction_viscous": 0.05, "friction_coulomb": 0.5}, {}, {}),
+    ("+ terrain bumps 15 N m, 0.1 s, 0.5/s", {}, {"bump_amplitude": 15.0}, {}),
+    ("+ sensor noise 2 rad/s^2, 0.2 N m", {"noise_accel_std": 2.0, "noise_torque_std": 0.2}, {}, {}),
+    ("figure-eight + paper disturbance", {}, {}, {"shape": "figure8"}),
+]
+
+
+def beyond_paper(stop: float) -> tuple[list[str], list[dict]]:
+    """Every controller under the loading and operating conditions the paper's conclusion asks for."""
+    from components.closed_loop import plant_params_on_reference, simulate, table1_metrics
+    from components.controllers import CONTROLLERS
+    from components.disturbances import paper_disturbance_params
+    from components.plant import WmrPlant
+    from components.trajectories import TrajectoryParams
+
+    rows = []
+    for label, plant_changes, dist_changes, traj_changes in BEYOND:
+        traj = TrajectoryParams(**traj_changes).build()
+        dist = paper_disturbance_params(**dist_changes).build()
+        row = {"condition": label}
+        for name, cls in CONTROLLERS.items():
+            plant = WmrPlant(plant_params_on_reference(traj, plant_params_default(**plant_changes)))
+            res = simulate(traj, cls(), plant, dist, h=1e-3, stop_time=stop)
+            row[name] = table1_metrics(res)["avg_pct"] if np.isfinite(res.x[-1]) else math.inf
+        rows.append(row)
+    return list(CONTROLLERS), rows
+
+
+def beyond_figure(out: Path, names: list[str], rows: list[dict]) -> Path:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(10, 4.5))
+    width = 0.8 / len(names)
+    x = np.arange(len(rows))
+    for i, name in enumerate(names):
+        ax.bar(x + i * width, [r[name] for r in rows], width, label=name)
+    ax.set_xticks(x + 0.4 - width / 2, [r["condition"] for r in rows], rotation=20, ha="right", fontsize=8)
+    ax.set_yscale("log")
+    ax.set_ylabel("average deviation [%]")
+    ax.set_title("Beyond the paper: every controller under other loading and operating conditions")
+    ax.legend(ncol=len(names), fontsize=8)
+    fig.tight_layout()
+    p = out / "beyond_paper.png"
+    fig.savefig(p, dpi=110)
+    plt.close(fig)
+    return p
+
+
 def plant_params_default(**changes):
     from components.plant import WmrParams
 
@@ -157,7 +211,8 @@ def _fmt(v: float) -> str:
     return "diverged" if not math.isfinite(v) else f"{v:.3f}"
 
 
-def write_report(out: Path, metrics: dict, ablation_rows: list[dict], timings: dict, stop: float) -> tuple[Path, Path]:
+def write_report(out: Path, metrics: dict, ablation_rows: list[dict], timings: dict, stop: float,
+                 beyond: tuple[list[str], list[dict]] | None = None) -> tuple[Path, Path]:
     lines = ["# Reproduction of Tang, Mailah & Jalil (2006), Table 1 and Figures 5-8", ""]
     lines += [f"Runs: the master over the FMUs, systems/*_circle.toml, {stop:g} s at h = 1 ms.", ""]
     lines += ["## Table 1: percentage deviation from the reference trajectory", "",
@@ -193,6 +248,13 @@ def write_report(out: Path, metrics: dict, ablation_rows: list[dict], timings: d
               "| condition | IAFC | AFC (fixed IN) |", "|---|---|---|"]
     for row in ablation_rows:
         lines.append(f"| {row['condition']} | {_fmt(row['IAFC'])} | {_fmt(row['AFC'])} |")
+    if beyond is not None:
+        names, brows = beyond
+        lines += ["", "## Beyond the paper: other loading and operating conditions (average %, in-process loop)", "",
+                  "| condition | " + " | ".join(names) + " |", "|---" * (len(names) + 1) + "|"]
+        for row in brows:
+            lines.append(f"| {row['condition']} | " + " | ".join(_fmt(row[n]) for n in names) + " |")
+        lines += ["", "![beyond_paper.png](beyond_paper.png)"]
     lines += ["", "## Figures", ""]
     for name in ("fig5_trajectory.png", "fig6_x_error.png", "fig7_y_error.png", "fig8_heading_error.png"):
         lines.append(f"![{name}]({name})")
@@ -270,8 +332,11 @@ def main_paper(out: Path, quick: bool = False) -> list[Path]:
     rows = ablation(stop)
     timings["ablation (in-process)"] = time.perf_counter() - t0
     t0 = time.perf_counter()
-    files = [write_table1(out, metrics)] + figures(out, results)
+    beyond = beyond_paper(stop)
+    timings["beyond the paper (in-process)"] = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    files = [write_table1(out, metrics)] + figures(out, results) + [beyond_figure(out, *beyond)]
     timings["figures"] = time.perf_counter() - t0
     timings["total"] = sum(timings.values())
-    files += list(write_report(out, metrics, rows, timings, stop))
+    files += list(write_report(out, metrics, rows, timings, stop, beyond))
     return files

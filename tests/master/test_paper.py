@@ -27,7 +27,7 @@ def quick_report(tmp_path_factory):
 @pytest.mark.slow
 def test_report_folder_has_every_file(quick_report):
     for name in ("table1.csv", "report.md", "report.html", "fig5_trajectory.png", "fig6_x_error.png",
-                 "fig7_y_error.png", "fig8_heading_error.png"):
+                 "fig7_y_error.png", "fig8_heading_error.png", "beyond_paper.png"):
         assert (quick_report / name).stat().st_size > 0, name
     runs = sorted(p.name for p in (quick_report / "runs").glob("*.csv"))
     assert len(runs) == 6
