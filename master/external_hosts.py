@@ -554,4 +554,10 @@ def _worker(req_file: str) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(_worker(sys.argv[1]))
+    code = _worker(sys.argv[1])
+    # The results are on disk. Skip interpreter finalisation: tearing down pythonfmu's embedded
+    # slaves after the native host has unloaded them aborts at random ("corrupted double-linked
+    # list", seen with libcosimpy), which would turn a finished run into a failure.
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(code)
