@@ -34,34 +34,49 @@ CONTROLLER_DESCRIPTIONS = {
 }
 
 
-class _ControllerSlave(ComponentSlave):
+class _DiscreteBlock(ComponentSlave):
+    """A sampled block: ``do_step`` computes its outputs from the inputs at t_k and holds them.
+
+    Subclasses name the component to build (``block_class``) and how one sample maps inputs to
+    outputs (``compute``). The held outputs and the component's own memory are the FMU state.
+    """
+
+    block_class: type = None
+
+    def make_component(self, params):
+        self._last = (0.0,) * len(self.output_names)
+        return self.block_class(params)
+
+    def component_outputs(self, t):
+        return self._last
+
+    def compute(self, h, inputs):
+        raise NotImplementedError
+
+    def advance(self, t, h, inputs):
+        self._last = tuple(self.compute(h, inputs))
+
+    def component_state(self):
+        get = getattr(self.component, "get_state", None)
+        return {"component": get() if get is not None else None, "last": list(self._last)}
+
+    def restore_component_state(self, state):
+        if state["component"] is not None:
+            self.component.set_state(state["component"])
+        self._last = tuple(state["last"])
+
+
+class _ControllerSlave(_DiscreteBlock):
     """Common part of the whole-controller FMUs."""
 
-    controller_class: type = None
     input_names = trajectories.REFERENCE_OUTPUTS + plant.PLANT_OUTPUTS
     input_units = {**trajectories.REFERENCE_UNITS, **plant.OUTPUT_UNITS}
     output_names = controllers.CONTROL_OUTPUTS
     output_units = controllers.CONTROL_UNITS
     variable_descriptions = CONTROLLER_DESCRIPTIONS
 
-    def make_component(self, params):
-        self._last = controllers.ControlOutput(*([0.0] * len(controllers.CONTROL_OUTPUTS)))
-        return self.controller_class(params)
-
-    def component_outputs(self, t):
-        return self._last
-
-    def advance(self, t, h, inputs):
-        ref = trajectories.Reference(*inputs[:_REF_N])
-        meas = plant.PlantOutputs(*inputs[_REF_N:])
-        self._last = self.component.step(ref, meas, h)
-
-    def component_state(self):
-        return {"controller": self.component.get_state(), "last": list(self._last)}
-
-    def restore_component_state(self, state):
-        self.component.set_state(state["controller"])
-        self._last = controllers.ControlOutput(*state["last"])
+    def compute(self, h, inputs):
+        return self.component.step(trajectories.Reference(*inputs[:_REF_N]), plant.PlantOutputs(*inputs[_REF_N:]), h)
 
 
 class IafcController(_ControllerSlave):
@@ -69,34 +84,34 @@ class IafcController(_ControllerSlave):
 
     description = "RAC + active force control with fuzzy-estimated IN (IAFC; wmr-cosim components.controllers)"
     params_class = controllers.IafcParams
-    controller_class = controllers.IafcController
+    block_class = controllers.IafcController
 
 
 class AfcController(_ControllerSlave):
     description = "RAC + active force control with a fixed IN (the paper's AFC benchmark)"
     params_class = controllers.AfcParams
-    controller_class = controllers.AfcController
+    block_class = controllers.AfcController
 
 
 class FlController(_ControllerSlave):
     description = "Fierro & Lewis (1995) backstepping kinematics into computed torque, no disturbance compensation"
     params_class = controllers.FlParams
-    controller_class = controllers.FlController
+    block_class = controllers.FlController
 
 
 class RacController(_ControllerSlave):
     description = "RAC with computed torque on the nominal model, no disturbance compensation"
     params_class = controllers.RacParams
-    controller_class = controllers.RacController
+    block_class = controllers.RacController
 
 
 class DobController(_ControllerSlave):
     description = "RAC with a velocity-form disturbance observer per wheel (Ohnishi et al. 1996)"
     params_class = controllers.DobParams
-    controller_class = controllers.DobController
+    block_class = controllers.DobController
 
 
-class Rac(ComponentSlave):
+class Rac(_DiscreteBlock):
     """Fig. 2 block: RAC (eqs. 14-16) with the inverse motion transform and eq. (13)."""
 
     description = "Resolved acceleration control with the motion transforms: wheel acceleration commands"
@@ -108,24 +123,13 @@ class Rac(ComponentSlave):
     variable_descriptions = {"ddtheta_cmd_r": "wheel acceleration command, right", "ddtheta_cmd_l": "wheel acceleration command, left",
                              **{k: CONTROLLER_DESCRIPTIONS[k] for k in ("e_x", "e_y", "e_phi")}}
 
-    def make_component(self, params):
-        self._last = (0.0,) * len(controllers.RAC_BLOCK_OUTPUTS)
-        return controllers.RacBlock(params)
+    block_class = controllers.RacBlock
 
-    def component_outputs(self, t):
-        return self._last
-
-    def advance(self, t, h, inputs):
-        self._last = self.component.step(trajectories.Reference(*inputs[:_REF_N]), plant.PlantOutputs(*inputs[_REF_N:]))
-
-    def component_state(self):
-        return {"last": list(self._last)}
-
-    def restore_component_state(self, state):
-        self._last = tuple(state["last"])
+    def compute(self, h, inputs):
+        return self.component.step(trajectories.Reference(*inputs[:_REF_N]), plant.PlantOutputs(*inputs[_REF_N:]))
 
 
-class InertiaEstimator(ComponentSlave):
+class InertiaEstimator(_DiscreteBlock):
     """Fig. 2 block: the IN estimator (fuzzy or fixed) from the heading error."""
 
     description = "Estimated inertia IN for the AFC loop from the heading error: fuzzy (IAFC) or fixed"
@@ -136,24 +140,13 @@ class InertiaEstimator(ComponentSlave):
     output_units = {"IN_r": "kg.m2", "IN_l": "kg.m2"}
     variable_descriptions = {k: CONTROLLER_DESCRIPTIONS[k] for k in ("e_phi", "IN_r", "IN_l")}
 
-    def make_component(self, params):
-        self._last = (0.0, 0.0)
-        return controllers.InertiaEstimatorBlock(params)
+    block_class = controllers.InertiaEstimatorBlock
 
-    def component_outputs(self, t):
-        return self._last
-
-    def advance(self, t, h, inputs):
-        self._last = self.component.step(inputs[0])
-
-    def component_state(self):
-        return {"last": list(self._last)}
-
-    def restore_component_state(self, state):
-        self._last = tuple(state["last"])
+    def compute(self, h, inputs):
+        return self.component.step(inputs[0])
 
 
-class Afc(ComponentSlave):
+class Afc(_DiscreteBlock):
     """Fig. 2 block: the AFC inner loop (eq. 17) with the actuator limit."""
 
     description = "Active force control inner loop (eq. 17): torque commands from acceleration commands, IN and sensors"
@@ -168,19 +161,7 @@ class Afc(ComponentSlave):
                              "tau_meas_r": "measured applied torque, right", "tau_meas_l": "measured applied torque, left",
                              "ddtheta_r": "measured wheel acceleration, right", "ddtheta_l": "measured wheel acceleration, left"}
 
-    def make_component(self, params):
-        self._last = (0.0,) * len(controllers.AFC_BLOCK_OUTPUTS)
-        return controllers.AfcBlock(params)
+    block_class = controllers.AfcBlock
 
-    def component_outputs(self, t):
-        return self._last
-
-    def advance(self, t, h, inputs):
-        self._last = self.component.step(h, *inputs)
-
-    def component_state(self):
-        return {"afc": self.component.get_state(), "last": list(self._last)}
-
-    def restore_component_state(self, state):
-        self.component.set_state(state["afc"])
-        self._last = tuple(state["last"])
+    def compute(self, h, inputs):
+        return self.component.step(h, *inputs)
