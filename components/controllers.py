@@ -212,6 +212,9 @@ class Saturation:
 
 
 def _check_inputs(ref: Reference, meas: PlantOutputs) -> None:
+    # A finite sum means every input is finite (the common case, one C call); otherwise name it.
+    if math.isfinite(sum(ref) + sum(meas)):
+        return
     for name, v in zip(Reference._fields, ref):
         if v != v or v in (math.inf, -math.inf):
             raise ValueError(f"controller input {name} must be finite, got {v!r}")

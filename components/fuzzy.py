@@ -16,6 +16,7 @@ inputs; a call is then a clip and a linear interpolation in plain Python (about 
 """
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -141,6 +142,14 @@ def evaluate_exact(p: FuzzyInertiaParams, inputs) -> np.ndarray:
                      _mamdani_rows(y, verts, out_mfs, firing[:, ::-1])], axis=1)
 
 
+@functools.lru_cache(maxsize=16)
+def _table(p: FuzzyInertiaParams) -> tuple[tuple[float, ...], tuple[float, ...]]:
+    """(IN_R, IN_L) at the table nodes; cached per parameter set, as every controller instance
+    (and an FMU, once with defaults and once with its parameters) builds the same table."""
+    table = evaluate_exact(p, np.linspace(-1.0, 1.0, p.table_nodes))
+    return tuple(table[:, 0].tolist()), tuple(table[:, 1].tolist())
+
+
 class FuzzyInertia:
     """Fast fuzzy IN estimator: ``estimate(e_phi) -> (IN_r, IN_l)`` in kg m^2.
 
@@ -149,11 +158,8 @@ class FuzzyInertia:
 
     def __init__(self, params: FuzzyInertiaParams | None = None):
         self.params = p = params or FuzzyInertiaParams()
-        nodes = np.linspace(-1.0, 1.0, p.table_nodes)
-        table = evaluate_exact(p, nodes)
         self._n = p.table_nodes - 1
-        self._r = table[:, 0].tolist()
-        self._l = table[:, 1].tolist()
+        self._r, self._l = _table(p)
 
     def from_input(self, s: float) -> tuple[float, float]:
         """(IN_r, IN_l) for a fuzzy input s (clipped to [-1, 1])."""

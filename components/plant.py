@@ -271,14 +271,33 @@ class WmrPlant:
         a, b_, c_, d_ = self._Mi[k]
         return a * gr + b_ * gl, c_ * gr + d_ * gl
 
-    def _deriv(self, k: int, s, inputs):
+    def _make_deriv(self, k: int, inputs):
+        """The state derivative for payload phase k and held inputs, as a closure over locals
+        (the integrator's hot path: four calls per substep)."""
         p = self.params
-        phi, wr, wl = s[2], s[5], s[6]
-        v = 0.5 * p.r * (wr + wl)
-        om = self._c * (wr - wl)
-        cp, sp = math.cos(phi), math.sin(phi)
-        ar, al = self._wheel_accel(k, wr, wl, inputs)
-        return (v * cp - p.d * om * sp, v * sp + p.d * om * cp, om, wr, wl, ar, al)
+        half_r, c, d = 0.5 * p.r, self._c, p.d
+        kv0 = self._kv[k]
+        fv, fc, eps = p.friction_viscous, p.friction_coulomb, p.friction_eps
+        a11, a12, a21, a22 = self._Mi[k]
+        tau_r, tau_l, td_r, td_l = inputs
+        ur, ul = tau_r - td_r, tau_l - td_l
+        cos, sin, tanh = math.cos, math.sin, math.tanh
+
+        def deriv(phi, wr, wl):
+            # Only phi and the wheel speeds drive the motion; x, y and the wheel angles are
+            # quadratures. Returns (dx, dy, dphi, ddtheta_r, ddtheta_l).
+            om = c * (wr - wl)
+            v = half_r * (wr + wl)
+            kv = kv0 * om
+            gr = ur - kv * wl - fv * wr
+            gl = ul + kv * wr - fv * wl
+            if fc > 0.0:
+                gr -= fc * tanh(wr / eps)
+                gl -= fc * tanh(wl / eps)
+            cp, sp = cos(phi), sin(phi)
+            return (v * cp - d * om * sp, v * sp + d * om * cp, om,
+                    a11 * gr + a12 * gl, a21 * gr + a22 * gl)
+        return deriv
 
     def step(self, t: float, h: float, tau_r: float, tau_l: float,
              tau_d_r: float = 0.0, tau_d_l: float = 0.0) -> None:
@@ -292,18 +311,26 @@ class WmrPlant:
         dt = h / n
         s = self.state
         # A payload switch inside a step takes effect from the step that starts at/after it.
-        k = self._phase(t)
+        f = self._make_deriv(self._phase(t), inputs)
+        hdt, sixth = 0.5 * dt, dt / 6.0
+        x, y, ph, thr, thl, wr, wl = s
         for _ in range(n):
-            k1 = self._deriv(k, s, inputs)
-            s2 = [si + 0.5 * dt * ki for si, ki in zip(s, k1)]
-            k2 = self._deriv(k, s2, inputs)
-            s3 = [si + 0.5 * dt * ki for si, ki in zip(s, k2)]
-            k3 = self._deriv(k, s3, inputs)
-            s4 = [si + dt * ki for si, ki in zip(s, k3)]
-            k4 = self._deriv(k, s4, inputs)
-            s = [si + dt / 6.0 * (a + 2.0 * b_ + 2.0 * c_ + d_)
-                 for si, a, b_, c_, d_ in zip(s, k1, k2, k3, k4)]
-        self.state = s
+            # Classical RK4 on (x, y, phi, theta_r, theta_l, w_r, w_l), written out.
+            x1, y1, p1, ar1, al1 = f(ph, wr, wl)
+            wr2, wl2 = wr + hdt * ar1, wl + hdt * al1
+            x2, y2, p2, ar2, al2 = f(ph + hdt * p1, wr2, wl2)
+            wr3, wl3 = wr + hdt * ar2, wl + hdt * al2
+            x3, y3, p3, ar3, al3 = f(ph + hdt * p2, wr3, wl3)
+            wr4, wl4 = wr + dt * ar3, wl + dt * al3
+            x4, y4, p4, ar4, al4 = f(ph + dt * p3, wr4, wl4)
+            x += sixth * (x1 + 2.0 * x2 + 2.0 * x3 + x4)
+            y += sixth * (y1 + 2.0 * y2 + 2.0 * y3 + y4)
+            ph += sixth * (p1 + 2.0 * p2 + 2.0 * p3 + p4)
+            thr += sixth * (wr + 2.0 * wr2 + 2.0 * wr3 + wr4)
+            thl += sixth * (wl + 2.0 * wl2 + 2.0 * wl3 + wl4)
+            wr += sixth * (ar1 + 2.0 * ar2 + 2.0 * ar3 + ar4)
+            wl += sixth * (al1 + 2.0 * al2 + 2.0 * al3 + al4)
+        self.state = [x, y, ph, thr, thl, wr, wl]
         self.t = t + h
         self.inputs = inputs
         p = self.params

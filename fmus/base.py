@@ -204,6 +204,10 @@ class ComponentSlave(Fmi2Slave):
         self.component = self.make_component(self._make_params())
         self._refresh_outputs()
         self._register_all()
+        # Hot-path maps, value reference -> name: every Real is readable from self._values;
+        # only inputs can be written without a check (parameters are fixed, outputs refused).
+        self._real_names = {vr: v.name for vr, v in self.vars.items() if isinstance(v, Real)}
+        self._input_vrs = {vr: v.name for vr, v in self.vars.items() if v.name in set(self.input_names)}
 
     # -- to implement ------------------------------------------------------------------------
     def make_component(self, params):
@@ -320,8 +324,7 @@ class ComponentSlave(Fmi2Slave):
         return self.params_class(**{s.name: self._values[s.name] for s in self._specs})
 
     def _refresh_outputs(self) -> None:
-        for n, v in zip(self.output_names, self.component_outputs(self._time)):
-            self._values[n] = float(v)
+        self._values.update(zip(self.output_names, map(float, self.component_outputs(self._time))))
 
     def setup_experiment(self, start_time: float, stop_time=None, tolerance=None):
         self._start_time = float(start_time)
@@ -345,9 +348,10 @@ class ComponentSlave(Fmi2Slave):
         self.log(f"{self._where()}: {problem}", Fmi2Status.error)
 
     def do_step(self, current_time: float, step_size: float) -> bool:
-        problem = self._check_step(current_time, step_size)
+        values = self._values
+        inputs = tuple([values[n] for n in self.input_names])
+        problem = self._check_step(current_time, step_size, inputs)
         if problem is None:
-            inputs = tuple(self._values[n] for n in self.input_names)
             try:
                 self.advance(current_time, step_size, inputs)
                 self._time = current_time + step_size
@@ -358,7 +362,7 @@ class ComponentSlave(Fmi2Slave):
         self.log(f"{self._where()}: {problem}", Fmi2Status.error)
         return False
 
-    def _check_step(self, t: float, h: float) -> str | None:
+    def _check_step(self, t: float, h: float, inputs: tuple[float, ...]) -> str | None:
         if not self._initialized:
             return "do_step called before initialisation ended (call exitInitializationMode first)"
         if self._failed is not None:
@@ -367,10 +371,12 @@ class ComponentSlave(Fmi2Slave):
             return f"communication step size must be > 0 and finite, got step_size = {h!r} s"
         if not math.isfinite(t):
             return f"current communication point must be finite, got {t!r} s"
-        for n in self.input_names:
-            v = self._values[n]
-            if not math.isfinite(v):
-                return f"input {n} must be finite, got {v!r} {self.input_units.get(n, '')}".rstrip()
+        # One C-level sum detects any NaN/inf (or an overflowing set of inputs) before the
+        # per-input loop that names the culprit.
+        if not math.isfinite(sum(inputs)):
+            for n, v in zip(self.input_names, inputs):
+                if not math.isfinite(v):
+                    return f"input {n} must be finite, got {v!r} {self.input_units.get(n, '')}".rstrip()
         return None
 
     # -- FMU state -----------------------------------------------------------------------------
@@ -443,7 +449,13 @@ class ComponentSlave(Fmi2Slave):
             self.log(f"{self._where()}: cannot set value references {list(vrs)}: {e}", Fmi2Status.error)
 
     def get_real(self, vrs):
-        return self._guarded_get(super().get_real, vrs, math.nan)
+        # Called every step by the host: read self._values directly; anything unusual (an
+        # unknown or non-Real reference) takes pythonfmu's checked path, which logs it.
+        values, names = self._values, self._real_names
+        try:
+            return [values[names[vr]] for vr in vrs]
+        except KeyError:
+            return self._guarded_get(super().get_real, vrs, math.nan)
 
     def get_integer(self, vrs):
         return self._guarded_get(super().get_integer, vrs, 0)
@@ -455,7 +467,13 @@ class ComponentSlave(Fmi2Slave):
         return self._guarded_get(super().get_string, vrs, "")
 
     def set_real(self, vrs, values):
-        self._guarded_set(super().set_real, vrs, values)
+        names = self._input_vrs
+        try:
+            pairs = [(names[vr], float(v)) for vr, v in zip(vrs, values)]
+        except (KeyError, TypeError, ValueError):
+            self._guarded_set(super().set_real, vrs, values)  # parameters, outputs, bad refs
+            return
+        self._values.update(pairs)
 
     def set_integer(self, vrs, values):
         self._guarded_set(super().set_integer, vrs, values)
