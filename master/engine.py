@@ -165,6 +165,7 @@ class _Slot:
         self.real_names: list[str] = []
         self.initialized = False
         self.fatal = False
+        self.fmu_key: tuple | None = None   # (path, size, mtime) of its FMU, for Session
 
     def last_log(self) -> str:
         for status, msg in reversed(self.log):
@@ -211,7 +212,7 @@ def run(system: System, *, stop_time: float | None = None, step: float | None = 
         start_time: float | None = None, values: dict[str, Any] | None = None,
         out: str | Path | None = None, mat: bool | str | Path = False,
         realtime: float | None = None, progress: bool | None = None,
-        debug: bool = False) -> np.ndarray:
+        debug: bool = False, session: "Session | None" = None) -> np.ndarray:
     """Simulate ``system`` and return the recorded results as a structured array.
 
     Parameters
@@ -221,8 +222,9 @@ def run(system: System, *, stop_time: float | None = None, step: float | None = 
         Override the system file's times [s].
     values : dict, optional
         ``{"instance.variable": value}`` set before initialization (like ``--set``).
-    out : path, optional
-        The results CSV; default the system's ``output``.
+    out : path or False, optional
+        The results CSV; default the system's ``output``; ``False``: keep the results in
+        memory only (no file; what a study's runs do).
     mat : bool or path
         Also write a .mat file (True: next to the CSV).
     realtime : float, optional
@@ -232,6 +234,10 @@ def run(system: System, *, stop_time: float | None = None, step: float | None = 
         Show a tqdm progress bar (after 1 s); default: only if stderr is a terminal.
     debug : bool
         Print every FMU log message to stderr.
+    session : Session, optional
+        Reuse the FMU instances this session kept from its earlier runs (reset and
+        re-initialized instead of instantiated) and keep them for the next run; see
+        :class:`Session`.  Without it every instance is instantiated and freed here.
 
     Statistics of the run (:class:`RunStats`) are left in ``system.stats``.
     """
@@ -246,13 +252,18 @@ def run(system: System, *, stop_time: float | None = None, step: float | None = 
     stats = RunStats(realtime_factor=realtime)
     system.stats = stats
     try:
-        return _run(system_run, stats, Path(out) if out is not None else system_run.output,
-                    mat, realtime, progress, debug)
+        if out is False:
+            out_path = None
+        else:
+            out_path = Path(out) if out is not None else system_run.output
+        return _run(system_run, stats, out_path, mat, realtime, progress,
+                    session.debug if session is not None else debug, session)
     finally:
         system_run.stats = stats
 
 
-def _run(system: System, stats: RunStats, out_path: Path, mat, realtime, progress, debug):
+def _run(system: System, stats: RunStats, out_path: Path | None, mat, realtime, progress, debug,
+         session=None):
     from fmpy.fmi1 import FMICallException
     from fmpy.fmi2 import FMU2Slave, fmi2Boolean, fmi2Integer, fmi2Real, fmi2ValueReference
 
@@ -313,12 +324,19 @@ def _run(system: System, stats: RunStats, out_path: Path, mat, realtime, progres
     real_block = real_cols == list(range(1, 1 + len(real_cols)))
     rec_take = np.array([j for _, j in rec_real_idx], dtype=np.intp)
     rec_cols = np.array(real_cols, dtype=np.intp)
-    recorder = CsvRecorder(out_path, col_names, col_units, n_steps + 1)
+    if out_path is None:
+        recorder = _MemoryRecorder(col_names, n_steps + 1)
+    else:
+        recorder = CsvRecorder(out_path, col_names, col_units, n_steps + 1)
     stats.results_path = recorder.path
     data = recorder.data
 
     slots: dict[str, _Slot] = {}
-    callbacks = _make_callbacks(slots, debug)
+    if session is not None:
+        callbacks = session.callbacks
+        session.log_targets.clear()
+    else:
+        callbacks = _make_callbacks(slots, debug)
     current: list = [None, "set-up"]   # the instance and FMI call in progress, for messages
     t = t0
     old_sigint = None
@@ -332,11 +350,24 @@ def _run(system: System, stats: RunStats, out_path: Path, mat, realtime, progres
             inst = system.instances[n]
             md = inst.model_description
             current[:] = [n, "instantiate"]
+            reused = session.take(n, inst.fmu) if session is not None else None
+            if reused is not None:
+                slot = _Slot(n, reused, inst.decimation)
+                slot.fmu_key = _fmu_key(inst.fmu)
+                slots[n] = slot
+                session.log_targets[n] = slot
+                current[1] = "fmi2Reset"
+                reused.reset()
+                _setup_instance(reused, inst, slot, current, t0, t0 + n_steps * h)
+                continue
             unzip = _extract(inst.fmu)
             slave = FMU2Slave(guid=md.guid, unzipDirectory=unzip,
                               modelIdentifier=md.coSimulation.modelIdentifier, instanceName=n)
             slot = _Slot(n, slave, inst.decimation)
+            slot.fmu_key = _fmu_key(inst.fmu)
             slots[n] = slot
+            if session is not None:
+                session.log_targets[n] = slot
             try:
                 slave.instantiate(callbacks=callbacks, loggingOn=True)
             except Exception as e:
@@ -347,13 +378,7 @@ def _run(system: System, stats: RunStats, out_path: Path, mat, realtime, progres
                                       + "; check the FMU with `fmpy validate`", instance=n,
                                       time=t0) from None
             slot.comp = slave.component
-            current[1] = "fmi2SetupExperiment"
-            slave.setupExperiment(startTime=t0, stopTime=t0 + n_steps * h)
-            current[1] = "setting parameters"
-            _set_values(slave, inst)
-            current[1] = "fmi2EnterInitializationMode"
-            slave.enterInitializationMode()
-            slot.initialized = True
+            _setup_instance(slave, inst, slot, current, t0, t0 + n_steps * h)
 
         # -- buffers: getters (one call per kind) and setters (gathered inputs) ------
         getfn = {"r": "fmi2GetReal", "i": "fmi2GetInteger", "b": "fmi2GetBoolean"}
@@ -614,13 +639,126 @@ def _run(system: System, stats: RunStats, out_path: Path, mat, realtime, progres
         try:
             recorder.close()
         finally:
-            _free(slots)
+            if session is not None:
+                session.give_back(slots, ok=stats.stopped_by is None and wall0 is not None
+                                  and stats.steps == n_steps)
+            else:
+                _free(slots)
             stats.finish_time = time.perf_counter() - t_fin
     results = recorder.structured()
     if mat:
         mat_path = out_path.with_suffix(".mat") if mat is True else Path(mat)
         write_mat(mat_path, results, dict(zip(col_names, col_units)))
     return results
+
+
+def _setup_instance(slave, inst, slot, current, t_start, t_stop) -> None:
+    """setupExperiment, the system file's values, enterInitializationMode."""
+    slot.comp = slave.component
+    current[1] = "fmi2SetupExperiment"
+    slave.setupExperiment(startTime=t_start, stopTime=t_stop)
+    current[1] = "setting parameters"
+    _set_values(slave, inst)
+    current[1] = "fmi2EnterInitializationMode"
+    slave.enterInitializationMode()
+    slot.initialized = True
+
+
+class _MemoryRecorder:
+    """The recorder of a run without a CSV (``out=False``): rows stay in memory."""
+
+    path = None
+    background = False
+
+    def __init__(self, names, n_rows: int):
+        self.names = list(names)
+        self.data = np.zeros((n_rows, len(self.names)))
+        self.rows = 0
+
+    def flush(self) -> None:
+        pass
+
+    def close(self) -> None:
+        pass
+
+    def structured(self):
+        from .results import to_structured
+
+        return to_structured(self.data[:self.rows], self.names)
+
+
+def _fmu_key(fmu: Path) -> tuple:
+    st = Path(fmu).stat()
+    return (str(fmu), st.st_size, st.st_mtime_ns)
+
+
+class Session:
+    """FMU instances kept alive across runs, for many runs of similar systems (studies).
+
+    ``run(system, session=s)`` takes, for every instance, a slave this session kept
+    from an earlier run of an instance of the same name and FMU file (path, size and
+    modification time), calls ``fmi2Reset`` on it and sets it up as a new instance
+    would be (setupExperiment, the run's values, initialization); only when there is
+    none is the FMU instantiated.  After a run that completed, its instances are
+    terminated and kept; after a failed or interrupted run they are freed (a slave in
+    an error state is never reused).  A different FMU under the same instance name
+    (a controller swap) is a different slave; both are kept.
+
+    Not thread-safe: one run at a time per session.  :meth:`close` frees every slave
+    (also on ``with Session() as s:`` exit).
+
+    Attributes
+    ----------
+    instantiated, reused : int
+        How many instances were created and how many reused, over the session's life.
+    """
+
+    def __init__(self, debug: bool = False):
+        self.debug = debug
+        self.log_targets: dict[str, _Slot] = {}
+        self.callbacks = _make_callbacks(self.log_targets, debug)
+        self._pool: dict[tuple, list] = {}
+        self.instantiated = 0
+        self.reused = 0
+
+    def take(self, name: str, fmu: Path):
+        """A kept slave for instance ``name`` of ``fmu``, or None (then one is made)."""
+        pool = self._pool.get((name, _fmu_key(fmu)))
+        if pool:
+            self.reused += 1
+            return pool.pop()
+        self.instantiated += 1
+        return None
+
+    def give_back(self, slots: dict[str, _Slot], ok: bool) -> None:
+        """After a run: keep its slaves (terminated) if it completed, else free them."""
+        for slot in slots.values():
+            keep = ok and slot.initialized and not slot.fatal
+            if keep:
+                try:
+                    slot.slave.terminate()
+                except Exception:
+                    keep = False
+            if keep:
+                self._pool.setdefault((slot.name, slot.fmu_key), []).append(slot.slave)
+            else:
+                _free({slot.name: slot})
+
+    def close(self) -> None:
+        """Free every kept slave."""
+        for slaves in self._pool.values():
+            for slave in slaves:
+                try:
+                    slave.freeInstance()
+                except Exception:
+                    pass
+        self._pool.clear()
+
+    def __enter__(self) -> "Session":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
 
 
 def _raw(slave, name: str):
