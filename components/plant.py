@@ -64,6 +64,7 @@ class WmrParams(Params):
     noise_accel_std: float = param(0.0, "rad/s2", "standard deviation of the wheel-acceleration measurement noise", ge=0.0)
     noise_torque_std: float = param(0.0, "N.m", "standard deviation of the applied-torque measurement noise", ge=0.0)
     noise_seed: int = param(0, "", "seed of the measurement noise generator", ge=0)
+    accel_delay_steps: int = param(0, "", "delay of the wheel-acceleration reading in communication steps (sensor latency)", ge=0)
 
     def _validate(self) -> None:
         if self.m < self.m_c:
@@ -238,11 +239,17 @@ class WmrPlant:
         self.inputs = (0.0, 0.0, 0.0, 0.0)
         self.noise = (0.0, 0.0, 0.0, 0.0)
         self._rng = np.random.Generator(np.random.PCG64(p.noise_seed))
+        # Delayed acceleration readings: the last accel_delay_steps true readings, oldest first,
+        # primed with the reading at the start.
+        a0 = self._wheel_accel(0, p.dtheta_r0, p.dtheta_l0, self.inputs)
+        self.accel_history = [a0] * p.accel_delay_steps
+        self.accel_reading = a0
 
     def get_state(self) -> dict:
         """Everything ``step`` and ``outputs`` need: restoring it reproduces the run exactly."""
         return {"t": self.t, "state": list(self.state), "inputs": self.inputs, "noise": self.noise,
-                "rng": self._rng.bit_generator.state}
+                "rng": self._rng.bit_generator.state,
+                "accel_history": [list(a) for a in self.accel_history], "accel_reading": list(self.accel_reading)}
 
     def set_state(self, s: dict) -> None:
         self.t = float(s["t"])
@@ -250,6 +257,8 @@ class WmrPlant:
         self.inputs = tuple(float(v) for v in s["inputs"])
         self.noise = tuple(float(v) for v in s["noise"])
         self._rng.bit_generator.state = s["rng"]
+        self.accel_history = [tuple(float(v) for v in a) for a in s["accel_history"]]
+        self.accel_reading = tuple(float(v) for v in s["accel_reading"])
 
     # -- dynamics ------------------------------------------------------------------------------
     def _phase(self, t: float) -> int:
@@ -334,6 +343,10 @@ class WmrPlant:
         self.t = t + h
         self.inputs = inputs
         p = self.params
+        if p.accel_delay_steps:
+            now = self._wheel_accel(self._phase(self.t), wr, wl, inputs)
+            self.accel_history.append(now)
+            self.accel_reading = self.accel_history.pop(0)
         if p.noise_accel_std > 0.0 or p.noise_torque_std > 0.0:
             z = self._rng.standard_normal(4)
             self.noise = (p.noise_accel_std * z[0], p.noise_accel_std * z[1],
@@ -345,7 +358,10 @@ class WmrPlant:
         v = 0.5 * p.r * (wr + wl)
         om = self._c * (wr - wl)
         cp, sp = math.cos(phi), math.sin(phi)
-        ar, al = self._wheel_accel(self._phase(self.t), wr, wl, self.inputs)
+        if p.accel_delay_steps:
+            ar, al = self.accel_reading
+        else:
+            ar, al = self._wheel_accel(self._phase(self.t), wr, wl, self.inputs)
         nr, nl, ntr, ntl = self.noise
         return PlantOutputs(x, y, phi, v * cp - p.d * om * sp, v * sp + p.d * om * cp, om, v, om,
                             thr, thl, wr, wl, ar + nr, al + nl,

@@ -127,6 +127,8 @@ def ablation(stop: float) -> list[dict]:
         ("accel. noise 10 rad/s^2 + filter 20 ms", {"afc_filter_tc": 0.02}, {"noise_accel_std": 10.0}),
         ("payload 20 kg, 5 kg m^2 from t = 8 s", {}, {"payload_mass": 20.0, "payload_inertia": 5.0, "payload_time": 8.0}),
         ("IN scaled x2 (IAFC band 0.24-0.72, AFC 0.48)", {"scale_in": 2.0}, {}),
+        ("accel. reading 1 step (1 ms) late", {}, {"accel_delay_steps": 1}),
+        ("accel. reading 2 steps (2 ms) late", {}, {"accel_delay_steps": 2}),
     ]
     rows = []
     for label, ctrl_changes, plant_changes in cases:
@@ -140,9 +142,46 @@ def ablation(stop: float) -> list[dict]:
             else:
                 ctrl = AfcController(AfcParams(**changes, IN_fixed=0.24 * scale))
             plant = WmrPlant(plant_params_on_reference(traj, plant_params_default(**plant_changes)))
-            res = simulate(traj, ctrl, plant, paper_disturbance(), h=1e-3, stop_time=stop)
-            m = table1_metrics(res)
-            row[name] = m["avg_pct"] if np.all(np.isfinite([res.x[-1], res.y[-1]])) else math.inf
+            row[name] = _avg_or_inf(traj, ctrl, plant, paper_disturbance(), stop)
+        rows.append(row)
+    return rows
+
+
+def _avg_or_inf(traj, ctrl, plant, disturbance, stop) -> float:
+    """Average % deviation of one in-process run; inf when the loop diverges."""
+    from components.closed_loop import simulate, table1_metrics
+
+    try:
+        res = simulate(traj, ctrl, plant, disturbance, h=1e-3, stop_time=stop)
+    except (ValueError, OverflowError):  # the state left the finite numbers
+        return math.inf
+    return table1_metrics(res)["avg_pct"] if np.all(np.isfinite(res.x)) else math.inf
+
+
+DELAYS = (0, 1, 2, 3, 5)
+FIXED_IN = (0.06, 0.12, 0.18, 0.24)
+
+
+def in_against_delay(stop: float) -> list[dict]:
+    """Where the choice of IN matters: the AFC loop under acceleration-sensor latency.
+
+    With the reading n samples late, the loop tau_k = IN a_k + tau_k-1 - IN ddtheta_k-1-n is
+    stable only for IN well below 2 J, and the bound shrinks as n grows."""
+    from components.closed_loop import plant_params_on_reference
+    from components.controllers import AfcController, AfcParams, IafcController
+    from components.disturbances import paper_disturbance
+    from components.plant import WmrPlant
+    from components.trajectories import TrajectoryParams
+
+    traj = TrajectoryParams().build()
+    rows = []
+    for n in DELAYS:
+        def plant():
+            return WmrPlant(plant_params_on_reference(traj, plant_params_default(accel_delay_steps=n)))
+        row = {"delay": n, "IAFC": _avg_or_inf(traj, IafcController(), plant(), paper_disturbance(), stop)}
+        for IN in FIXED_IN:
+            row[f"AFC {IN:g}"] = _avg_or_inf(traj, AfcController(AfcParams(IN_fixed=IN)), plant(),
+                                            paper_disturbance(), stop)
         rows.append(row)
     return rows
 
@@ -212,7 +251,8 @@ def _fmt(v: float) -> str:
 
 
 def write_report(out: Path, metrics: dict, ablation_rows: list[dict], timings: dict, stop: float,
-                 beyond: tuple[list[str], list[dict]] | None = None) -> tuple[Path, Path]:
+                 beyond: tuple[list[str], list[dict]] | None = None,
+                 delay_rows: list[dict] | None = None) -> tuple[Path, Path]:
     lines = ["# Reproduction of Tang, Mailah & Jalil (2006), Table 1 and Figures 5-8", ""]
     lines += [f"Runs: the master over the FMUs, systems/*_circle.toml, {stop:g} s at h = 1 ms.", ""]
     lines += ["## Table 1: percentage deviation from the reference trajectory", "",
@@ -248,6 +288,18 @@ def write_report(out: Path, metrics: dict, ablation_rows: list[dict], timings: d
               "| condition | IAFC | AFC (fixed IN) |", "|---|---|---|"]
     for row in ablation_rows:
         lines.append(f"| {row['condition']} | {_fmt(row['IAFC'])} | {_fmt(row['AFC'])} |")
+    if delay_rows:
+        cols = [k for k in delay_rows[0] if k != "delay"]
+        lines += ["", "## Where IN matters: acceleration-sensor latency (average %, with disturbance)", "",
+                  "With ideal sensors any IN in (0, 2 J) cancels the disturbance, so IN hardly matters. A late "
+                  "acceleration reading shrinks the stable range of IN: then a fixed IN chosen too large "
+                  "diverges, and the fuzzy IN, centred on the band's middle (0.24 kg m^2), diverges with it. "
+                  "Neither is an advantage of the fuzzy estimate; a smaller IN is.", "",
+                  "| reading late by [steps of 1 ms] | " + " | ".join(f"{c} kg m^2" if c.startswith("AFC") else c
+                                                                   for c in cols) + " |",
+                  "|---" * (len(cols) + 1) + "|"]
+        for row in delay_rows:
+            lines.append(f"| {row['delay']} | " + " | ".join(_fmt(row[c]) for c in cols) + " |")
     if beyond is not None:
         names, brows = beyond
         lines += ["", "## Beyond the paper: other loading and operating conditions (average %, in-process loop)", "",
@@ -332,11 +384,14 @@ def main_paper(out: Path, quick: bool = False) -> list[Path]:
     rows = ablation(stop)
     timings["ablation (in-process)"] = time.perf_counter() - t0
     t0 = time.perf_counter()
+    delay_rows = in_against_delay(stop)
+    timings["IN against sensor delay (in-process)"] = time.perf_counter() - t0
+    t0 = time.perf_counter()
     beyond = beyond_paper(stop)
     timings["beyond the paper (in-process)"] = time.perf_counter() - t0
     t0 = time.perf_counter()
     files = [write_table1(out, metrics)] + figures(out, results) + [beyond_figure(out, *beyond)]
     timings["figures"] = time.perf_counter() - t0
     timings["total"] = sum(timings.values())
-    files += list(write_report(out, metrics, rows, timings, stop, beyond))
+    files += list(write_report(out, metrics, rows, timings, stop, beyond, delay_rows))
     return files

@@ -11,7 +11,7 @@ from components.controllers import (
 )
 from components.disturbances import paper_disturbance
 from components.metrics import max_position_error
-from components.plant import PlantOutputs, WmrPlant
+from components.plant import PlantOutputs, WmrParams, WmrPlant
 from components.trajectories import Circle, TrajectoryParams
 
 TRAJ = TrajectoryParams().build()   # the default circle, constraint heading
@@ -178,3 +178,20 @@ def test_jacobi_scheme_adds_one_sample_delay_but_tracks():
     ctrl = AfcController()
     r = simulate(TRAJ, ctrl, WmrPlant(plant_params_on_reference(TRAJ)), paper_disturbance(), scheme="jacobi")
     assert max_position_error(r.time, r.x, r.y, r.x_r, r.y_r) < 0.01
+
+
+def _afc_with_late_accel(IN, delay, stop=4.0):
+    traj = TRAJ
+    plant = WmrPlant(plant_params_on_reference(traj, WmrParams(accel_delay_steps=delay)))
+    try:
+        r = simulate(traj, AfcController(AfcParams(IN_fixed=IN)), plant, paper_disturbance(), stop_time=stop)
+    except (ValueError, OverflowError):
+        return math.inf
+    return max_position_error(r.time, r.x, r.y, r.x_r, r.y_r, t_start=2.0) if np.all(np.isfinite(r.x)) else math.inf
+
+
+def test_accel_latency_shrinks_the_stable_in_range():
+    # Two samples of accelerometer latency: the paper's mid-band IN diverges, half of it still tracks.
+    assert _afc_with_late_accel(0.24, 2) == math.inf
+    assert _afc_with_late_accel(0.12, 2) < 0.01
+    assert _afc_with_late_accel(0.24, 0) < 0.01

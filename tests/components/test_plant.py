@@ -256,3 +256,32 @@ def test_property_step_is_finite_and_keeps_constraint(tr, tl, dr, dl, wr, wl, ph
     dq = np.array([o.dx, o.dy, o.dphi, o.dtheta_r, o.dtheta_l])
     A = constraint_matrix(p, np.array(plant.state[:5]))
     assert np.max(np.abs(A @ dq)) <= 1e-12 * max(1.0, np.max(np.abs(dq)))
+
+
+def test_accel_delay_shifts_the_reading_by_whole_steps():
+    base, late = WmrPlant(WmrParams()), WmrPlant(WmrParams(accel_delay_steps=3))
+    ideal = []
+    for k in range(10):
+        tau = 0.5 * k
+        base.step(k * 1e-3, 1e-3, tau, -tau)
+        late.step(k * 1e-3, 1e-3, tau, -tau)
+        ideal.append((base.outputs().ddtheta_r, base.outputs().ddtheta_l))
+        o = late.outputs()
+        want = ideal[k - 3] if k >= 3 else (0.0, 0.0)
+        assert (o.ddtheta_r, o.ddtheta_l) == (pytest.approx(want[0], abs=1e-12), pytest.approx(want[1], abs=1e-12))
+        assert o.x == base.outputs().x  # only the reading is late, not the motion
+
+
+def test_accel_delay_state_restores():
+    plant = WmrPlant(WmrParams(accel_delay_steps=2))
+    for k in range(5):
+        plant.step(k * 1e-3, 1e-3, 1.0 + k, 0.0)
+    saved = plant.get_state()
+    later = []
+    for k in range(5, 9):
+        plant.step(k * 1e-3, 1e-3, 1.0 + k, 0.0)
+        later.append(plant.outputs())
+    plant.set_state(saved)
+    for k in range(5, 9):
+        plant.step(k * 1e-3, 1e-3, 1.0 + k, 0.0)
+        assert plant.outputs() == later[k - 5]
