@@ -34,8 +34,9 @@ def _metrics(res) -> dict[str, float]:
                       res["trajectory.x_r"], res["trajectory.y_r"], res["trajectory.phi_r"])
 
 
-def run_table1(out: Path, stop: float, fmu_dir: Path) -> tuple[dict, dict, dict]:
-    """The six Table 1 runs through the master; returns (metrics, results, timings)."""
+def run_table1(out: Path, stop: float) -> tuple[dict, dict, dict]:
+    """The six Table 1 runs through the master (systems/*_circle.toml over build/fmus/, which must
+    be built); returns (metrics, results, timings)."""
     from master import load_system
 
     metrics, results, timings = {}, {}, {}
@@ -370,6 +371,12 @@ def _inline(text: str) -> str:
 
 
 def main_paper(out: Path, quick: bool = False) -> list[Path]:
+    """Write the report folder; returns the files written."""
+    return run_paper(out, quick)[0]
+
+
+def run_paper(out: Path, quick: bool = False) -> tuple[list[Path], dict[str, float]]:
+    """Write the report folder; returns (files written, seconds per part)."""
     from fmus.build import build_all
 
     out.mkdir(parents=True, exist_ok=True)
@@ -378,7 +385,7 @@ def main_paper(out: Path, quick: bool = False) -> list[Path]:
     build_all(ROOT / "build" / "fmus")
     timings["build FMUs"] = time.perf_counter() - t0
     stop = 8.0 if quick else 20.0
-    metrics, results, run_times = run_table1(out, stop, ROOT / "build" / "fmus")
+    metrics, results, run_times = run_table1(out, stop)
     timings.update(run_times)
     t0 = time.perf_counter()
     rows = ablation(stop)
@@ -394,4 +401,4 @@ def main_paper(out: Path, quick: bool = False) -> list[Path]:
     timings["figures"] = time.perf_counter() - t0
     timings["total"] = sum(timings.values())
     files += list(write_report(out, metrics, rows, timings, stop, beyond, delay_rows))
-    return files
+    return files, timings

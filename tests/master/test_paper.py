@@ -62,3 +62,17 @@ def test_full_reference_table_is_consistent_with_the_claims():
     t = read_table(ROOT / "tests" / "data" / "table1_reference.csv")
     assert t[("F&L", "with")]["avg_pct"] >= 10 * t[("F&L", "without")]["avg_pct"]
     assert t[("AFC", "with")]["avg_pct"] <= 2 * t[("AFC", "without")]["avg_pct"]
+
+
+@pytest.mark.slow
+def test_full_table1_reproduces_committed_reference(tmp_path):
+    from fmus.build import build_all
+    from master.paper import run_table1, write_table1
+
+    build_all(ROOT / "build" / "fmus")  # what the shipped system files point at
+    metrics, _, _ = run_table1(tmp_path, 20.0)
+    got = read_table(write_table1(tmp_path, metrics))
+    want = read_table(ROOT / "tests" / "data" / "table1_reference.csv")
+    for key in want:
+        for col, v in want[key].items():
+            assert got[key][col] == pytest.approx(v, rel=0.01), (key, col)
