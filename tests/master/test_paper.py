@@ -17,10 +17,24 @@ def read_table(path: Path) -> dict:
                 for r in csv.DictReader(f)}
 
 
+SAVED_LABELS: dict[str, list[tuple[str, str]]] = {}
+
+
 @pytest.fixture(scope="module")
 def quick_report(tmp_path_factory):
+    """The quick report, with the axis labels of every figure recorded as it is saved."""
+    from matplotlib.figure import Figure
+
     out = tmp_path_factory.mktemp("paper")
-    assert main(["paper", "--quick", "--out", str(out)]) == 0
+    original = Figure.savefig
+
+    def recording_savefig(fig, fname, *args, **kwargs):
+        SAVED_LABELS[Path(fname).name] = [(ax.get_xlabel(), ax.get_ylabel()) for ax in fig.axes]
+        return original(fig, fname, *args, **kwargs)
+
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(Figure, "savefig", recording_savefig)
+        assert main(["paper", "--quick", "--out", str(out)]) == 0
     return out
 
 
@@ -34,8 +48,16 @@ def test_report_folder_has_every_file(quick_report):
     for png in quick_report.glob("fig*.png"):
         assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
         assert png.stat().st_size > 20_000  # a real plot, not an empty canvas
-    report = (quick_report / "report.md").read_text()
-    assert "x error [m]" in (ROOT / "master" / "paper.py").read_text()  # axes in SI units
+    # every axis of every report figure is labelled with its SI unit
+    assert {"fig5_trajectory.png", "fig6_x_error.png", "fig7_y_error.png", "fig8_heading_error.png",
+            "beyond_paper.png"} <= SAVED_LABELS.keys()
+    units = ("[m]", "[rad]", "[s]", "[%]")
+    for name, labels in SAVED_LABELS.items():
+        for xlabel, ylabel in labels:
+            assert ylabel.endswith(units), (name, ylabel)
+            assert xlabel == "" or xlabel.endswith(units), (name, xlabel)
+    assert "![fig5_trajectory.png](fig5_trajectory.png)" in (quick_report / "report.md").read_text()
+    assert "<img src='fig5_trajectory.png'" in (quick_report / "report.html").read_text()
 
 
 @pytest.mark.slow
