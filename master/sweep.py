@@ -1,0 +1,870 @@
+"""Robustness studies: parameter sweeps and Monte Carlo runs of system files, on Dask.
+
+``wmr-cosim sweep STUDY.toml`` (or :func:`run_study`) expands a study file into runs,
+checks every run before the first one starts, executes them on Dask distributed (a
+``LocalCluster`` of worker processes by default, or an existing scheduler), computes
+the metrics of each run on the worker and writes one table of all runs as they finish.
+
+Study file schema
+=================
+
+Paths are relative to the study file.  Every table and key is checked; an unknown key,
+parameter, distribution or an empty range is a :class:`master.errors.UserError` naming
+the study file and the entry, raised before any run.
+
+.. code-block:: toml
+
+    [study]
+    name = "disturbance_sweep"   # optional; default: the file name without .toml
+    stop = 20.0                  # optional: override every system's stop time [s]
+    step = 0.001                 # optional: override every system's base step [s]
+    metrics_from = 5.0           # optional: start of the metric window [s] (Table 1: 5 s)
+    samples = 20                 # random studies: draws of the distribution parameters
+    seed = 0                     # random studies: seed of the sampler (default 0)
+    output = "../results/disturbance_sweep.parquet"
+                                 # optional; default results/<name>.parquet under the
+                                 # current folder (.csv if pyarrow is not installed)
+    figure = "../results/disturbance_sweep.png"   # optional; default beside the output
+    metrics = ["table1", "max_position_error", "rms_torque", "time_saturated"]
+                                 # optional; default all four
+    instances = { plant = "plant", trajectory = "trajectory", controller = "controller" }
+                                 # optional: which instances the metrics read
+
+    [systems]                    # label = system file; every combination runs on each
+    IAFC = "../systems/iafc_circle.toml"
+    "F&L" = "../systems/fl_circle.toml"
+
+    [parameters.constant]        # one swept parameter = one column of the table
+    set = ["disturbance.constant_r", "disturbance.constant_l"]  # "inst.var" or a list
+    values = [0.0, 6.0, 12.0]    # grid: explicit values, or
+    # linspace = [0.0, 12.0, 5]  # grid: start, stop, count (both ends included)
+    # logspace = [0.1, 5.0, 4]   # grid: geometric, start, stop, count
+
+    [parameters.noise]
+    set = "plant.noise_accel_std"
+    distribution = "uniform"     # random: uniform (low, high), normal (mean, std),
+    low = 0.0                    #   lognormal (mean, sigma of log), loguniform (low,
+    high = 0.5                   #   high), integers (low, high inclusive), choice (values)
+
+    [parameters.controller]
+    set = "controller.fmu"       # "inst.fmu" swaps the instance's FMU (values are FMU
+    values = ["../build/fmus/AfcController.fmu", "../build/fmus/IafcController.fmu"]
+
+The runs are: every system x every combination of the grid parameters x (for a random
+study, one that has distribution parameters) ``samples`` draws.  Draw ``j`` is the same
+for every system and grid point (common random numbers: controllers are compared on the
+same disturbances), and the draws depend only on ``seed`` and the parameter order.
+
+Metrics (per run)
+=================
+``x_pct``, ``y_pct``, ``phi_pct``, ``avg_pct``: Table 1's percentage deviations
+(:func:`components.metrics.table1_row`) over ``t >= metrics_from``;
+``max_position_error`` [m] (:func:`components.metrics.max_position_error`, same window);
+``rms_torque`` [N m]: RMS of both wheels' motor commands over the same window;
+``time_saturated`` [s]: the controller's ``time_saturated`` output at the end.
+
+Results
+=======
+One table, a row per run: ``run_id`` (a hash of everything that defines the run),
+``system``, ``sample`` (-1 in grid studies), one column per parameter (an FMU swap
+shows the FMU's file name), the metrics, ``status`` ("ok" or "error"), ``message``,
+``wall_time`` [s] and ``worker``.  It is rewritten atomically after every finished run,
+so a killed study loses nothing that finished, and a rerun skips every run whose
+``run_id`` is in the table (rows of runs the study no longer has are dropped).  A run
+that fails (an FMU error, a NaN) is a row with status "error": it is not retried.
+
+Execution
+=========
+Each Dask worker keeps one :class:`master.engine.Session`: it loads each FMU once and
+resets and re-initializes its instances for the next run instead of unpacking and
+instantiating them again.  A worker that dies takes only its running task with it;
+Dask reruns that task elsewhere.  ``workers=0`` runs everything in this process, one
+after another (the same session reuse; ``reuse=False`` instantiates per run as
+``wmr-cosim run`` does).  A remote cluster's workers must be able to import this
+package and read the FMU and system paths.
+"""
+from __future__ import annotations
+
+import copy
+import hashlib
+import itertools
+import json
+import math
+import os
+import sys
+import threading
+import time
+import tomllib
+import warnings
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable
+
+import numpy as np
+
+from .errors import SystemWarning, UserError
+
+_STUDY_KEYS = {"name", "stop", "step", "metrics_from", "samples", "seed", "output", "figure",
+               "metrics", "instances"}
+_TOP_KEYS = {"study", "systems", "parameters"}
+_GRID_KINDS = ("values", "linspace", "logspace")
+#: distribution -> its keys
+DISTRIBUTIONS = {
+    "uniform": ("low", "high"),
+    "normal": ("mean", "std"),
+    "lognormal": ("mean", "sigma"),
+    "loguniform": ("low", "high"),
+    "integers": ("low", "high"),
+    "choice": ("values",),
+}
+METRICS = ("table1", "max_position_error", "rms_torque", "time_saturated")
+METRIC_COLUMNS = {"table1": ("x_pct", "y_pct", "phi_pct", "avg_pct"),
+                  "max_position_error": ("max_position_error",),
+                  "rms_torque": ("rms_torque",), "time_saturated": ("time_saturated",)}
+_ROLES = ("plant", "trajectory", "controller")
+
+
+@dataclass
+class Parameter:
+    """One swept parameter: ``name`` (its column), ``targets`` ("inst.var"), and either
+    grid ``values`` or a ``distribution`` with its ``args``."""
+
+    name: str
+    targets: list[str]
+    values: list | None = None
+    distribution: str | None = None
+    args: dict = field(default_factory=dict)
+
+    @property
+    def is_fmu(self) -> bool:
+        return self.targets[0].endswith(".fmu")
+
+
+@dataclass
+class Study:
+    """A loaded, checked study (see the module docstring); :func:`load_study` builds it."""
+
+    path: Path
+    name: str
+    systems: dict[str, Path]
+    parameters: list[Parameter]
+    stop: float | None
+    step: float | None
+    metrics_from: float
+    samples: int
+    seed: int
+    output: Path
+    figure: Path
+    metrics: list[str]
+    roles: dict[str, str]
+    runs: list[dict] = field(default_factory=list)
+
+    @property
+    def random(self) -> bool:
+        return any(p.distribution for p in self.parameters)
+
+    @property
+    def columns(self) -> list[str]:
+        """The table's columns in order."""
+        cols = ["run_id", "system", "sample"] + [p.name for p in self.parameters]
+        for m in self.metrics:
+            cols.extend(METRIC_COLUMNS[m])
+        return cols + ["status", "message", "wall_time", "worker"]
+
+
+# ---------------------------------------------------------------------------------------
+# Loading and checking
+
+
+def load_study(path: str | Path) -> Study:
+    """Read a study file, expand it into runs and check every run (nothing runs)."""
+    path = Path(path)
+    if not path.is_file():
+        raise UserError(f"{path}: study file not found; check the path")
+    try:
+        with path.open("rb") as f:
+            doc = tomllib.load(f)
+    except tomllib.TOMLDecodeError as e:
+        raise UserError(f"{path}: not valid TOML ({e}); fix the syntax") from None
+    _unknown(path, "the top level", doc, _TOP_KEYS)
+    sd = doc.get("study", {})
+    if not isinstance(sd, dict):
+        raise UserError(f"{path}: 'study' must be a table [study]")
+    _unknown(path, "[study]", sd, _STUDY_KEYS)
+    name = sd.get("name", path.stem)
+    if not isinstance(name, str) or not name:
+        raise UserError(f"{path}: [study] name must be a non-empty string")
+    stop = _opt_number(path, sd, "stop", positive=True)
+    step = _opt_number(path, sd, "step", positive=True)
+    metrics_from = _opt_number(path, sd, "metrics_from")
+    metrics_from = 5.0 if metrics_from is None else metrics_from
+    seed = sd.get("seed", 0)
+    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+        raise UserError(f"{path}: [study] seed = {seed!r} must be an integer >= 0")
+    metrics = sd.get("metrics", list(METRICS))
+    if not isinstance(metrics, list) or not metrics:
+        raise UserError(f"{path}: [study] metrics must be a non-empty list of {', '.join(METRICS)}")
+    for m in metrics:
+        if m not in METRICS:
+            raise UserError(f"{path}: [study] metrics: unknown metric {m!r}; "
+                            f"the metrics are {', '.join(METRICS)}")
+    roles = dict(zip(_ROLES, _ROLES))
+    inst = sd.get("instances", {})
+    if not isinstance(inst, dict):
+        raise UserError(f"{path}: [study] instances must be a table, e.g. {{plant = \"plant\"}}")
+    for k, v in inst.items():
+        if k not in _ROLES or not isinstance(v, str):
+            raise UserError(f"{path}: [study] instances: {k!r} = {v!r}; the keys are "
+                            f"{', '.join(_ROLES)}, each an instance name")
+        roles[k] = v
+
+    systems_doc = doc.get("systems")
+    if not isinstance(systems_doc, dict) or not systems_doc:
+        raise UserError(f"{path}: no [systems] table; add one, e.g. IAFC = \"../systems/iafc_circle.toml\"")
+    systems = {}
+    for label, file in systems_doc.items():
+        if not isinstance(file, str):
+            raise UserError(f"{path}: [systems] {label}: must be a system file path string")
+        systems[label] = (path.parent / file).resolve()
+
+    params_doc = doc.get("parameters", {})
+    if not isinstance(params_doc, dict):
+        raise UserError(f"{path}: 'parameters' must hold tables [parameters.NAME]")
+    parameters = [_parse_parameter(path, n, spec) for n, spec in params_doc.items()]
+    is_random = any(p.distribution for p in parameters)
+    samples = sd.get("samples")
+    if is_random:
+        if isinstance(samples, bool) or not isinstance(samples, int) or samples < 1:
+            raise UserError(f"{path}: [study] samples = {samples!r}: a study with distribution "
+                            f"parameters needs samples = N (an integer >= 1)")
+    elif samples is not None:
+        raise UserError(f"{path}: [study] samples is only for studies with distribution "
+                        f"parameters; remove it or give a parameter a distribution")
+
+    try:
+        import pyarrow  # noqa: F401
+        ext = ".parquet"
+    except ImportError:
+        ext = ".csv"
+    out = sd.get("output")
+    if out is None:
+        output = Path("results") / f"{name}{ext}"
+    elif isinstance(out, str) and out:
+        output = path.parent / out
+        if output.suffix == ".parquet" and ext == ".csv":
+            output = output.with_suffix(".csv")
+        elif output.suffix not in (".parquet", ".csv"):
+            raise UserError(f"{path}: [study] output = {out!r} must end in .parquet or .csv")
+    else:
+        raise UserError(f"{path}: [study] output must be a file name string")
+    fig = sd.get("figure")
+    figure = output.with_suffix(".png") if fig is None else path.parent / str(fig)
+
+    study = Study(path=path, name=name, systems=systems, parameters=parameters, stop=stop,
+                  step=step, metrics_from=metrics_from, samples=samples or 1, seed=seed,
+                  output=output, figure=figure, metrics=list(metrics), roles=roles)
+    study.runs = _expand(study)
+    return study
+
+
+def _parse_parameter(path: Path, name: str, spec: Any) -> Parameter:
+    where = f"{path}: [parameters.{name}]"
+    if not isinstance(spec, dict):
+        raise UserError(f"{where}: must be a table with set = \"instance.variable\" and values")
+    kinds = [k for k in _GRID_KINDS if k in spec] + (["distribution"] if "distribution" in spec else [])
+    dist = spec.get("distribution")
+    allowed = {"set", *_GRID_KINDS, "distribution"} | (set(DISTRIBUTIONS.get(dist, ())) if dist else set())
+    if dist is not None and dist not in DISTRIBUTIONS:
+        raise UserError(f"{where}: unknown distribution {dist!r}; use one of "
+                        f"{', '.join(DISTRIBUTIONS)}")
+    _unknown(path, f"[parameters.{name}]", spec, allowed)
+    targets = spec.get("set")
+    if isinstance(targets, str):
+        targets = [targets]
+    if (not isinstance(targets, list) or not targets
+            or not all(isinstance(t, str) and "." in t for t in targets)):
+        raise UserError(f"{where}: set = {spec.get('set')!r} must name \"instance.variable\" "
+                        f"(or a list of them)")
+    fmu_targets = [t for t in targets if t.endswith(".fmu")]
+    if fmu_targets and len(targets) > 1:
+        raise UserError(f"{where}: an FMU swap ({fmu_targets[0]}) must be the only target")
+    if len(kinds) != 1:
+        raise UserError(f"{where}: give exactly one of values, linspace, logspace or "
+                        f"distribution (found {', '.join(kinds) or 'none'})")
+    p = Parameter(name=name, targets=targets)
+    kind = kinds[0]
+    if kind == "distribution":
+        if fmu_targets:
+            raise UserError(f"{where}: an FMU swap takes values = [...], not a distribution")
+        args = {}
+        for k in DISTRIBUTIONS[dist]:
+            if k not in spec:
+                raise UserError(f"{where}: distribution {dist!r} needs "
+                                f"{' and '.join(DISTRIBUTIONS[dist])}")
+            args[k] = spec[k]
+        _check_distribution(where, dist, args)
+        p.distribution, p.args = dist, args
+        return p
+    if kind == "values":
+        vals = spec["values"]
+        if not isinstance(vals, list):
+            raise UserError(f"{where}: values must be a list")
+        if not vals:
+            raise UserError(f"{where}: values is empty; give at least one value")
+        if fmu_targets:
+            if not all(isinstance(v, str) for v in vals):
+                raise UserError(f"{where}: the values of an FMU swap are FMU file paths")
+            vals = [str((path.parent / v).resolve()) for v in vals]
+        p.values = list(vals)
+        return p
+    rng = spec[kind]
+    if (not isinstance(rng, list) or len(rng) != 3
+            or not all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in rng)
+            or not isinstance(rng[2], int)):
+        raise UserError(f"{where}: {kind} = {rng!r} must be [start, stop, count] with an "
+                        f"integer count")
+    a, b, n = rng
+    if n < 1:
+        raise UserError(f"{where}: {kind} = {rng!r} is an empty range (count {n}); "
+                        f"give a count >= 1")
+    if kind == "logspace":
+        if not (a > 0 and b > 0):
+            raise UserError(f"{where}: logspace = {rng!r} needs start and stop > 0")
+        vals = np.geomspace(a, b, n)
+    else:
+        vals = np.linspace(a, b, n)
+    p.values = [float(v) for v in vals]
+    return p
+
+
+def _check_distribution(where: str, dist: str, args: dict) -> None:
+    if dist == "choice":
+        if not isinstance(args["values"], list) or not args["values"]:
+            raise UserError(f"{where}: distribution 'choice' needs a non-empty values list")
+        return
+    for k, v in args.items():
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+            raise UserError(f"{where}: {k} = {v!r} must be a finite number")
+    if dist in ("uniform", "loguniform", "integers") and not args["low"] <= args["high"]:
+        raise UserError(f"{where}: low = {args['low']} > high = {args['high']}: an empty range")
+    if dist == "loguniform" and not args["low"] > 0:
+        raise UserError(f"{where}: loguniform needs low > 0")
+    if dist == "integers" and not all(isinstance(args[k], int) for k in ("low", "high")):
+        raise UserError(f"{where}: integers needs integer low and high")
+    if dist == "normal" and args["std"] < 0 or dist == "lognormal" and args["sigma"] < 0:
+        raise UserError(f"{where}: the spread must be >= 0")
+
+
+def _draw(rng: np.random.Generator, p: Parameter, n: int) -> list:
+    a = p.args
+    if p.distribution == "uniform":
+        return [float(v) for v in rng.uniform(a["low"], a["high"], n)]
+    if p.distribution == "normal":
+        return [float(v) for v in rng.normal(a["mean"], a["std"], n)]
+    if p.distribution == "lognormal":
+        return [float(v) for v in rng.lognormal(a["mean"], a["sigma"], n)]
+    if p.distribution == "loguniform":
+        return [float(v) for v in np.exp(rng.uniform(math.log(a["low"]), math.log(a["high"]), n))]
+    if p.distribution == "integers":
+        return [int(v) for v in rng.integers(a["low"], a["high"], n, endpoint=True)]
+    idx = rng.integers(0, len(a["values"]), n)
+    return [a["values"][i] for i in idx]
+
+
+def _expand(study: Study) -> list[dict]:
+    """Every run as a plain dict (what a worker receives); every one checked here."""
+    from .system import load_system
+
+    grid = [p for p in study.parameters if p.values is not None]
+    rand = [p for p in study.parameters if p.distribution]
+    rng = np.random.default_rng(study.seed)
+    draws = {p.name: _draw(rng, p, study.samples) for p in rand}
+    samples = range(study.samples) if rand else [-1]
+    loaded: dict = {}
+    checked: dict = {}
+    runs, seen = [], set()
+    for label, sys_path in study.systems.items():
+        try:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", SystemWarning)
+                base = load_system(sys_path)
+        except UserError as e:
+            raise UserError(f"{study.path}: [systems] {label}: {e}") from None
+        if study.stop is not None or study.step is not None:
+            try:
+                base = base.with_times(stop=study.stop, step=study.step)
+            except UserError as e:
+                raise UserError(f"{study.path}: [study] stop/step for system {label}: {e}") from None
+        for combo in itertools.product(*[p.values for p in grid]):
+            for j in samples:
+                chosen = dict(zip([p.name for p in grid], combo))
+                chosen.update({p.name: draws[p.name][j] for p in rand})
+                values, fmus = {}, {}
+                for p in study.parameters:
+                    for t in p.targets:
+                        if p.is_fmu:
+                            fmus[t[:-4]] = chosen[p.name]
+                        else:
+                            values[t] = chosen[p.name]
+                run = {"system": label, "system_file": str(sys_path), "sample": j,
+                       "params": {p.name: (Path(chosen[p.name]).name if p.is_fmu else chosen[p.name])
+                                  for p in study.parameters},
+                       "values": values, "fmus": fmus, "stop": study.stop, "step": study.step,
+                       "metrics_from": study.metrics_from, "metrics": study.metrics,
+                       "roles": study.roles}
+                _check_run(study, base, run, loaded, checked)
+                run["run_id"] = _run_id(run)
+                if run["run_id"] not in seen:
+                    seen.add(run["run_id"])
+                    runs.append(run)
+    return runs
+
+
+def _entry_of(study: Study, target: str) -> str:
+    for p in study.parameters:
+        if target in p.targets or target == p.name:
+            return f"[parameters.{p.name}]"
+    return "[study]"
+
+
+def _check_run(study: Study, base, run: dict, loaded: dict, checked: dict) -> None:
+    """Raise a UserError naming the study entry if this run cannot start."""
+    key = (run["system"], tuple(sorted(run["fmus"].items())))
+    system = loaded.get(key)
+    if system is None:
+        try:
+            system = with_fmus(base, run["fmus"])
+        except UserError as e:
+            inst = next(iter(run["fmus"]))
+            raise UserError(f"{study.path}: {_entry_of(study, inst + '.fmu')}: {e}") from None
+        loaded[key] = system
+        roles = run["roles"]
+        need = {roles["plant"]: ("x", "y", "phi"), roles["trajectory"]: ("x_r", "y_r", "phi_r")}
+        if "rms_torque" in study.metrics or "time_saturated" in study.metrics:
+            need[roles["controller"]] = ("tau_r", "tau_l", "time_saturated")
+        for inst, vars_ in need.items():
+            if inst not in system.instances:
+                raise UserError(f"{study.path}: [study] instances: system {run['system']} "
+                                f"({system.path}) has no instance '{inst}' for the metrics; "
+                                f"name it in [study] instances")
+            missing = [v for v in vars_ if v not in system.instances[inst].record]
+            if missing:
+                raise UserError(f"{study.path}: system {run['system']}: the metrics need "
+                                f"{inst}.{missing[0]} recorded ({system.path})")
+        if not system.start <= study.metrics_from < system.stop:
+            raise UserError(f"{study.path}: [study] metrics_from = {study.metrics_from} s must "
+                            f"lie in [start, stop) = [{system.start}, {system.stop}) s of "
+                            f"system {run['system']}")
+    # with_values checks names, causality and types; one value per target at a time so
+    # the message names the entry.
+    for target, value in run["values"].items():
+        ck = (key, target, repr(value))
+        if ck in checked:
+            continue
+        try:
+            system.with_values({target: value})
+        except UserError as e:
+            raise UserError(f"{study.path}: {_entry_of(study, target)} sets {target} = "
+                            f"{value!r} on system {run['system']}: {e}") from None
+        checked[ck] = True
+
+
+def with_fmus(system, fmus: dict[str, str]):
+    """A copy of ``system`` whose instances ``{name: fmu path}`` use other FMUs (same
+    parameters, decimation; recording every output), checked like the system file."""
+    if not fmus:
+        return system
+    from .system import _build_instance, _check_connections
+
+    new = copy.copy(system)
+    new.instances = dict(system.instances)
+    md_cache: dict = {}
+    for name, fmu in fmus.items():
+        if name not in system.instances:
+            raise UserError(f"{system.path}: unknown instance '{name}'; the instances are "
+                            f"{', '.join(system.instances)}")
+        old = system.instances[name]
+        spec = {"fmu": str(Path(fmu).resolve()), "decimation": old.decimation,
+                "parameters": dict(old.parameters)}
+        new.instances[name] = _build_instance(system.path, name, spec, md_cache)
+        inst = new.instances[name]
+        for c in system.connections:
+            for i, v, caus in ((c.src_instance, c.src_variable, "output"),
+                               (c.dst_instance, c.dst_variable, "input")):
+                if i == name and (v not in inst.variables or inst.variables[v].causality != caus):
+                    raise UserError(f"{system.path}: instance '{name}': {Path(fmu).name} has no "
+                                    f"{caus} '{v}' for connection {c}; swap in an FMU with the "
+                                    f"same interface")
+    new.stats = None
+    _check_connections(new)
+    return new
+
+
+def _run_id(run: dict) -> str:
+    ident = {k: run[k] for k in ("system", "system_file", "values", "fmus", "stop", "step",
+                                 "metrics_from", "sample")}
+    text = json.dumps(ident, sort_keys=True, default=str)
+    return hashlib.sha1(text.encode()).hexdigest()[:16]
+
+
+def _unknown(path: Path, where: str, table: dict, allowed: set) -> None:
+    extra = sorted(set(table) - set(allowed))
+    if extra:
+        raise UserError(f"{path}: unknown key {extra[0]!r} in {where}; the keys are "
+                        f"{', '.join(sorted(allowed))}")
+
+
+def _opt_number(path: Path, table: dict, key: str, positive: bool = False):
+    if key not in table:
+        return None
+    v = table[key]
+    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) \
+            or (positive and v <= 0):
+        raise UserError(f"{path}: [study] {key} = {v!r} must be a "
+                        f"{'positive ' if positive else ''}number of seconds")
+    return float(v)
+
+
+# ---------------------------------------------------------------------------------------
+# One run (on a worker)
+
+_WORKER: dict = {}
+_WORKER_LOCK = threading.Lock()
+
+
+def _worker_state(reuse: bool = True) -> dict:
+    if not _WORKER:
+        from .engine import Session
+
+        _WORKER["session"] = Session()
+        _WORKER["systems"] = {}
+        _WORKER["runs"] = 0
+        if _in_dask_worker():
+            import atexit
+
+            atexit.register(_exit_without_finalization)
+    return _WORKER
+
+
+def _in_dask_worker() -> bool:
+    try:
+        from distributed import get_worker
+
+        get_worker()
+    except (ImportError, ValueError):
+        return False
+    return True
+
+
+def _exit_without_finalization() -> None:
+    """A Dask worker process that ran pythonfmu FMUs aborts in interpreter finalization
+    ("free(): corrupted unsorted chunks"; the FMUs ran on the worker's executor thread).
+    Its work is done when atexit runs: remove the extracted FMUs and leave at once."""
+    from .engine import _remove_extracted
+
+    _remove_extracted()
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(0)
+
+
+def execute_run(run: dict, reuse: bool = True) -> dict:
+    """Simulate one run of a study and return its table row (the function Dask calls).
+
+    With ``reuse`` the process's :class:`master.engine.Session` and loaded systems are
+    reused; without, every instance is made and freed as in ``wmr-cosim run``.
+    """
+    from .errors import UserError as _UE
+    from .system import load_system
+
+    with _WORKER_LOCK:
+        state = _worker_state()
+        t0 = time.perf_counter()
+        row = {"run_id": run["run_id"], "system": run["system"], "sample": run["sample"],
+               **run["params"]}
+        try:
+            key = (run["system_file"], tuple(sorted(run["fmus"].items())))
+            system = state["systems"].get(key) if reuse else None
+            if system is None:
+                with warnings.catch_warnings():
+                    warnings.simplefilter("ignore", SystemWarning)
+                    system = with_fmus(load_system(run["system_file"]), run["fmus"])
+                if reuse:
+                    state["systems"][key] = system
+            res = system.run(stop_time=run["stop"], step=run["step"], values=run["values"],
+                             out=False, progress=False,
+                             session=state["session"] if reuse else None)
+            row.update(compute_metrics(res, run["metrics"], run["roles"], run["metrics_from"]))
+            row["status"], row["message"] = "ok", ""
+        except _UE as e:
+            row.update({c: math.nan for m in run["metrics"] for c in METRIC_COLUMNS[m]})
+            row["status"], row["message"] = "error", str(e)[:500]
+        row["wall_time"] = time.perf_counter() - t0
+        row["worker"] = f"{os.uname().nodename}:{os.getpid()}"
+        state["runs"] += 1
+        return row
+
+
+def compute_metrics(res, metrics, roles, t_start: float) -> dict[str, float]:
+    """The study metrics of one run's results (see the module docstring)."""
+    from components.metrics import max_position_error, table1_row
+
+    p, tr, c = roles["plant"], roles["trajectory"], roles["controller"]
+    t = res["time"]
+    out: dict[str, float] = {}
+    args = (res[f"{p}.x"], res[f"{p}.y"], res[f"{p}.phi"],
+            res[f"{tr}.x_r"], res[f"{tr}.y_r"], res[f"{tr}.phi_r"])
+    if "table1" in metrics:
+        out.update(table1_row(t, *args, t_start=t_start))
+    if "max_position_error" in metrics:
+        out["max_position_error"] = max_position_error(t, args[0], args[1], args[3], args[4],
+                                                       t_start=t_start)
+    if "rms_torque" in metrics:
+        w = t >= t_start - 1e-12
+        tau_r, tau_l = res[f"{c}.tau_r"][w], res[f"{c}.tau_l"][w]
+        out["rms_torque"] = float(np.sqrt(np.mean(0.5 * (tau_r ** 2 + tau_l ** 2))))
+    if "time_saturated" in metrics:
+        out["time_saturated"] = float(res[f"{c}.time_saturated"][-1])
+    return out
+
+
+# ---------------------------------------------------------------------------------------
+# The table
+
+
+def _have_pyarrow() -> bool:
+    try:
+        import pyarrow  # noqa: F401
+        import pyarrow.parquet  # noqa: F401
+    except ImportError:
+        return False
+    return True
+
+
+def read_table(path: str | Path) -> list[dict]:
+    """The rows of a study table (Parquet or CSV) as dicts; [] if it does not exist."""
+    path = Path(path)
+    if not path.exists():
+        return []
+    if path.suffix == ".parquet":
+        import pyarrow.parquet as pq
+
+        return pq.read_table(path).to_pylist()
+    import csv
+
+    with path.open(newline="") as f:
+        return [{k: _from_text(v) for k, v in r.items()} for r in csv.DictReader(f)]
+
+
+def _from_text(v: str):
+    for conv in (int, float):
+        try:
+            return conv(v)
+        except ValueError:
+            pass
+    return v
+
+
+def write_table(path: Path, rows: list[dict], columns: list[str]) -> None:
+    """Write all rows atomically (a temporary file renamed over the table)."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    if path.suffix == ".parquet":
+        import pyarrow as pa
+        import pyarrow.parquet as pq
+
+        cols = {c: [r.get(c) for r in rows] for c in columns}
+        for c, v in cols.items():   # ints and floats in one column -> floats
+            if any(isinstance(x, float) for x in v) and any(type(x) is int for x in v):
+                cols[c] = [float(x) if type(x) is int else x for x in v]
+        pq.write_table(pa.table(cols), tmp)
+    else:
+        import csv
+
+        with tmp.open("w", newline="") as f:
+            w = csv.DictWriter(f, fieldnames=columns, extrasaction="ignore")
+            w.writeheader()
+            for r in rows:
+                w.writerow({k: (repr(v) if isinstance(v, float) else v) for k, v in r.items()})
+    os.replace(tmp, path)
+
+
+# ---------------------------------------------------------------------------------------
+# Running a study
+
+
+@dataclass
+class StudyResult:
+    """What :func:`run_study` did: the table's path and rows, runs executed now and
+    skipped (already in the table), failed runs, the figure and the wall time."""
+
+    table: Path
+    rows: list[dict]
+    executed: int
+    skipped: int
+    failed: int
+    figure: Path | None
+    wall_time: float
+
+
+def run_study(study: Study | str | Path, *, workers: int | None = None,
+              scheduler: str | None = None, progress: bool | None = None,
+              figure: bool = True, reuse: bool = True,
+              on_result: Callable[[dict, int, Any], None] | None = None) -> StudyResult:
+    """Run every run of ``study`` not yet in its table; write the table and the figure.
+
+    Parameters
+    ----------
+    study : Study or path
+    workers : int, optional
+        Worker processes of the LocalCluster (default: the CPU count); 0 runs the runs
+        in this process, one after another.
+    scheduler : str, optional
+        Address of an existing Dask scheduler (``tcp://HOST:PORT``) instead.
+    progress : bool, optional
+        A tqdm bar over the runs; default: only if stderr is a terminal.
+    figure : bool
+        Write the summary figure at the end.
+    reuse : bool
+        Keep FMU instances across runs (serial runs only; workers always reuse).
+    on_result : callable, optional
+        Called as ``on_result(row, n_done, client)`` after each finished run is in the
+        table (``client`` is None in serial mode); used by tests to interrupt a study
+        or kill a worker in the middle.
+    """
+    if not isinstance(study, Study):
+        study = load_study(study)
+    t_start = time.perf_counter()
+    columns = study.columns
+    wanted = {r["run_id"] for r in study.runs}
+    old = [r for r in read_table(study.output) if r.get("run_id") in wanted]
+    done = {r["run_id"] for r in old}
+    todo = [r for r in study.runs if r["run_id"] not in done]
+    rows = list(old)
+    bar = _bar(len(study.runs), len(done), progress)
+    state = {"n": 0, "failed": 0}
+
+    def finished(row: dict, client) -> None:
+        rows.append(row)
+        state["n"] += 1
+        state["failed"] += row.get("status") != "ok"
+        write_table(study.output, _ordered(rows, study), columns)
+        if bar is not None:
+            bar.update(1)
+        if on_result is not None:
+            on_result(row, state["n"], client)
+
+    try:
+        if todo and workers == 0 and scheduler is None:
+            for run in todo:
+                finished(execute_run(run, reuse=reuse), None)
+        elif todo:
+            _run_dask(todo, workers, scheduler, finished)
+    finally:
+        if bar is not None:
+            bar.close()
+    if not todo:
+        write_table(study.output, _ordered(rows, study), columns)
+    fig_path = None
+    if figure:
+        fig_path = summary_figure(study, rows)
+    return StudyResult(table=study.output, rows=_ordered(rows, study), executed=state["n"],
+                       skipped=len(done), failed=state["failed"], figure=fig_path,
+                       wall_time=time.perf_counter() - t_start)
+
+
+def _ordered(rows: list[dict], study: Study) -> list[dict]:
+    rank = {r["run_id"]: i for i, r in enumerate(study.runs)}
+    return sorted(rows, key=lambda r: rank.get(r["run_id"], len(rank)))
+
+
+def _bar(total: int, initial: int, progress: bool | None):
+    if progress is None:
+        progress = sys.stderr.isatty()
+    if not progress:
+        return None
+    from tqdm import tqdm
+
+    return tqdm(total=total, initial=initial, unit="run", file=sys.stderr, desc="sweep")
+
+
+def _run_dask(todo: list[dict], workers: int | None, scheduler: str | None, finished) -> None:
+    from distributed import Client, LocalCluster, as_completed
+
+    cluster = None
+    if scheduler is None:
+        n = workers if workers else (os.cpu_count() or 1)
+        cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
+                               dashboard_address=None, silence_logs=40)
+        client = Client(cluster)
+    else:
+        try:
+            client = Client(scheduler, timeout=10)
+        except (OSError, TimeoutError) as e:
+            raise UserError(f"--scheduler {scheduler}: cannot connect ({e}); check the "
+                            f"address (tcp://HOST:PORT) and that the scheduler runs") from None
+    futures = []
+    try:
+        futures = [client.submit(execute_run, run, key=f"wmr-run-{run['run_id']}", pure=False)
+                   for run in todo]
+        for fut in as_completed(futures):
+            finished(fut.result(), client)
+    finally:
+        for f in futures:
+            if not f.done():
+                f.cancel()
+        client.close()
+        if cluster is not None:
+            cluster.close()
+
+
+# ---------------------------------------------------------------------------------------
+# The summary figure
+
+
+def summary_figure(study: Study, rows: list[dict], path: Path | None = None) -> Path | None:
+    """Error against each swept parameter per system (grid), or box plots per system
+    (random studies); ``avg_pct`` when Table 1 metrics are on, else the first metric."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    ok = [r for r in rows if r.get("status") == "ok"]
+    if not ok:
+        return None
+    metric = "avg_pct" if "table1" in study.metrics else METRIC_COLUMNS[study.metrics[0]][0]
+    labels = list(study.systems)
+    path = Path(path or study.figure)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    grid = [p for p in study.parameters if p.values is not None and len(p.values) > 1]
+    if study.random or not grid:
+        fig, ax = plt.subplots(figsize=(max(4, 1.5 * len(labels) + 2), 4))
+        data = [[r[metric] for r in ok if r["system"] == lab] for lab in labels]
+        ax.boxplot(data)
+        ax.set_xticks(range(1, len(labels) + 1), labels)
+        ax.set_ylabel(metric)
+        ax.set_title(f"{study.name}: {len(ok)} runs")
+    else:
+        fig, axes = plt.subplots(1, len(grid), figsize=(4.5 * len(grid), 4), squeeze=False)
+        for ax, p in zip(axes[0], grid):
+            xs = list(dict.fromkeys(r[p.name] for r in ok))
+            numeric = all(isinstance(x, (int, float)) for x in xs)
+            if numeric:
+                xs.sort()
+            for lab in labels:
+                ys = [np.median([r[metric] for r in ok if r["system"] == lab and r[p.name] == x]
+                                or [np.nan]) for x in xs]
+                ax.plot(xs if numeric else range(len(xs)), ys, "o-", label=lab)
+            if not numeric:
+                ax.set_xticks(range(len(xs)), [str(x) for x in xs], rotation=20)
+            ax.set_xlabel(p.name + (" (median over the other parameters)"
+                                    if len(grid) > 1 else ""))
+            ax.set_ylabel(metric)
+            ax.grid(True, alpha=0.3)
+        axes[0][0].legend()
+        fig.suptitle(f"{study.name}: {len(ok)} runs")
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path
