@@ -1,7 +1,7 @@
 """The ``wmr-cosim`` command line.
 
 Subcommands: ``paper``, ``run``, ``validate``, ``plot``, ``build``, ``host-env``, ``export-ssp``,
-``import-ssp``.  Exit status 0 on success, 2 on a user error (one line on stderr, no
+``import-ssp``, ``sweep``.  Exit status 0 on success, 2 on a user error (one line on stderr, no
 traceback unless ``--debug``), 130 when interrupted by Ctrl-C (results kept).
 The modules behind ``build``, ``host-env`` and the SSP commands are imported only when
 those commands run, so the rest works without them.
@@ -66,6 +66,14 @@ def _parser() -> argparse.ArgumentParser:
     i.add_argument("ssp", type=Path, metavar="IN.ssp")
     i.add_argument("toml", type=Path, metavar="OUT.toml")
     i.add_argument("--debug", action="store_true", default=argparse.SUPPRESS)
+
+    sw = sub.add_parser("sweep", help="run a study (parameter sweep / Monte Carlo) on Dask")
+    sw.add_argument("study", type=Path, metavar="STUDY.toml")
+    sw.add_argument("--workers", type=int, default=None, metavar="N",
+                    help="LocalCluster worker processes (default: CPU count; 0: in this process)")
+    sw.add_argument("--scheduler", metavar="tcp://HOST:PORT", help="use an existing Dask cluster")
+    sw.add_argument("--quiet", action="store_true", help="no progress bar, no summary")
+    sw.add_argument("--debug", action="store_true", default=argparse.SUPPRESS)
     return p
 
 
@@ -168,7 +176,27 @@ def _cmd_paper(args) -> int:
     return 0
 
 
-_COMMANDS = {"paper": _cmd_paper, "run": _cmd_run, "validate": _cmd_validate, "plot": _cmd_plot, "build": _cmd_build,
+def _cmd_sweep(args) -> int:
+    from .sweep import load_study, run_study
+
+    study = load_study(args.study)
+    try:
+        res = run_study(study, workers=args.workers, scheduler=args.scheduler,
+                        progress=False if args.quiet else None)
+    except KeyboardInterrupt:
+        print(f"wmr-cosim: interrupted; finished runs are in {study.output} (rerun to resume)",
+              file=sys.stderr)
+        return 130
+    if not args.quiet:
+        print(f"{len(res.rows)} runs ({res.executed} now, {res.skipped} from before, "
+              f"{res.failed} failed) in {res.wall_time:.1f} s", file=sys.stderr)
+    print(res.table)
+    if res.figure:
+        print(res.figure)
+    return 0
+
+
+_COMMANDS = {"sweep": _cmd_sweep, "paper": _cmd_paper, "run": _cmd_run, "validate": _cmd_validate, "plot": _cmd_plot, "build": _cmd_build,
              "host-env": _cmd_host_env, "export-ssp": _cmd_export_ssp,
              "import-ssp": _cmd_import_ssp}
 
