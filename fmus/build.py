@@ -47,6 +47,7 @@ REGISTRY: dict[str, str] = {
     "Rac": "controller_fmu",
     "InertiaEstimator": "controller_fmu",
     "Afc": "controller_fmu",
+    "RemotePlant": "remote_plant_fmu",
 }
 
 #: pythonfmu model options (the CLI's --handle-state, --serialize-state; Python is needed).

@@ -1,0 +1,140 @@
+"""The ``RemotePlant`` FMU: the ``WmrPlant`` interface served by hardware over UDP.
+
+Same inputs (``tau_r``, ``tau_l``, ``tau_d_r``, ``tau_d_l``) and outputs
+(``components.plant.PLANT_OUTPUTS``) as ``WmrPlant``; its parameters are the link's
+(``components.hil.HilParams``: host, port, mode, timeouts, retries). Each ``doStep`` sends
+the torque commands to the hardware and returns the measured outputs (``docs/hil.md`` has
+the message layout). Link diagnostics are *local* variables (not part of the interface,
+recordable by the master with ``record = [...]``): ``hil_<counter>`` for every counter of
+``components.hil.COUNTERS``, ``hil_local_port``, ``hil_rtt``, ``hil_rtt_mean``,
+``hil_rtt_max`` and ``hil_hw_time``.
+
+Faults: a lost or late reply holds the last measurement (counted, logged as a warning, rate
+limited); a link silent past ``link_timeout`` commands zero torque, logs an error and makes
+``doStep`` return fmi2Discard, so the master stops the run with that message. No reply at
+start-up fails the same way at the first step. The FMU state holds the last measurement
+and the counters; restoring it cannot rewind the hardware (a warning says so).
+"""
+from __future__ import annotations
+
+from pythonfmu import Fmi2Causality, Fmi2Initial, Fmi2Variability
+from pythonfmu.enums import Fmi2Status
+from pythonfmu.variables import Integer
+
+from .base import ComponentSlave, UnitReal, component_module
+
+plant = component_module("plant")
+hil = component_module("hil")
+
+_LEVELS = {"info": Fmi2Status.ok, "warning": Fmi2Status.warning, "error": Fmi2Status.error}
+
+
+class RemotePlant(ComponentSlave):
+    """The WMR plant on real (or emulated) hardware behind the wmr-cosim UDP protocol."""
+
+    description = ("Wheeled mobile robot on hardware in the loop: torque commands out and measured "
+                   "outputs back over UDP (wmr-cosim protocol v1; interface of WmrPlant)")
+    params_class = hil.HilParams
+    input_names = plant.PLANT_INPUTS
+    input_units = {n: "N.m" for n in plant.PLANT_INPUTS}
+    output_names = plant.PLANT_OUTPUTS
+    output_units = plant.OUTPUT_UNITS
+    variable_descriptions = {
+        "tau_r": "motor torque command, right wheel (sent to the hardware)",
+        "tau_l": "motor torque command, left wheel (sent to the hardware)",
+        "tau_d_r": "disturbance torque, right wheel (sent to the hardware, which may inject it)",
+        "tau_d_l": "disturbance torque, left wheel (sent to the hardware, which may inject it)",
+        **{n: f"measured {n} (from the hardware)" for n in plant.PLANT_OUTPUTS},
+    }
+
+    def _register_all(self) -> None:
+        super()._register_all()
+        link = lambda: self.component  # noqa: E731 - the current link, rebuilt at initialisation
+        for name in hil.COUNTERS:
+            self.register_variable(Integer(
+                f"hil_{name}", causality=Fmi2Causality.local, variability=Fmi2Variability.discrete,
+                initial=Fmi2Initial.exact, description=hil.COUNTER_DESCRIPTIONS[name],
+                getter=(lambda n=name: link().counts[n] if self._online() else 0)))
+        self.register_variable(Integer(
+            "hil_local_port", causality=Fmi2Causality.local, variability=Fmi2Variability.discrete,
+            initial=Fmi2Initial.exact, description="the local UDP port the FMU receives on (0 before initialisation)",
+            getter=lambda: link().local_port if self._online() else 0))
+        for name, attr, desc in (
+                ("hil_rtt", "rtt_last", "round trip of the last acknowledged command"),
+                ("hil_rtt_mean", "rtt_mean", "mean round trip of the acknowledged commands"),
+                ("hil_rtt_max", "rtt_max", "largest round trip of an acknowledged command"),
+                ("hil_hw_time", "hw_time", "hardware time of the measurement held in the outputs")):
+            unit = "s"
+            self.register_variable(UnitReal(
+                name, unit=unit, causality=Fmi2Causality.local, variability=Fmi2Variability.continuous,
+                initial=Fmi2Initial.exact, description=desc,
+                getter=(lambda a=attr: float(getattr(link(), a)) if self._online() else 0.0)))
+
+    def _online(self) -> bool:
+        return isinstance(self.component, hil.HilLink)
+
+    # -- component -----------------------------------------------------------------------------
+    def make_component(self, params):
+        old = getattr(self, "component", None)
+        if isinstance(old, hil.HilLink):
+            old.close(self._time)
+        if not self._initialized:
+            # Instantiation only: no socket, outputs at WmrPlant's defaults (the model
+            # description's start values).
+            return _Offline()
+        return hil.HilLink(params, _Offline.OUTPUTS)
+
+    def exit_initialization_mode(self):
+        super().exit_initialization_mode()
+        if self._failed is None and self._online():
+            try:
+                self.component.connect(self._start_time)
+            except hil.HardwareLinkLost as e:
+                self._flush()
+                self._fail(str(e))
+                return
+            except Exception as e:  # noqa: BLE001 - never raise into pythonfmu
+                self._fail(f"cannot reach the hardware: {type(e).__name__}: {e}")
+                return
+            self._flush()
+            self._refresh_outputs()
+
+    def component_outputs(self, t):
+        return self.component.measurement
+
+    def advance(self, t, h, inputs):
+        try:
+            self.component.step(t, h, inputs)
+        finally:
+            self._flush()
+
+    def _flush(self) -> None:
+        if self._online():
+            for level, text in self.component.take_messages():
+                self.log(f"{self._where()}: {text}", _LEVELS[level])
+
+    def terminate(self):
+        if self._online():
+            link = self.component
+            self.log(f"{self._where()}: {link.where}: {link.summary()}", Fmi2Status.ok)
+            link.close(self._time)
+
+    def component_state(self):
+        return self.component.get_state() if self._online() else None
+
+    def restore_component_state(self, state):
+        if state is not None and self._online():
+            self.component.set_state(state)
+            self.log(f"{self._where()}: restored the held measurement and counters; the hardware "
+                     f"itself is not rewound", Fmi2Status.warning)
+
+
+class _Offline:
+    """The component before initialisation: WmrPlant's default outputs, no link."""
+
+    OUTPUTS = tuple(float(v) for v in plant.WmrPlant().outputs())
+    measurement = OUTPUTS
+
+    def get_state(self):
+        return None
+

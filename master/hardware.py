@@ -1,0 +1,357 @@
+"""A hardware emulator: the WMR plant behind the ``RemotePlant`` UDP protocol, with link faults.
+
+``wmr-cosim emulate-hardware --port P [--lockstep]`` runs :class:`HardwareEmulator`. It speaks
+protocol v1 of :mod:`components.hil` (``docs/hil.md``) exactly as a robot would:
+
+* **lockstep** (``--lockstep``): each new COMMAND (seq newer than the last) steps the plant
+  once over [time, time + h] with its torques and is answered by one MEASUREMENT (ack = the
+  command's seq). A resent command (same seq) is answered again from the cached reply without
+  stepping, so the host's retries never step twice. If a command starts later than the
+  plant's clock (commands were lost), the plant first catches up with the last torques held.
+* **real time** (default): the plant steps every ``period`` seconds of the wall clock with
+  the newest torques received and streams a MEASUREMENT to the host after every step.
+
+QUERY answers with the current measurement (with the RESET flag the plant restarts from its
+parameters at the query's time, and the emulator forgets the last command). STOP zeroes the
+torques and, in real time, stops streaming until the next message.
+
+Fault injection: ``loss`` (percent of datagrams dropped, each direction independently, seeded),
+``delay`` + uniform ``jitter`` on every reply, and ``disconnect_at`` (emulator time from which
+it neither receives nor sends: a cable pulled). Binds to 127.0.0.1 unless another host is given.
+Malformed, wrong-version and out-of-order datagrams are counted and dropped.
+"""
+from __future__ import annotations
+
+import heapq
+import math
+import random
+import select
+import socket
+import threading
+import time
+from dataclasses import dataclass
+
+from components import hil
+from components.plant import WmrParams, WmrPlant
+
+
+@dataclass
+class EmulatorStats:
+    received: int = 0
+    commands: int = 0
+    resent: int = 0            # replies re-sent for a repeated command
+    queries: int = 0
+    stops: int = 0
+    steps: int = 0
+    catch_up_steps: int = 0
+    sent: int = 0
+    dropped_in: int = 0        # injected loss, host -> emulator
+    dropped_out: int = 0       # injected loss, emulator -> host
+    malformed: int = 0
+    bad_version: int = 0
+    out_of_order: int = 0
+    unexpected: int = 0        # valid messages of a kind the host should not send (MEASUREMENT)
+    disconnected: bool = False
+
+    def summary(self) -> str:
+        return ", ".join(f"{k} {v}" for k, v in self.__dict__.items())
+
+
+class HardwareEmulator:
+    """The plant component behind the UDP protocol; see the module docstring.
+
+    Parameters
+    ----------
+    params : WmrParams, optional
+        The emulated robot.
+    host, port : str, int
+        Address to bind (port 0: a free port; read :attr:`address`).
+    lockstep : bool
+        Step once per command instead of on the wall clock.
+    period : float
+        Real time: the plant's step [s].
+    loss : float
+        Percent of datagrams dropped in each direction.
+    delay, jitter : float
+        Every reply leaves ``delay + U(0, jitter)`` seconds late.
+    disconnect_at : float, optional
+        Emulator time [s] (the plant's clock) from which the link is dead.
+    seed : int
+        Seed of the fault generator.
+    """
+
+    def __init__(self, params: WmrParams | None = None, *, host: str = "127.0.0.1", port: int = 0,
+                 lockstep: bool = False, period: float = 1e-3, loss: float = 0.0, delay: float = 0.0,
+                 jitter: float = 0.0, disconnect_at: float | None = None, seed: int = 0):
+        if not 0.0 <= loss <= 100.0:
+            raise ValueError(f"loss must be a percentage in [0, 100], got {loss!r}")
+        if not (period > 0.0 and math.isfinite(period)):
+            raise ValueError(f"period must be > 0 s, got {period!r}")
+        if delay < 0.0 or jitter < 0.0:
+            raise ValueError(f"delay and jitter must be >= 0 s, got {delay!r}, {jitter!r}")
+        self.params = params if params is not None else WmrParams()
+        self.lockstep = lockstep
+        self.period = period
+        self.loss = loss / 100.0
+        self.delay = delay
+        self.jitter = jitter
+        self.disconnect_at = disconnect_at
+        self.rng = random.Random(seed)
+        self.stats = EmulatorStats()
+        self.plant = WmrPlant(self.params)
+        self.torques = (0.0, 0.0, 0.0, 0.0)
+        self.last_cmd: int | None = None
+        self.last_reply: bytes | None = None
+        self.meas_seq = 0
+        self.peer = None
+        self.streaming = False
+        self._queue: list = []     # (due, n, data, addr) for delayed replies
+        self._n = 0
+        self._stop = threading.Event()
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        try:
+            self.sock.bind((host, port))
+        except OSError:
+            self.sock.close()
+            raise
+        self.sock.setblocking(False)
+        self.address = self.sock.getsockname()
+
+    # -- life cycle ----------------------------------------------------------------------------
+    def close(self) -> None:
+        if self.sock is not None:
+            self.sock.close()
+            self.sock = None
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.stop()
+        self.close()
+
+    def stop(self) -> None:
+        self._stop.set()
+
+    def start_thread(self) -> threading.Thread:
+        """Serve in a daemon thread (for tests); :meth:`stop` ends it."""
+        th = threading.Thread(target=self.serve, name="hardware-emulator", daemon=True)
+        th.start()
+        self._thread = th
+        return th
+
+    def join(self, timeout: float = 5.0) -> None:
+        th = getattr(self, "_thread", None)
+        if th is not None:
+            th.join(timeout)
+
+    @property
+    def dead(self) -> bool:
+        if self.disconnect_at is not None and self.plant.t >= self.disconnect_at - 1e-12:
+            self.stats.disconnected = True
+            return True
+        return False
+
+    def serve(self, duration: float | None = None) -> EmulatorStats:
+        """Serve until :meth:`stop` (or ``duration`` seconds of wall clock)."""
+        end = math.inf if duration is None else time.perf_counter() + duration
+        next_tick = None
+        while not self._stop.is_set():
+            now = time.perf_counter()
+            if now >= end:
+                break
+            if not self.lockstep and self.streaming:
+                if next_tick is None:
+                    next_tick = now + self.period
+                if now >= next_tick:
+                    self._tick()
+                    next_tick += self.period
+                    if now - next_tick > 0.1:  # fell far behind (suspended): do not burst
+                        next_tick = now + self.period
+            else:
+                next_tick = None
+            self._flush_queue(now)
+            wake = [end, now + 0.05]
+            if next_tick is not None:
+                wake.append(next_tick)
+            if self._queue:
+                wake.append(self._queue[0][0])
+            timeout = max(min(wake) - time.perf_counter(), 0.0)
+            ready, _, _ = select.select([self.sock], [], [], timeout)
+            if ready:
+                self._receive_all()
+        return self.stats
+
+    # -- messages ------------------------------------------------------------------------------
+    def _receive_all(self) -> None:
+        for _ in range(1000):
+            try:
+                data, addr = self.sock.recvfrom(hil.MAX_SIZE)
+            except (BlockingIOError, InterruptedError):
+                return
+            except OSError:
+                continue
+            self.stats.received += 1
+            if self.dead:
+                continue
+            if self.loss and self.rng.random() < self.loss:
+                self.stats.dropped_in += 1
+                continue
+            try:
+                m = hil.unpack(data)
+            except hil.PacketError as e:
+                if e.reason == "version":
+                    self.stats.bad_version += 1
+                else:
+                    self.stats.malformed += 1
+                continue
+            self._handle(m, addr)
+
+    def _handle(self, m: hil.Message, addr) -> None:
+        st = self.stats
+        if m.kind == hil.QUERY:
+            st.queries += 1
+            if m.flags & hil.FLAG_RESET:
+                self._reset(m.time)
+            self.peer = addr
+            self.streaming = True
+            self._reply(addr)
+        elif m.kind == hil.COMMAND:
+            st.commands += 1
+            if self.last_cmd is not None and m.seq == self.last_cmd:
+                st.resent += 1
+                if self.lockstep and self.last_reply is not None:
+                    self._send(self.last_reply, addr)
+                return
+            if self.last_cmd is not None and not hil.seq_newer(m.seq, self.last_cmd):
+                st.out_of_order += 1
+                return
+            self.last_cmd = m.seq
+            self.peer = addr
+            self.streaming = True
+            h, *torques = m.values
+            self.torques = tuple(torques)
+            if self.lockstep:
+                self._lockstep(m.time, h)
+        elif m.kind == hil.STOP:
+            st.stops += 1
+            self.torques = (0.0, 0.0, 0.0, 0.0)
+            self.streaming = False
+        else:
+            st.unexpected += 1
+
+    def _reset(self, t0: float) -> None:
+        self.plant = WmrPlant(self.params)
+        s = self.plant.get_state()
+        s["t"] = t0
+        self.plant.set_state(s)
+        self.torques = (0.0, 0.0, 0.0, 0.0)
+        self.last_cmd = None
+        self.last_reply = None
+
+    def _lockstep(self, t: float, h: float) -> None:
+        if not (h > 0.0):
+            self.stats.malformed += 1
+            return
+        plant = self.plant
+        # Commands were lost: catch up to the command's time with the last torques held.
+        held = plant.inputs
+        for _ in range(100000):
+            if t - plant.t <= 0.5 * h:
+                break
+            plant.step(plant.t, h, *held)
+            self.stats.catch_up_steps += 1
+        plant.step(t, h, *self.torques)
+        self.stats.steps += 1
+        if not self.dead:
+            self._reply(self.peer)
+
+    def _tick(self) -> None:
+        if self.dead:
+            return
+        plant = self.plant
+        plant.step(plant.t, self.period, *self.torques)
+        self.stats.steps += 1
+        self._reply(self.peer)
+
+    def _reply(self, addr) -> None:
+        self.meas_seq = (self.meas_seq + 1) % hil.SEQ_MOD or 1
+        data = hil.pack_measurement(self.meas_seq, self.last_cmd or 0, self.plant.t, self.plant.outputs())
+        self.last_reply = data
+        self._send(data, addr)
+
+    def _send(self, data: bytes, addr) -> None:
+        if addr is None or self.dead:
+            return
+        if self.loss and self.rng.random() < self.loss:
+            self.stats.dropped_out += 1
+            return
+        lag = self.delay + (self.rng.uniform(0.0, self.jitter) if self.jitter else 0.0)
+        if lag > 0.0:
+            self._n += 1
+            heapq.heappush(self._queue, (time.perf_counter() + lag, self._n, data, addr))
+            return
+        self._sendto(data, addr)
+
+    def _flush_queue(self, now: float) -> None:
+        q = self._queue
+        while q and q[0][0] <= now:
+            _, _, data, addr = heapq.heappop(q)
+            if not self.dead:
+                self._sendto(data, addr)
+
+    def _sendto(self, data: bytes, addr) -> None:
+        try:
+            self.sock.sendto(data, addr)
+            self.stats.sent += 1
+        except OSError:
+            pass
+
+    def describe(self) -> str:
+        faults = [f"loss {100 * self.loss:g} %" if self.loss else "",
+                  f"delay {1e3 * self.delay:g} ms" if self.delay else "",
+                  f"jitter {1e3 * self.jitter:g} ms" if self.jitter else "",
+                  f"disconnect at t = {self.disconnect_at:g} s" if self.disconnect_at is not None else ""]
+        faults = ", ".join(f for f in faults if f) or "none"
+        mode = "lockstep" if self.lockstep else f"real time, period {1e3 * self.period:g} ms"
+        return (f"emulated WMR on udp://{self.address[0]}:{self.address[1]} ({mode}; faults: {faults}; "
+                f"protocol v{hil.VERSION})")
+
+
+def plant_params_from(system_file, instance: str = "plant") -> dict:
+    """The ``[instances.<instance>.parameters]`` of a system file (for emulating that plant)."""
+    import tomllib
+    from pathlib import Path
+
+    from .errors import UserError
+
+    path = Path(system_file)
+    try:
+        with path.open("rb") as f:
+            doc = tomllib.load(f)
+    except (OSError, tomllib.TOMLDecodeError) as e:
+        raise UserError(f"{path}: cannot read the system file ({e})") from None
+    inst = doc.get("instances", {}).get(instance)
+    if inst is None:
+        raise UserError(f"{path}: no instance '{instance}' to take the plant parameters from")
+    return dict(inst.get("parameters", {}))
+
+
+def make_params(values: dict) -> WmrParams:
+    """WmrParams from ``{name: value}`` (strings converted), with one-line errors."""
+    from .errors import UserError
+
+    fields = {s.name: s.kind for s in WmrParams.specs()}
+    kw = {}
+    for k, v in values.items():
+        if k not in fields:
+            raise UserError(f"emulate-hardware: WmrPlant has no parameter '{k}' (known: {', '.join(fields)})")
+        try:
+            kw[k] = fields[k](v) if not isinstance(v, str) or fields[k] is str else \
+                (v.lower() in ("1", "true") if fields[k] is bool else fields[k](float(v)) if fields[k] is int else fields[k](v))
+        except ValueError:
+            raise UserError(f"emulate-hardware: parameter {k}={v!r} is not a {fields[k].__name__}") from None
+    try:
+        return WmrParams(**kw)
+    except ValueError as e:
+        raise UserError(f"emulate-hardware: {e}") from None
