@@ -324,7 +324,8 @@ class ComponentSlave(Fmi2Slave):
         return self.params_class(**{s.name: self._values[s.name] for s in self._specs})
 
     def _refresh_outputs(self) -> None:
-        self._values.update(zip(self.output_names, map(float, self.component_outputs(self._time))))
+        # Components return Python floats (or float subclasses such as numpy.float64).
+        self._values.update(zip(self.output_names, self.component_outputs(self._time)))
 
     def setup_experiment(self, start_time: float, stop_time=None, tolerance=None):
         self._start_time = float(start_time)
@@ -348,8 +349,7 @@ class ComponentSlave(Fmi2Slave):
         self.log(f"{self._where()}: {problem}", Fmi2Status.error)
 
     def do_step(self, current_time: float, step_size: float) -> bool:
-        values = self._values
-        inputs = tuple([values[n] for n in self.input_names])
+        inputs = tuple(map(self._values.__getitem__, self.input_names))
         problem = self._check_step(current_time, step_size, inputs)
         if problem is None:
             try:
@@ -467,13 +467,11 @@ class ComponentSlave(Fmi2Slave):
         return self._guarded_get(super().get_string, vrs, "")
 
     def set_real(self, vrs, values):
-        names = self._input_vrs
+        # pythonfmu hands over Python floats; only input references take this path.
         try:
-            pairs = [(names[vr], float(v)) for vr, v in zip(vrs, values)]
-        except (KeyError, TypeError, ValueError):
+            self._values.update(zip(map(self._input_vrs.__getitem__, vrs), values))
+        except KeyError:
             self._guarded_set(super().set_real, vrs, values)  # parameters, outputs, bad refs
-            return
-        self._values.update(pairs)
 
     def set_integer(self, vrs, values):
         self._guarded_set(super().set_integer, vrs, values)
