@@ -1,7 +1,7 @@
 """The ``wmr-cosim`` command line.
 
 Subcommands: ``paper``, ``run``, ``validate``, ``plot``, ``build``, ``host-env``, ``export-ssp``,
-``import-ssp``, ``sweep``.  Exit status 0 on success, 2 on a user error (one line on stderr, no
+``import-ssp``, ``sweep``, ``emulate-hardware``.  Exit status 0 on success, 2 on a user error (one line on stderr, no
 traceback unless ``--debug``), 130 when interrupted by Ctrl-C (results kept).
 The modules behind ``build``, ``host-env`` and the SSP commands are imported only when
 those commands run, so the rest works without them.
@@ -74,6 +74,25 @@ def _parser() -> argparse.ArgumentParser:
     sw.add_argument("--scheduler", metavar="tcp://HOST:PORT", help="use an existing Dask cluster")
     sw.add_argument("--quiet", action="store_true", help="no progress bar, no summary")
     sw.add_argument("--debug", action="store_true", default=argparse.SUPPRESS)
+
+    eh = sub.add_parser("emulate-hardware", help="serve the plant behind the RemotePlant UDP protocol "
+                        "(docs/hil.md), with fault injection")
+    eh.add_argument("--port", type=int, required=True, metavar="P", help="UDP port (0: any free port; printed)")
+    eh.add_argument("--host", default="127.0.0.1", help="address to bind (default 127.0.0.1, loopback only)")
+    eh.add_argument("--lockstep", action="store_true", help="step once per command (default: real time)")
+    eh.add_argument("--period", type=float, default=1e-3, metavar="S", help="real-time plant step [s] (default 0.001)")
+    eh.add_argument("--loss", type=float, default=0.0, metavar="PCT", help="percent of datagrams dropped, each way")
+    eh.add_argument("--delay", type=float, default=0.0, metavar="S", help="delay of every reply [s]")
+    eh.add_argument("--jitter", type=float, default=0.0, metavar="S", help="extra uniform random delay [s]")
+    eh.add_argument("--disconnect-at", type=float, default=None, metavar="T",
+                    help="emulator time [s] from which the link is dead")
+    eh.add_argument("--seed", type=int, default=0, help="seed of the fault generator")
+    eh.add_argument("--duration", type=float, default=None, metavar="S", help="stop after S s of wall clock")
+    eh.add_argument("--params-from", type=Path, default=None, metavar="SYSTEM.toml",
+                    help="take the plant parameters of instance 'plant' from a system file")
+    eh.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
+                    help="set a WmrPlant parameter (repeatable; after --params-from)")
+    eh.add_argument("--debug", action="store_true", default=argparse.SUPPRESS)
     return p
 
 
@@ -196,9 +215,36 @@ def _cmd_sweep(args) -> int:
     return 0
 
 
+def _cmd_emulate_hardware(args) -> int:
+    from .hardware import HardwareEmulator, make_params, plant_params_from
+
+    values = plant_params_from(args.params_from) if args.params_from else {}
+    for item in args.set:
+        key, eq, value = item.partition("=")
+        if not eq:
+            raise UserError(f"--set {item!r}: expected NAME=VALUE, e.g. --set phi0=1.54")
+        values[key.strip()] = value.strip()
+    try:
+        emu = HardwareEmulator(make_params(values), host=args.host, port=args.port, lockstep=args.lockstep,
+                               period=args.period, loss=args.loss, delay=args.delay, jitter=args.jitter,
+                               disconnect_at=args.disconnect_at, seed=args.seed)
+    except OSError as e:
+        raise UserError(f"emulate-hardware: cannot bind udp://{args.host}:{args.port} ({e.strerror or e})") from None
+    except ValueError as e:
+        raise UserError(f"emulate-hardware: {e}") from None
+    with emu:
+        print(f"wmr-cosim: {emu.describe()}; Ctrl-C stops", flush=True)
+        try:
+            emu.serve(duration=args.duration)
+        except KeyboardInterrupt:
+            pass
+    print(f"wmr-cosim: emulator stopped: {emu.stats.summary()}", flush=True)
+    return 0
+
+
 _COMMANDS = {"sweep": _cmd_sweep, "paper": _cmd_paper, "run": _cmd_run, "validate": _cmd_validate, "plot": _cmd_plot, "build": _cmd_build,
              "host-env": _cmd_host_env, "export-ssp": _cmd_export_ssp,
-             "import-ssp": _cmd_import_ssp}
+             "import-ssp": _cmd_import_ssp, "emulate-hardware": _cmd_emulate_hardware}
 
 
 def main(argv: list[str] | None = None) -> int:
