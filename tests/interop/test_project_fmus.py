@@ -88,3 +88,37 @@ def test_closed_loop_ssp_equals_fmpy(host, project_fmus, tmp_path, controller):
     assert worst <= TOL
     # the loop is closed: the robot moved and the controller produced torques
     assert np.ptp(res["plant.x"]) > 0 and np.any(res["controller.tau_r"] != 0)
+
+
+def test_shipped_system_as_ssp_equals_our_master(host, project_fmus, tmp_path):
+    """systems/iafc_circle.toml run by our master (Jacobi, the hosts' scheme) and, exported as
+    SSP, by the host: every recorded output equal within 1e-9; the SSP imports back equal."""
+    from pathlib import Path
+
+    from master import load_system
+    from master.ssp import import_ssp
+    from master.system import system_to_dict
+
+    root = Path(__file__).resolve().parents[2]
+    text = (root / "systems" / "iafc_circle.toml").read_text()
+    fmu_dir = next(iter(project_fmus.values())).parent.as_posix()
+    text = text.replace('"../build/fmus/', f'"{fmu_dir}/').replace('algorithm = "gauss-seidel"', 'algorithm = "jacobi"')
+    text = text.replace("stop = 20.0", "stop = 0.5").replace('output = "../results/', f'output = "{tmp_path.as_posix()}/')
+    (tmp_path / "iafc_jacobi.toml").write_text(text)
+    system = load_system(tmp_path / "iafc_jacobi.toml")
+    ours = system.run(progress=False)
+    spec = system_to_dict(system)
+    ssp = export_ssp(spec, tmp_path / "iafc.ssp", name="iafc_circle")
+    res = run_ssp(host, ssp)
+    compared = 0
+    for key in res:
+        if key == "time" or key not in ours.dtype.names:
+            continue
+        np.testing.assert_allclose(res[key], ours[key], rtol=0, atol=TOL, err_msg=key)
+        compared += 1
+    assert compared >= 30
+    back = import_ssp(ssp, tmp_path / "imported")
+    assert sorted(back["instances"]) == sorted(spec["instances"])
+    assert sorted(map(tuple, back["connections"])) == sorted(map(tuple, spec["connections"]))
+    for name, inst in spec["instances"].items():
+        assert back["instances"][name]["parameters"] == pytest.approx(inst["parameters"])
