@@ -118,3 +118,23 @@ def test_controller_state_restore_reproduces(run, name):
 def test_controller_bad_parameter_names_it(run):
     c = run("AfcController", params={"IN_fixed": -1.0})
     assert any("IN_fixed" in m for _, m in c.logs)
+
+
+@pytest.mark.parametrize("name", list(CONTROLLER_FMUS))
+def test_controller_fmu_equals_component_open_loop(run, name):
+    """The same input sequence into the FMU and into the component: outputs equal to 1e-12."""
+    from components.plant import PlantOutputs
+    from components.trajectories import Reference
+
+    fmu = run(CONTROLLER_FMUS[name], instance="c")
+    comp = CONTROLLERS[name]()
+    traj = TrajectoryParams().build()
+    for k in range(300):
+        ref = traj((k + 1) * H)
+        meas = PlantOutputs(*(0.9 * v + 0.01 * math.sin(0.1 * k + i) for i, v in
+                              enumerate(list(ref[:8]) + [0.1 * k, 0.1 * k, 3.0, 1.0, 0.5, -0.5, 2.0, 1.5])))
+        fmu.set(**dict(zip(REFERENCE_OUTPUTS, ref)), **dict(zip(PLANT_OUTPUTS, meas)))
+        fmu.step(H)
+        want = comp.step(Reference(*ref), meas, H)
+        got = fmu.get(CONTROL_OUTPUTS)
+        assert np.max(np.abs(np.array(got) - np.array(want))) <= 1e-12
