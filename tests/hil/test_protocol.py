@@ -1,0 +1,86 @@
+"""Protocol v1: the byte layout documented in docs/hil.md, and a parser that only ever raises
+PacketError."""
+from __future__ import annotations
+
+import math
+import random
+import struct
+
+import pytest
+
+from components import hil
+from components.plant import PLANT_INPUTS, PLANT_OUTPUTS
+
+
+def test_sizes_and_value_orders():
+    assert hil.HEADER.size == 24
+    assert hil.SIZES == {hil.COMMAND: 64, hil.MEASUREMENT: 152, hil.QUERY: 24, hil.STOP: 24}
+    assert hil.COMMAND_VALUES == ("h",) + PLANT_INPUTS
+    assert hil.MEASUREMENT_VALUES == PLANT_OUTPUTS and len(PLANT_OUTPUTS) == 16
+
+
+def test_command_bytes_at_the_documented_offsets():
+    data = hil.pack_command(0x01020304, 1.5, 1e-3, (2.0, -3.0, 0.25, 0.5), lockstep=True)
+    assert data[0:4] == b"WMRH"
+    assert data[4] == 1 and data[5] == 1                       # version, kind COMMAND
+    assert data[6:8] == b"\x01\x00"                            # flags: LOCKSTEP, little-endian
+    assert data[8:12] == b"\x04\x03\x02\x01"                   # seq, little-endian
+    assert data[12:16] == b"\x00\x00\x00\x00"                  # ack
+    assert struct.unpack("<d", data[16:24]) == (1.5,)          # time
+    assert struct.unpack("<5d", data[24:64]) == (1e-3, 2.0, -3.0, 0.25, 0.5)
+
+
+def test_measurement_round_trip():
+    values = tuple(float(i) * 0.5 - 3 for i in range(16))
+    m = hil.unpack(hil.pack_measurement(7, 6, 0.25, values))
+    assert m == hil.Message(hil.MEASUREMENT, 0, 7, 6, 0.25, values)
+
+
+@pytest.mark.parametrize("kind", [hil.QUERY, hil.STOP])
+def test_header_only_messages(kind):
+    m = hil.unpack(hil.pack(kind, 3, 0.0, flags=hil.FLAG_RESET))
+    assert (m.kind, m.flags, m.seq, m.values) == (kind, hil.FLAG_RESET, 3, ())
+
+
+GOOD = hil.pack_measurement(1, 1, 0.0, [0.0] * 16)
+
+
+@pytest.mark.parametrize("data,reason,words", [
+    (b"", "malformed", "shorter"),
+    (GOOD[:30], "malformed", "152"),
+    (GOOD + b"\0", "malformed", "152"),
+    (b"XXXX" + GOOD[4:], "malformed", "magic"),
+    (GOOD[:4] + b"\x02" + GOOD[5:], "version", "version 2"),
+    (GOOD[:5] + b"\x09" + GOOD[6:], "malformed", "kind 9"),
+    (GOOD[:24] + struct.pack("<d", math.nan) + GOOD[32:], "malformed", "non-finite"),
+    (GOOD[:16] + struct.pack("<d", math.inf) + GOOD[24:], "malformed", "non-finite"),
+])
+def test_bad_datagrams_are_classified(data, reason, words):
+    with pytest.raises(hil.PacketError, match=words) as e:
+        hil.unpack(data)
+    assert e.value.reason == reason
+
+
+def test_random_bytes_never_raise_anything_but_packet_error():
+    rng = random.Random(1)
+    for _ in range(3000):
+        n = rng.choice([0, 3, 24, 64, 152, rng.randrange(0, 300)])
+        data = bytes(rng.randrange(256) for _ in range(n))
+        if rng.random() < 0.5 and n >= 6:  # valid magic/version so deeper checks run
+            data = b"WMRH\x01" + bytes([rng.randrange(1, 5)]) + data[6:]
+        try:
+            hil.unpack(data)
+        except hil.PacketError:
+            pass
+
+
+def test_sequence_numbers_wrap():
+    assert hil.seq_newer(2, 1) and not hil.seq_newer(1, 2) and not hil.seq_newer(5, 5)
+    assert hil.seq_newer(0, 2**32 - 1) and hil.seq_newer(3, 2**32 - 10)
+
+
+@pytest.mark.parametrize("kw,words", [(dict(mode="fast"), "mode"), (dict(host=" "), "host"),
+                                      (dict(port=0), "port"), (dict(link_timeout=0.0), "link_timeout")])
+def test_parameters_are_checked(kw, words):
+    with pytest.raises(ValueError, match=words):
+        hil.HilParams(**kw)
