@@ -68,7 +68,8 @@ Results
 One table, a row per run: ``run_id`` (a hash of everything that defines the run),
 ``system``, ``sample`` (-1 in grid studies), one column per parameter (an FMU swap
 shows the FMU's file name), the metrics, ``status`` ("ok" or "error"), ``message``,
-``wall_time`` [s] and ``worker``.  It is rewritten atomically after every finished run,
+``wall_time`` (the run on its worker, metrics included), ``setup_time`` and ``loop_time``
+(the engine's set-up and stepping loop) [s] and ``worker``.  It is rewritten atomically after every finished run,
 so a killed study loses nothing that finished, and a rerun skips every run whose
 ``run_id`` is in the table (rows of runs the study no longer has are dropped).  A run
 that fails (an FMU error, a NaN) is a row with status "error": it is not retried.
@@ -169,7 +170,7 @@ class Study:
         cols = ["run_id", "system", "sample"] + [p.name for p in self.parameters]
         for m in self.metrics:
             cols.extend(METRIC_COLUMNS[m])
-        return cols + ["status", "message", "wall_time", "worker"]
+        return cols + ["status", "message", "wall_time", "setup_time", "loop_time", "worker"]
 
 
 # ---------------------------------------------------------------------------------------
@@ -596,9 +597,11 @@ def execute_run(run: dict, reuse: bool = True) -> dict:
                              session=state["session"] if reuse else None)
             row.update(compute_metrics(res, run["metrics"], run["roles"], run["metrics_from"]))
             row["status"], row["message"] = "ok", ""
+            row["setup_time"], row["loop_time"] = system.stats.setup_time, system.stats.loop_time
         except _UE as e:
             row.update({c: math.nan for m in run["metrics"] for c in METRIC_COLUMNS[m]})
             row["status"], row["message"] = "error", str(e)[:500]
+            row["setup_time"] = row["loop_time"] = math.nan
         row["wall_time"] = time.perf_counter() - t0
         row["worker"] = f"{os.uname().nodename}:{os.getpid()}"
         state["runs"] += 1
