@@ -837,13 +837,22 @@ def summary_figure(study: Study, rows: list[dict], path: Path | None = None) -> 
     if not ok:
         return None
     metric = "avg_pct" if "table1" in study.metrics else METRIC_COLUMNS[study.metrics[0]][0]
-    labels = list(study.systems)
+    # One line (or box) per controller: the system and the swapped-in FMUs.
+    swaps = [p.name for p in study.parameters if p.is_fmu]
+
+    def label_of(r):
+        parts = ([r["system"]] if len(study.systems) > 1 or not swaps else []) + \
+                [Path(str(r[n])).stem for n in swaps]
+        return " ".join(parts)
+
+    labels = list(dict.fromkeys(label_of(r) for r in ok))
     path = Path(path or study.figure)
     path.parent.mkdir(parents=True, exist_ok=True)
-    grid = [p for p in study.parameters if p.values is not None and len(p.values) > 1]
+    grid = [p for p in study.parameters
+            if p.values is not None and len(p.values) > 1 and not p.is_fmu]
     if study.random or not grid:
         fig, ax = plt.subplots(figsize=(max(4, 1.5 * len(labels) + 2), 4))
-        data = [[r[metric] for r in ok if r["system"] == lab] for lab in labels]
+        data = [[r[metric] for r in ok if label_of(r) == lab] for lab in labels]
         ax.boxplot(data)
         ax.set_xticks(range(1, len(labels) + 1), labels)
         ax.set_ylabel(metric)
@@ -856,7 +865,7 @@ def summary_figure(study: Study, rows: list[dict], path: Path | None = None) -> 
             if numeric:
                 xs.sort()
             for lab in labels:
-                ys = [np.median([r[metric] for r in ok if r["system"] == lab and r[p.name] == x]
+                ys = [np.median([r[metric] for r in ok if label_of(r) == lab and r[p.name] == x]
                                 or [np.nan]) for x in xs]
                 ax.plot(xs if numeric else range(len(xs)), ys, "o-", label=lab)
             if not numeric:

@@ -93,3 +93,44 @@ def test_interrupted_study_resumes(write_study, serial_reference, tmp_path):
     rows = read_table(tmp_path / "resumed.csv")
     # CSV round trip: floats written with repr, so values are exact.
     _same(rows, serial_reference)
+
+
+def test_random_study_runs_and_draws_a_box_plot(write_study, tmp_path):
+    path = write_study("""
+        [study]
+        stop = 1.0
+        metrics_from = 0.5
+        samples = 2
+        seed = 3
+        output = "{out}/random.csv"
+        [systems]
+        IAFC = "{systems}/iafc_circle.toml"
+        "F&L" = "{systems}/fl_circle.toml"
+        [parameters.payload]
+        set = "plant.payload_mass"
+        distribution = "uniform"
+        low = 0.0
+        high = 10.0
+    """)
+    res = run_study(path, workers=0)
+    assert res.executed == 4 and res.failed == 0
+    assert res.figure == tmp_path / "random.png" and res.figure.stat().st_size > 0
+    payloads = {r["system"]: [] for r in res.rows}
+    for r in res.rows:
+        payloads[r["system"]].append(r["payload"])
+    assert payloads["IAFC"] == payloads["F&L"]
+
+
+@pytest.mark.slow
+def test_existing_scheduler(write_study, tmp_path):
+    from distributed import LocalCluster
+
+    path = write_study(STUDY_20 % "remote.parquet")
+    with LocalCluster(n_workers=1, threads_per_worker=1, processes=True,
+                      dashboard_address=None) as cluster:
+        from master.sweep import load_study
+
+        study = load_study(path)
+        study.runs = study.runs[:4]
+        res = run_study(study, scheduler=cluster.scheduler_address, figure=False)
+    assert res.executed == 4 and res.failed == 0
