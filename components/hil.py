@@ -184,9 +184,9 @@ class HilLink:
         self.params = params
         self.lockstep = params.mode == "lockstep"
         self.measurement = tuple(float(v) for v in initial)
-        self.hw_time = math.nan
+        self.hw_time = 0.0       # hardware time of the held measurement (0 before the first)
         self.counts = dict.fromkeys(COUNTERS, 0)
-        self.rtt_last = math.nan
+        self.rtt_last = 0.0      # s; 0 before the first acknowledged command
         self.rtt_sum = 0.0
         self.rtt_n = 0
         self.rtt_max = 0.0
@@ -303,10 +303,10 @@ class HilLink:
         zero = pack_command(self.seq, t, h, (0.0,) * len(PLANT_INPUTS), lockstep=self.lockstep)
         for _ in range(3):
             self._send(zero)
-        self.lost_reason = (f"link to {self.where} lost: no valid measurement for {silent:.3g} s "
-                            f"(link_timeout = {self.params.link_timeout:g} s) at t = {t:.9g} s; zero torque "
-                            f"commanded. Check the hardware and the network; counts: {self.summary()}")
-        self.messages.append(("error", self.lost_reason))
+        self.messages.append(("warning", f"link counts when it was lost: {self.summary()}"))
+        self.lost_reason = (f"link to {self.where} lost at t = {t:.9g} s: no valid measurement for "
+                            f"{silent:.3g} s (link_timeout {self.params.link_timeout:g} s); zero torque "
+                            f"commanded; check the hardware and the network")
         raise HardwareLinkLost(self.lost_reason)
 
     def _send(self, data: bytes) -> None:
@@ -410,7 +410,7 @@ class HilLink:
 
     @property
     def rtt_mean(self) -> float:
-        return self.rtt_sum / self.rtt_n if self.rtt_n else math.nan
+        return self.rtt_sum / self.rtt_n if self.rtt_n else 0.0
 
     def summary(self) -> str:
         parts = [f"{k} {v}" for k, v in self.counts.items()]

@@ -89,12 +89,14 @@ class RemotePlant(ComponentSlave):
         if self._failed is None and self._online():
             try:
                 self.component.connect(self._start_time)
-            except hil.HardwareLinkLost as e:
-                self._flush()
-                self._fail(str(e))
-                return
             except Exception as e:  # noqa: BLE001 - never raise into pythonfmu
-                self._fail(f"cannot reach the hardware: {type(e).__name__}: {e}")
+                self._flush()
+                # Failed, but the outputs stay finite (WmrPlant's defaults): the host's first
+                # doStep is refused with this message rather than a NaN output at t0.
+                problem = str(e) if isinstance(e, hil.HardwareLinkLost) else \
+                    f"cannot reach the hardware: {type(e).__name__}: {e}"
+                self._failed = problem
+                self.log(f"{self._where()}: {problem}", Fmi2Status.error)
                 return
             self._flush()
             self._refresh_outputs()

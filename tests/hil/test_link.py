@@ -118,13 +118,14 @@ def test_silent_link_commands_zero_torque_and_fails():
         assert link.step(0.0, H, (1.0, 2.0, 0.0, 0.0)) == (2.0,) * 16
         t0 = time.perf_counter()
         k = 1
-        with pytest.raises(hil.HardwareLinkLost, match="lost: no valid measurement.*zero torque") as e:
+        with pytest.raises(hil.HardwareLinkLost, match="lost at t = .*no valid measurement.*zero torque"):
             for k in range(1, 1000):
                 assert link.step(k * H, H, (1.0, 2.0, 0.0, 0.0)) == (2.0,) * 16  # held
         assert 0.15 <= time.perf_counter() - t0 < 1.0
-        assert "stale" in str(e.value) and link.counts["stale"] == k
-        levels = [lvl for lvl, _ in link.take_messages()]
-        assert levels.count("error") == 1 and "warning" in levels
+        assert link.counts["stale"] == k
+        messages = link.take_messages()
+        assert "holding the last measurement" in messages[1][1]
+        assert messages[-1][1].startswith("link counts when it was lost: replies 2, lost")
     finally:
         link.close()
         th.join(5.0)
