@@ -49,7 +49,8 @@ def _max_diff(res: dict, ref: dict) -> float:
     return worst
 
 
-@pytest.mark.parametrize("name", list(build.REGISTRY))
+# RemotePlant needs a hardware endpoint to step (tests/hil runs it against the emulator).
+@pytest.mark.parametrize("name", [n for n in build.REGISTRY if n != "RemotePlant"])
 def test_each_project_fmu_equals_fmpy(host, project_fmus, name):
     n = 100
     res = run_fmu(host, project_fmus[name], step=STEP, stop=n * STEP, instance="m")
