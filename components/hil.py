@@ -139,7 +139,7 @@ class HilParams(Params):
     reply_timeout: float = param(0.02, "s", "lockstep: wait for the reply this long before resending the command",
                                  gt=0.0)
     retries: int = param(3, "", "lockstep: resends of a command before the step holds the last measurement", ge=0)
-    realtime_wait: float = param(0.0005, "s", "realtime: longest wait in a step for a measurement newer than "
+    realtime_wait: float = param(0.0, "s", "realtime: longest wait in a step for a measurement newer than "
                                  "the last one before holding it", ge=0.0)
     link_timeout: float = param(0.5, "s", "no valid measurement for this long: the link is lost, zero torque "
                                 "is commanded and the step fails", gt=0.0)
