@@ -84,3 +84,14 @@ def test_sequence_numbers_wrap():
 def test_parameters_are_checked(kw, words):
     with pytest.raises(ValueError, match=words):
         hil.HilParams(**kw)
+
+
+def test_docs_parameter_table_is_current():
+    from pathlib import Path
+
+    from components.parameters import markdown_table
+
+    doc = (Path(__file__).resolve().parents[2] / "docs" / "hil.md").read_text()
+    assert markdown_table(hil.HilParams) in doc, "docs/hil.md: update the RemotePlant parameter table"
+    for kind, size in hil.SIZES.items():
+        assert f"{size} bytes" in doc
