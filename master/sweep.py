@@ -569,17 +569,19 @@ def _exit_without_finalization() -> None:
     os._exit(0)
 
 
-def execute_run(run: dict, reuse: bool = True) -> dict:
+def execute_run(run: dict, reuse: bool = True, state: dict | None = None) -> dict:
     """Simulate one run of a study and return its table row (the function Dask calls).
 
-    With ``reuse`` the process's :class:`master.engine.Session` and loaded systems are
-    reused; without, every instance is made and freed as in ``wmr-cosim run``.
+    With ``reuse`` the :class:`master.engine.Session` and loaded systems of ``state``
+    (default: this worker process's, kept for its lifetime) are reused; without, every
+    instance is made and freed as in ``wmr-cosim run``.
     """
     from .errors import UserError as _UE
     from .system import load_system
 
     with _WORKER_LOCK:
-        state = _worker_state()
+        if state is None:
+            state = _worker_state()
         t0 = time.perf_counter()
         row = {"run_id": run["run_id"], "system": run["system"], "sample": run["sample"],
                **run["params"]}
@@ -759,8 +761,14 @@ def run_study(study: Study | str | Path, *, workers: int | None = None,
 
     try:
         if todo and workers == 0 and scheduler is None:
-            for run in todo:
-                finished(execute_run(run, reuse=reuse), None)
+            # Serial: a session of this call only, freed before returning (FMU instances
+            # left alive until interpreter exit can abort it).
+            from .engine import Session
+
+            with Session() as session:
+                local = {"session": session, "systems": {}, "runs": 0}
+                for run in todo:
+                    finished(execute_run(run, reuse=reuse, state=local), None)
         elif todo:
             _run_dask(todo, workers, scheduler, finished)
     finally:
