@@ -10,6 +10,7 @@ from pathlib import Path
 from .controllers import AfcParams, DobParams, FlParams, IafcParams, RacParams
 from .disturbances import DisturbanceParams
 from .fuzzy import FuzzyInertiaParams
+from .hil import HilParams
 from .parameters import markdown_table
 from .plant import WmrParams
 from .trajectories import TrajectoryParams
@@ -24,6 +25,7 @@ SECTIONS = [
     ("RAC with computed torque, no compensation (`RacController`)", RacParams),
     ("RAC with disturbance observer (`DobController`)", DobParams),
     ("Fuzzy IN estimator (numerics)", FuzzyInertiaParams),
+    ("Hardware link (`RemotePlant`, with every `WmrPlant` output; see docs/hil.md)", HilParams),
 ]
 
 
