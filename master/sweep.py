@@ -600,9 +600,10 @@ def execute_run(run: dict, reuse: bool = True, state: dict | None = None) -> dic
             row.update(compute_metrics(res, run["metrics"], run["roles"], run["metrics_from"]))
             row["status"], row["message"] = "ok", ""
             row["setup_time"], row["loop_time"] = system.stats.setup_time, system.stats.loop_time
-        except _UE as e:
+        except Exception as e:  # one failing run is a row, never the end of the study
             row.update({c: math.nan for m in run["metrics"] for c in METRIC_COLUMNS[m]})
-            row["status"], row["message"] = "error", str(e)[:500]
+            text = str(e) if isinstance(e, _UE) else f"{type(e).__name__}: {e}"
+            row["status"], row["message"] = "error", " ".join(text.split())[:500]
             row["setup_time"] = row["loop_time"] = math.nan
         row["wall_time"] = time.perf_counter() - t0
         row["worker"] = f"{os.uname().nodename}:{os.getpid()}"
