@@ -134,3 +134,23 @@ def test_existing_scheduler(write_study, tmp_path):
         study.runs = study.runs[:4]
         res = run_study(study, scheduler=cluster.scheduler_address, figure=False)
     assert res.executed == 4 and res.failed == 0
+
+
+def test_a_failing_run_is_an_error_row_and_the_study_goes_on(write_study, tmp_path):
+    path = write_study("""
+        [study]
+        stop = 1.0
+        metrics_from = 0.5
+        output = "{out}/failing.csv"
+        [systems]
+        IAFC = "{systems}/iafc_circle.toml"
+        [parameters.substeps]
+        set = "plant.substeps"
+        values = [0, 1]
+    """)
+    res = run_study(path, workers=0, figure=False)
+    bad, good = res.rows
+    assert bad["status"] == "error" and "plant" in bad["message"] and res.failed == 1
+    assert good["status"] == "ok" and good["avg_pct"] > 0
+    # an error row is finished too: a rerun does not retry it
+    assert run_study(path, workers=0, figure=False).executed == 0
