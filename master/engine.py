@@ -344,6 +344,7 @@ def _run(system: System, stats: RunStats, out_path: Path | None, mat, realtime, 
     bar = None
     fmu_time: dict[str, float] = {}
     t_rec = 0.0
+    ordered: list = []   # the stepping order, once the loop is set up
     try:
         # -- instantiate and initialize ---------------------------------------------
         for n in names:
@@ -567,10 +568,13 @@ def _run(system: System, stats: RunStats, out_path: Path | None, mat, realtime, 
                             current[1] = "fmi2GetXxx"
                             raise FMICallException("fmi2GetXxx", status)
                     spent[i] += perf() - ta
-                    # Cheap finiteness test (a NaN or inf makes the dot product
-                    # non-finite); the exact per-variable check runs only when it fails.
-                    if b > a and not isfinite(vreal[a:b] @ vreal[a:b]):
-                        check_finite(slot, t + hn)
+                # One cheap finiteness test per macro step over every output (a NaN or inf
+                # makes the dot product non-finite); the per-instance check, in execution
+                # order, then names the first instance that produced it. A later instance
+                # that rejected such an input is attributed back here too (see below).
+                if not isfinite(vreal @ vreal):
+                    for slot in ordered:
+                        check_finite(slot, t + h)
             # Record the row for t_{k+1}.
             t_next = t0 + (k + 1) * h
             row = data[k + 1]
@@ -608,6 +612,10 @@ def _run(system: System, stats: RunStats, out_path: Path | None, mat, realtime, 
     except FMICallException as e:
         stats.stopped_by = "error"
         inst_name, call = current
+        # If an earlier instance's NaN/inf output is why this call failed, name that output.
+        if ordered and not math.isfinite(float(vreal @ vreal)):
+            for s_ in ordered:
+                check_finite(s_, t + h)
         slot = slots.get(inst_name)
         if slot is not None and e.status >= 4:
             slot.fatal = True
