@@ -119,6 +119,13 @@ DISTRIBUTIONS = {
     "choice": ("values",),
 }
 METRICS = ("table1", "max_position_error", "rms_torque", "time_saturated")
+COLUMN_UNITS = {"x_pct": "%", "y_pct": "%", "phi_pct": "%", "avg_pct": "%", "max_position_error": "m",
+                "rms_torque": "N.m", "time_saturated": "s"}
+
+
+def _axis_label(metric: str) -> str:
+    unit = COLUMN_UNITS.get(metric)
+    return f"{metric} [{unit}]" if unit else metric
 METRIC_COLUMNS = {"table1": ("x_pct", "y_pct", "phi_pct", "avg_pct"),
                   "max_position_error": ("max_position_error",),
                   "rms_torque": ("rms_torque",), "time_saturated": ("time_saturated",)}
@@ -864,7 +871,7 @@ def summary_figure(study: Study, rows: list[dict], path: Path | None = None) -> 
         data = [[r[metric] for r in ok if label_of(r) == lab] for lab in labels]
         ax.boxplot(data)
         ax.set_xticks(range(1, len(labels) + 1), labels)
-        ax.set_ylabel(metric)
+        ax.set_ylabel(_axis_label(metric))
         ax.set_title(f"{study.name}: {len(ok)} runs")
     else:
         fig, axes = plt.subplots(1, len(grid), figsize=(4.5 * len(grid), 4), squeeze=False)
@@ -881,7 +888,7 @@ def summary_figure(study: Study, rows: list[dict], path: Path | None = None) -> 
                 ax.set_xticks(range(len(xs)), [str(x) for x in xs], rotation=20)
             ax.set_xlabel(p.name + (" (median over the other parameters)"
                                     if len(grid) > 1 else ""))
-            ax.set_ylabel(metric)
+            ax.set_ylabel(_axis_label(metric))
             ax.grid(True, alpha=0.3)
         axes[0][0].legend()
         fig.suptitle(f"{study.name}: {len(ok)} runs")
