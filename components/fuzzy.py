@@ -12,13 +12,18 @@ reference definition. ``ControlSystemSimulation.compute()`` costs milliseconds p
 slow for a 1 kHz controller, so :class:`FuzzyInertia` evaluates the same rule base on a fast
 path: the same min-max-centroid algorithm as scikit-fuzzy (same universes, same cut points,
 same piecewise-linear centroid), vectorised with numpy and tabulated once at ``table_nodes``
-inputs; a call is then a clip and a linear interpolation in plain Python (about 1 us).
+inputs; a call is then a clip and a linear interpolation in plain Python (about 1 us). An FMU
+ships the table of its default parameters (``save_table``, ``TABLE_DIRS``), so it starts without
+importing scikit-fuzzy.
 """
 from __future__ import annotations
 
 import functools
+import hashlib
+import json
 import math
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
@@ -142,12 +147,59 @@ def evaluate_exact(p: FuzzyInertiaParams, inputs) -> np.ndarray:
                      _mamdani_rows(y, verts, out_mfs, firing[:, ::-1])], axis=1)
 
 
+#: Folders searched for precomputed tables (``save_table``) before computing one. An FMU
+#: ships the table of its default parameters and adds its folder here: computing it costs
+#: about 0.15 s plus 0.2-0.4 s to import scikit-fuzzy, most of an FMU's start-up otherwise.
+TABLE_DIRS: list[Path] = []
+TABLE_FORMAT = "wmr-fuzzy-table-1"
+
+
+def table_key(p: FuzzyInertiaParams) -> str:
+    """The name of p's table: a digest of the fields the table depends on (not input_scale,
+    which scales the input before the look-up) and of the table format."""
+    fields = {k: getattr(p, k) for k in ("IN_min", "IN_max", "input_points", "output_points", "table_nodes")}
+    text = json.dumps({"format": TABLE_FORMAT, **fields}, sort_keys=True)
+    return "fuzzy_table_" + hashlib.sha256(text.encode()).hexdigest()[:20]
+
+
+def save_table(p: FuzzyInertiaParams, directory: Path) -> Path:
+    """Compute p's table and write it to ``directory`` as .npy (float64, exact); returns the path."""
+    path = Path(directory) / f"{table_key(p)}.npy"
+    path.parent.mkdir(parents=True, exist_ok=True)
+    np.save(path, evaluate_exact(p, np.linspace(-1.0, 1.0, p.table_nodes)).T)
+    return path
+
+
+def _load_table(p: FuzzyInertiaParams):
+    name = f"{table_key(p)}.npy"
+    for d in TABLE_DIRS:
+        path = Path(d) / name
+        if not path.is_file():
+            continue
+        try:
+            table = np.load(path, allow_pickle=False)
+        except (OSError, ValueError):
+            continue  # unreadable: compute instead
+        if table.shape == (2, p.table_nodes) and table.dtype == np.float64 and np.isfinite(table).all():
+            return table
+    return None
+
+
 @functools.lru_cache(maxsize=16)
+def _cached_table(key: tuple) -> tuple[tuple[float, ...], tuple[float, ...]]:
+    p = FuzzyInertiaParams(**dict(key))
+    table = _load_table(p)
+    if table is None:
+        table = evaluate_exact(p, np.linspace(-1.0, 1.0, p.table_nodes)).T
+    return tuple(table[0].tolist()), tuple(table[1].tolist())
+
+
 def _table(p: FuzzyInertiaParams) -> tuple[tuple[float, ...], tuple[float, ...]]:
-    """(IN_R, IN_L) at the table nodes; cached per parameter set, as every controller instance
-    (and an FMU, once with defaults and once with its parameters) builds the same table."""
-    table = evaluate_exact(p, np.linspace(-1.0, 1.0, p.table_nodes))
-    return tuple(table[:, 0].tolist()), tuple(table[:, 1].tolist())
+    """(IN_R, IN_L) at the table nodes: a shipped table (TABLE_DIRS) or computed, then cached,
+    as every controller instance (and an FMU, once with defaults and once with its
+    parameters) needs the same table."""
+    return _cached_table(tuple(sorted((k, getattr(p, k)) for k in
+                                      ("IN_min", "IN_max", "input_points", "output_points", "table_nodes"))))
 
 
 class FuzzyInertia:

@@ -193,8 +193,11 @@ class ComponentSlave(Fmi2Slave):
         super().__init__(**kwargs)
         self._specs = list(self.params_class.specs()) if self.params_class is not None else []
         self._kinds = {s.name: s.kind for s in self._specs}
+        # Parameter values by name; inputs and outputs are lists in the order of input_names
+        # and output_names (the per-step hot path indexes them, see set_real/get_real).
         self._values: dict[str, Any] = {s.name: s.default for s in self._specs}
-        self._values.update({n: 0.0 for n in self.input_names})
+        self._in: list[float] = [0.0] * len(self.input_names)
+        self._out: list[float] = [math.nan] * len(self.output_names)
         self._start_time = 0.0
         self._time = 0.0
         self._initialized = False
@@ -204,10 +207,16 @@ class ComponentSlave(Fmi2Slave):
         self.component = self.make_component(self._make_params())
         self._refresh_outputs()
         self._register_all()
-        # Hot-path maps, value reference -> name: every Real is readable from self._values;
-        # only inputs can be written without a check (parameters are fixed, outputs refused).
-        self._real_names = {vr: v.name for vr, v in self.vars.items() if isinstance(v, Real)}
-        self._input_vrs = {vr: v.name for vr, v in self.vars.items() if v.name in set(self.input_names)}
+        # Hot-path maps. A host that reads all outputs (or writes all inputs) in declaration
+        # order in one call, as our master does, hits a list comparison and no per-value work;
+        # other orders and subsets go through the index maps; anything else (parameters,
+        # unknown references) through pythonfmu's checked per-variable path.
+        by_name = {v.name: vr for vr, v in self.vars.items()}
+        self._in_vrs = [by_name[n] for n in self.input_names]
+        self._out_vrs = [by_name[n] for n in self.output_names]
+        self._in_index = {vr: i for i, vr in enumerate(self._in_vrs)}
+        self._out_index = {vr: i for i, vr in enumerate(self._out_vrs)}
+        self._get_plans: dict[tuple[int, ...], Any] = {}
 
     # -- to implement ------------------------------------------------------------------------
     def make_component(self, params):
@@ -262,6 +271,12 @@ class ComponentSlave(Fmi2Slave):
         return s.description + (f" (valid: {', '.join(bounds)})" if bounds else "")
 
     def _getter(self, name: str):
+        if name in self.input_names:
+            i = self.input_names.index(name)
+            return lambda: self._in[i]
+        if name in self.output_names:
+            i = self.output_names.index(name)
+            return lambda: self._out[i]
         return lambda: self._values[name]
 
     def _param_setter(self, name: str):
@@ -278,8 +293,10 @@ class ComponentSlave(Fmi2Slave):
         return set_
 
     def _input_setter(self, name: str):
+        i = self.input_names.index(name)
+
         def set_(value):
-            self._values[name] = float(value)
+            self._in[i] = float(value)
         return set_
 
     def _output_setter(self, name: str):
@@ -325,7 +342,7 @@ class ComponentSlave(Fmi2Slave):
 
     def _refresh_outputs(self) -> None:
         # Components return Python floats (or float subclasses such as numpy.float64).
-        self._values.update(zip(self.output_names, self.component_outputs(self._time)))
+        self._out = list(self.component_outputs(self._time))
 
     def setup_experiment(self, start_time: float, stop_time=None, tolerance=None):
         self._start_time = float(start_time)
@@ -344,25 +361,35 @@ class ComponentSlave(Fmi2Slave):
     def _fail(self, problem: str) -> None:
         """Enter the failed state: every later step is refused with this message."""
         self._failed = problem
-        for n in self.output_names:
-            self._values[n] = math.nan
+        self._out = [math.nan] * len(self.output_names)
         self.log(f"{self._where()}: {problem}", Fmi2Status.error)
 
+    def step_outputs(self, t: float, h: float, inputs: list[float]) -> list[float]:
+        """Advance from t to t + h and return the outputs at t + h as a new list. Default:
+        ``advance`` then ``component_outputs``; blocks override it to save a call per step."""
+        self.advance(t, h, inputs)
+        return list(self.component_outputs(t + h))
+
     def do_step(self, current_time: float, step_size: float) -> bool:
-        inputs = tuple(map(self._values.__getitem__, self.input_names))
-        problem = self._check_step(current_time, step_size, inputs)
-        if problem is None:
+        inputs = self._in
+        # The usual case in one expression (a chained comparison is false for NaN); any
+        # failure goes to _check_step, which says what is wrong.
+        if (self._failed is None and self._initialized and 0.0 < step_size < math.inf
+                and -math.inf < current_time < math.inf and math.isfinite(sum(inputs))):
             try:
-                self.advance(current_time, step_size, inputs)
+                self._out = self.step_outputs(current_time, step_size, inputs)
                 self._time = current_time + step_size
-                self._refresh_outputs()
                 return True
             except Exception as e:  # noqa: BLE001 - never let an exception reach pythonfmu (fmi2Fatal)
                 problem = f"step from t = {current_time!r} s failed: {type(e).__name__}: {e}"
+        else:
+            problem = self._check_step(current_time, step_size, inputs)
+            if problem is None:  # cannot happen: the test above and _check_step agree
+                problem = "internal error: step refused without a reason"
         self.log(f"{self._where()}: {problem}", Fmi2Status.error)
         return False
 
-    def _check_step(self, t: float, h: float, inputs: tuple[float, ...]) -> str | None:
+    def _check_step(self, t: float, h: float, inputs: Sequence[float]) -> str | None:
         if not self._initialized:
             return "do_step called before initialisation ended (call exitInitializationMode first)"
         if self._failed is not None:
@@ -386,7 +413,8 @@ class ComponentSlave(Fmi2Slave):
         return {
             "format": STATE_FORMAT,
             "model": type(self).__name__,
-            "values": dict(self._values),
+            "values": {**self._values, **dict(zip(self.input_names, self._in)),
+                       **dict(zip(self.output_names, self._out))},
             "start_time": self._start_time,
             "time": self._time,
             "initialized": self._initialized,
@@ -409,7 +437,10 @@ class ComponentSlave(Fmi2Slave):
             params_before = self._make_params()
         except ValueError:  # the current values are bad (e.g. a failed initialisation)
             params_before = None
-        self._values = dict(state["values"])
+        values = dict(state["values"])
+        self._in = [float(values.pop(n)) for n in self.input_names]
+        self._out = [float(values.pop(n)) for n in self.output_names]
+        self._values = values
         self._start_time = float(state["start_time"])
         self._time = float(state["time"])
         self._initialized = bool(state["initialized"])
@@ -449,13 +480,37 @@ class ComponentSlave(Fmi2Slave):
             self.log(f"{self._where()}: cannot set value references {list(vrs)}: {e}", Fmi2Status.error)
 
     def get_real(self, vrs):
-        # Called every step by the host: read self._values directly; anything unusual (an
-        # unknown or non-Real reference) takes pythonfmu's checked path, which logs it.
-        values, names = self._values, self._real_names
-        try:
-            return [values[names[vr]] for vr in vrs]
-        except KeyError:
-            return self._guarded_get(super().get_real, vrs, math.nan)
+        # Called every step by the host. All outputs in declaration order: the output list
+        # itself (pythonfmu only reads it, and do_step replaces rather than mutates it).
+        if vrs == self._out_vrs:
+            return self._out
+        key = tuple(vrs)
+        plan = self._get_plans.get(key)
+        if plan is None:
+            plan = self._get_plan(key)
+        if plan is not None:
+            return plan()
+        # Parameters, unknown or non-Real references: pythonfmu's checked path, which logs.
+        return self._guarded_get(super().get_real, vrs, math.nan)
+
+    def _get_plan(self, vrs: tuple[int, ...]):
+        """A reader for one set of value references of inputs and outputs, or None."""
+        where = []
+        for vr in vrs:
+            if vr in self._out_index:
+                where.append((True, self._out_index[vr]))
+            elif vr in self._in_index:
+                where.append((False, self._in_index[vr]))
+            else:
+                return None
+        if all(is_out for is_out, _ in where):
+            idx = [i for _, i in where]
+            plan = lambda: [self._out[i] for i in idx]  # noqa: E731
+        else:
+            plan = lambda: [(self._out if is_out else self._in)[i] for is_out, i in where]  # noqa: E731
+        if len(self._get_plans) < 64:  # a host asking for ever new sets must not grow memory
+            self._get_plans[vrs] = plan
+        return plan
 
     def get_integer(self, vrs):
         return self._guarded_get(super().get_integer, vrs, 0)
@@ -467,9 +522,15 @@ class ComponentSlave(Fmi2Slave):
         return self._guarded_get(super().get_string, vrs, "")
 
     def set_real(self, vrs, values):
-        # pythonfmu hands over Python floats; only input references take this path.
+        # pythonfmu hands over a new list of Python floats per call. All inputs in
+        # declaration order: keep that list as the inputs (no copy).
+        if vrs == self._in_vrs:
+            self._in = values
+            return
+        index, inputs = self._in_index, self._in
         try:
-            self._values.update(zip(map(self._input_vrs.__getitem__, vrs), values))
+            for vr, v in zip(vrs, values):
+                inputs[index[vr]] = v
         except KeyError:
             self._guarded_set(super().set_real, vrs, values)  # parameters, outputs, bad refs
 

@@ -9,7 +9,10 @@ that name; adding an FMU is one entry there. Every FMU bundles, under ``resource
   is unique per FMU *and* per source digest ``<hash>``: two different FMUs, or one FMU built
   from different sources, never share a module. (Sharing one package between FMUs breaks
   when the host deletes the first FMU's unpacked folder: the package's later submodule imports
-  look there.) Everything is imported when the script is, nothing lazily later;
+  look there.) Everything is imported when the script is, nothing lazily later. The IAFC
+  and InertiaEstimator packages also hold ``fuzzy_tables/``, the fuzzy IN table of the default
+  parameters computed at build time (``controller_fmu.PRECOMPUTED``): without it each start
+  imports scikit-fuzzy and computes the table, about 0.5 s;
 - ``wmrfmu_<Name>_<hash>_fmu.py``: the generated slave script that pythonfmu loads;
 - ``requirements.txt`` so ``pythonfmu deploy`` can install numpy, scikit-fuzzy and networkx.
 
@@ -121,6 +124,11 @@ def _stage(stage: Path, name: str, digest: str) -> str:
             dest = stage / package / arcname
             dest.parent.mkdir(parents=True, exist_ok=True)
             shutil.copy2(path, dest)
+    if REGISTRY[name] == "controller_fmu":
+        from fmus.controller_fmu import PRECOMPUTED  # the repository's copy of the same sources
+
+        if name in PRECOMPUTED:
+            PRECOMPUTED[name](stage / package)
     return package
 
 

@@ -16,13 +16,30 @@ order within one macro step, so a user can replace only the IN estimator.
 """
 from __future__ import annotations
 
-from .base import ComponentSlave, component_module
+from pathlib import Path
+
+from .base import BUNDLED, ComponentSlave, component_module
 
 controllers = component_module("controllers")
+fuzzy = component_module("fuzzy")
 plant = component_module("plant")
 trajectories = component_module("trajectories")
 
+#: Where fmus/build.py puts the fuzzy IN tables of the default parameters (see PRECOMPUTED).
+TABLE_FOLDER = "fuzzy_tables"
+if BUNDLED:
+    fuzzy.TABLE_DIRS.append(Path(__file__).resolve().parent / TABLE_FOLDER)
+
+
+def _write_default_tables(package_dir: Path) -> None:
+    fuzzy.save_table(controllers.IafcParams().fuzzy(), package_dir / TABLE_FOLDER)
+
+
+#: FMU name -> writes resources computed at build time into the FMU's bundled package.
+PRECOMPUTED = {"IafcController": _write_default_tables, "InertiaEstimator": _write_default_tables}
+
 _REF_N = len(trajectories.REFERENCE_OUTPUTS)
+_Reference, _PlantOutputs, _new = trajectories.Reference, plant.PlantOutputs, tuple.__new__
 
 CONTROLLER_DESCRIPTIONS = {
     "tau_r": "motor torque command, right wheel", "tau_l": "motor torque command, left wheel",
@@ -44,7 +61,7 @@ class _DiscreteBlock(ComponentSlave):
     block_class: type = None
 
     def make_component(self, params):
-        self._last = (0.0,) * len(self.output_names)
+        self._last = [0.0] * len(self.output_names)
         return self.block_class(params)
 
     def component_outputs(self, t):
@@ -54,7 +71,12 @@ class _DiscreteBlock(ComponentSlave):
         raise NotImplementedError
 
     def advance(self, t, h, inputs):
-        self._last = tuple(self.compute(h, inputs))
+        self._last = list(self.compute(h, inputs))
+
+    def step_outputs(self, t, h, inputs):
+        # The held outputs and the FMU's output list are one list; neither is mutated.
+        self._last = out = list(self.compute(h, inputs))
+        return out
 
     def component_state(self):
         get = getattr(self.component, "get_state", None)
@@ -63,7 +85,7 @@ class _DiscreteBlock(ComponentSlave):
     def restore_component_state(self, state):
         if state["component"] is not None:
             self.component.set_state(state["component"])
-        self._last = tuple(state["last"])
+        self._last = [float(v) for v in state["last"]]
 
 
 class _ControllerSlave(_DiscreteBlock):
@@ -76,7 +98,9 @@ class _ControllerSlave(_DiscreteBlock):
     variable_descriptions = CONTROLLER_DESCRIPTIONS
 
     def compute(self, h, inputs):
-        return self.component.step(trajectories.Reference(*inputs[:_REF_N]), plant.PlantOutputs(*inputs[_REF_N:]), h)
+        # tuple.__new__ skips the named tuples' argument parsing (the lengths are fixed by
+        # input_names); a measurable part of a microseconds-long step.
+        return self.component.step(_new(_Reference, inputs[:_REF_N]), _new(_PlantOutputs, inputs[_REF_N:]), h)
 
 
 class IafcController(_ControllerSlave):
@@ -126,7 +150,7 @@ class Rac(_DiscreteBlock):
     block_class = controllers.RacBlock
 
     def compute(self, h, inputs):
-        return self.component.step(trajectories.Reference(*inputs[:_REF_N]), plant.PlantOutputs(*inputs[_REF_N:]))
+        return self.component.step(_new(_Reference, inputs[:_REF_N]), _new(_PlantOutputs, inputs[_REF_N:]))
 
 
 class InertiaEstimator(_DiscreteBlock):

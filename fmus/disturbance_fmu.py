@@ -28,3 +28,6 @@ class Disturbance(ComponentSlave):
 
     def component_outputs(self, t):
         return self.component(t)
+
+    def step_outputs(self, t, h, inputs):
+        return list(self.component(t + h))

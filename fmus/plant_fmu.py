@@ -51,3 +51,8 @@ class WmrPlant(ComponentSlave):
 
     def advance(self, t, h, inputs):
         self.component.step(t, h, *inputs)
+
+    def step_outputs(self, t, h, inputs):
+        component = self.component
+        component.step(t, h, *inputs)
+        return list(component.outputs())

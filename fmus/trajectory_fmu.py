@@ -31,3 +31,6 @@ class Trajectory(ComponentSlave):
 
     def component_outputs(self, t):
         return self.component(t)
+
+    def step_outputs(self, t, h, inputs):
+        return list(self.component(t + h))

@@ -289,7 +289,9 @@ def _run(system: System, stats: RunStats, out_path: Path | None, mat, realtime, 
         needed[n].extend(inst.record)
     for n in order:
         inst = system.instances[n]
-        for var in dict.fromkeys(needed[n]):
+        # In value-reference order: an FMU that declares its outputs in that order then gets
+        # one getReal of exactly its outputs, which our slaves answer without per-value work.
+        for var in sorted(dict.fromkeys(needed[n]), key=lambda v: inst.variables[v].valueReference):
             sv = inst.variables[var]
             kind = _KIND_OF_TYPE[sv.type]
             position[(n, var)] = (kind, len(per_kind_vars[kind]))
@@ -387,7 +389,7 @@ def _run(system: System, stats: RunStats, out_path: Path | None, mat, realtime, 
         for n in names:
             inst, slot = system.instances[n], slots[n]
             by_kind: dict[str, list[tuple[int, int]]] = {}
-            for var in dict.fromkeys(needed[n]):
+            for var in sorted(dict.fromkeys(needed[n]), key=lambda v: inst.variables[v].valueReference):
                 kind, j = position[(n, var)]
                 by_kind.setdefault(kind, []).append((j, inst.variables[var].valueReference))
             for kind, entries in by_kind.items():
@@ -415,6 +417,10 @@ def _run(system: System, stats: RunStats, out_path: Path | None, mat, realtime, 
                                          len(entries), _pointer(values[kind], js[0], ctype[kind]),
                                          None))
                 else:
+                    # Gathered anyway: in the receiver's value-reference order (see above).
+                    entries.sort(key=lambda e: e[1])
+                    js = [j for j, _ in entries]
+                    vrs = (fmi2ValueReference * len(entries))(*[vr for _, vr in entries])
                     buf = np.zeros(len(entries), dtype=values[kind].dtype)
                     slot.setters.append((np.array(js, dtype=np.intp), buf,
                                          _raw(slot.slave, setfn[kind]), vrs, len(entries),
