@@ -54,3 +54,38 @@ def test_band_and_scale_are_parameters():
     assert f.estimate(np.arcsin(0.25)) == f.from_input(0.5)
     with pytest.raises(ValueError, match="IN_max"):
         FuzzyInertiaParams(IN_min=0.3, IN_max=0.2)
+
+
+def test_shipped_table_is_used_and_equals_the_computed_one(tmp_path, monkeypatch):
+    import components.fuzzy as fz
+
+    p = FuzzyInertiaParams(IN_max=0.5, table_nodes=101)   # a set no other test caches
+    path = fz.save_table(p, tmp_path)
+    assert path.name == fz.table_key(p) + ".npy"
+    computed = evaluate_exact(p, np.linspace(-1.0, 1.0, p.table_nodes))
+    monkeypatch.setattr(fz, "TABLE_DIRS", [tmp_path])
+    # Mark the file so that a load is distinguishable from a computation.
+    marked = np.load(path)
+    marked[0, 50] += 1.0
+    np.save(path, marked)
+    fz._cached_table.cache_clear()
+    r, l = fz._table(p)
+    assert r[50] == computed[50, 0] + 1.0 and list(l) == computed[:, 1].tolist()
+    # A table of the wrong shape, NaN or a broken file is ignored: computed instead.
+    for bad in (np.zeros((2, 7)), np.full((2, 101), np.nan)):
+        np.save(path, bad)
+        fz._cached_table.cache_clear()
+        assert list(fz._table(p)[0]) == computed[:, 0].tolist()
+    path.write_bytes(b"not a numpy file")
+    fz._cached_table.cache_clear()
+    assert list(fz._table(p)[0]) == computed[:, 0].tolist()
+    fz._cached_table.cache_clear()
+
+
+def test_table_key_depends_on_the_table_fields_only():
+    from components.fuzzy import table_key
+
+    base = FuzzyInertiaParams()
+    assert table_key(base) == table_key(FuzzyInertiaParams(input_scale=2.0))
+    assert table_key(base) != table_key(FuzzyInertiaParams(IN_max=0.4))
+    assert table_key(base) != table_key(FuzzyInertiaParams(table_nodes=2001))

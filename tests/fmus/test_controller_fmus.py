@@ -138,3 +138,39 @@ def test_controller_fmu_equals_component_open_loop(run, name):
         want = comp.step(Reference(*ref), meas, H)
         got = fmu.get(CONTROL_OUTPUTS)
         assert np.max(np.abs(np.array(got) - np.array(want))) <= 1e-12
+
+
+START_WITHOUT_SKFUZZY = r"""
+import sys, time
+from fmpy import extract, read_model_description
+from fmpy.fmi2 import FMU2Slave
+path = sys.argv[1]
+md = read_model_description(path)
+t0 = time.perf_counter()
+s = FMU2Slave(guid=md.guid, unzipDirectory=extract(path), modelIdentifier=md.coSimulation.modelIdentifier,
+              instanceName="c")
+s.instantiate()
+s.setupExperiment(startTime=0.0)
+s.enterInitializationMode()
+s.exitInitializationMode()
+vr = {v.name: v.valueReference for v in md.modelVariables}
+s.doStep(0.0, 1e-3)
+print("skfuzzy" in sys.modules, time.perf_counter() - t0, *s.getReal([vr["IN_r"], vr["IN_l"]]))
+s.terminate()
+s.freeInstance()
+"""
+
+
+@pytest.mark.parametrize("name", ["IafcController", "InertiaEstimator"])
+def test_fuzzy_fmus_start_from_the_shipped_table(built, name):
+    # The default parameters' table is computed at build time; starting the FMU needs neither
+    # scikit-fuzzy nor the 0.15 s computation, and the IN it outputs is the computed one.
+    import subprocess
+    import sys
+
+    from components.fuzzy import FuzzyInertia
+
+    out = subprocess.run([sys.executable, "-c", START_WITHOUT_SKFUZZY, str(built["paths"][name])],
+                         capture_output=True, text=True, timeout=120, check=True).stdout.split()
+    assert out[0] == "False", "the FMU imported scikit-fuzzy: its shipped table was not used"
+    assert [float(v) for v in out[2:]] == list(FuzzyInertia().from_input(0.0))

@@ -213,3 +213,33 @@ def test_wrong_value_reference_does_not_raise():
     s.set_real([10_000], [1.0])
     assert len(errors(s)) == 2
 
+
+
+def test_real_access_in_any_order_and_subset():
+    # Our master reads all outputs and writes all inputs in declaration order (the fast
+    # path); other hosts may use any order, subsets, or mix inputs and outputs.
+    s = make(WmrPlant)
+    set_inputs(s, tau_l=0.2, tau_r=0.1)               # a reordered subset
+    set_inputs(s, tau_d_r=0.05)
+    assert values(s, ["tau_d_l", "tau_r", "tau_d_r", "tau_l"]) == [0.0, 0.1, 0.05, 0.2]
+    set_inputs(s, **dict(zip(PLANT_INPUTS, (0.3, 0.4, 0.0, 0.01))))  # all, in order
+    assert values(s, list(PLANT_INPUTS)) == [0.3, 0.4, 0.0, 0.01]
+    assert s.do_step(0.0, 1e-3)
+    ref = PlantComponent(WmrParams())
+    ref.step(0.0, 1e-3, 0.3, 0.4, 0.0, 0.01)
+    expected = dict(zip(PLANT_OUTPUTS, ref.outputs()))
+    assert values(s, list(PLANT_OUTPUTS)) == [expected[n] for n in PLANT_OUTPUTS]
+    mixed = ["phi", "tau_l", "x", "dtheta_r"]
+    assert values(s, mixed) == [expected["phi"], 0.4, expected["x"], expected["dtheta_r"]]
+    assert values(s, mixed) == values(s, mixed)        # the cached reader gives the same
+    # A parameter read with outputs goes through pythonfmu's checked path.
+    assert values(s, ["x", "r"]) == [expected["x"], WmrParams().r]
+    assert errors(s) == []
+
+
+def test_setting_a_parameter_after_initialisation_is_refused_and_logged():
+    s = make(WmrPlant)
+    by_name = {v.name: v.value_reference for v in s.vars.values()}
+    s.set_real([by_name["tau_r"], by_name["r"]], [0.5, 1.0])
+    assert values(s, ["tau_r", "r"]) == [0.5, WmrParams().r]
+    assert any("parameter r is fixed" in m for m in errors(s))
