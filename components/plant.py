@@ -229,6 +229,9 @@ class WmrPlant:
         self._Mi = [tuple(float(v) for v in Mi.ravel()) for Mi in self._Minv]
         rb = p.r ** 2 / (2.0 * p.b) * p.d
         self._kv = [rb * p.m_c, rb * (p.m_c + p.payload_mass)]
+        # Per payload phase, the constants of _make_deriv (built every step) in one tuple.
+        self._deriv_constants = [(0.5 * p.r, self._c, p.d, self._kv[k], p.friction_viscous, p.friction_coulomb,
+                                  p.friction_eps, *self._Mi[k]) for k in (0, 1)]
         self.reset()
 
     # -- state ---------------------------------------------------------------------------------
@@ -283,11 +286,7 @@ class WmrPlant:
     def _make_deriv(self, k: int, inputs):
         """The state derivative for payload phase k and held inputs, as a closure over locals
         (the integrator's hot path: four calls per substep)."""
-        p = self.params
-        half_r, c, d = 0.5 * p.r, self._c, p.d
-        kv0 = self._kv[k]
-        fv, fc, eps = p.friction_viscous, p.friction_coulomb, p.friction_eps
-        a11, a12, a21, a22 = self._Mi[k]
+        half_r, c, d, kv0, fv, fc, eps, a11, a12, a21, a22 = self._deriv_constants[k]
         tau_r, tau_l, td_r, td_l = inputs
         ur, ul = tau_r - td_r, tau_l - td_l
         cos, sin, tanh = math.cos, math.sin, math.tanh
@@ -310,12 +309,15 @@ class WmrPlant:
 
     def step(self, t: float, h: float, tau_r: float, tau_l: float,
              tau_d_r: float = 0.0, tau_d_l: float = 0.0) -> None:
-        if not (h > 0.0 and math.isfinite(h)):
+        if not 0.0 < h < math.inf:
             raise ValueError(f"step size h must be > 0 and finite, got {h!r}")
         inputs = (float(tau_r), float(tau_l), float(tau_d_r), float(tau_d_l))
-        for name, val in zip(PLANT_INPUTS, inputs):
-            if not math.isfinite(val):
-                raise ValueError(f"input {name} must be finite, got {val!r}")
+        # One test for the usual case; the loop names the culprit (a finite set can still
+        # overflow the sum, then nothing is raised).
+        if not math.isfinite(sum(inputs)):
+            for name, val in zip(PLANT_INPUTS, inputs):
+                if not math.isfinite(val):
+                    raise ValueError(f"input {name} must be finite, got {val!r}")
         n = self.params.substeps
         dt = h / n
         s = self.state

@@ -66,6 +66,9 @@ from .system import System
 
 _KIND_OF_TYPE = {"Real": "r", "Integer": "i", "Enumeration": "i", "Boolean": "b"}
 
+#: The time inside FMU calls is measured on one macro step in this many (a power of two).
+TIMING_STRIDE = 8
+
 
 @dataclass
 class RunStats:
@@ -287,10 +290,12 @@ def _run(system: System, stats: RunStats, out_path: Path | None, mat, realtime, 
         needed[c.src_instance].append(c.src_variable)
     for n, inst in system.instances.items():
         needed[n].extend(inst.record)
-    for n in order:
+    for n in names:
         inst = system.instances[n]
-        # In value-reference order: an FMU that declares its outputs in that order then gets
-        # one getReal of exactly its outputs, which our slaves answer without per-value work.
+        # In the results' column order, each instance's variables by value reference: an FMU
+        # that declares its outputs in that order then gets one getReal of exactly its
+        # outputs, which our slaves answer without per-value work, and with every output
+        # recorded (the default) a row is one copy of the value array.
         for var in sorted(dict.fromkeys(needed[n]), key=lambda v: inst.variables[v].valueReference):
             sv = inst.variables[var]
             kind = _KIND_OF_TYPE[sv.type]
@@ -324,6 +329,9 @@ def _run(system: System, stats: RunStats, out_path: Path | None, mat, realtime, 
     # time column (the usual case); otherwise by index.
     real_cols = [c for c, _ in rec_real_idx]
     real_block = real_cols == list(range(1, 1 + len(real_cols)))
+    n_real = len(per_kind_vars["r"])
+    # Every real value recorded, in position order: a row is data[k, 1:] = values.
+    real_identity = real_block and [j for _, j in rec_real_idx] == list(range(n_real))
     rec_take = np.array([j for _, j in rec_real_idx], dtype=np.intp)
     rec_cols = np.array(real_cols, dtype=np.intp)
     if out_path is None:
@@ -357,6 +365,7 @@ def _run(system: System, stats: RunStats, out_path: Path | None, mat, realtime, 
             if reused is not None:
                 slot = _Slot(n, reused, inst.decimation)
                 slot.fmu_key = _fmu_key(inst.fmu)
+                slot.hold_gil = _in_this_interpreter(md)
                 slots[n] = slot
                 session.log_targets[n] = slot
                 current[1] = "fmi2Reset"
@@ -368,6 +377,7 @@ def _run(system: System, stats: RunStats, out_path: Path | None, mat, realtime, 
                               modelIdentifier=md.coSimulation.modelIdentifier, instanceName=n)
             slot = _Slot(n, slave, inst.decimation)
             slot.fmu_key = _fmu_key(inst.fmu)
+            slot.hold_gil = _in_this_interpreter(md)
             slots[n] = slot
             if session is not None:
                 session.log_targets[n] = slot
@@ -397,7 +407,7 @@ def _run(system: System, stats: RunStats, out_path: Path | None, mat, realtime, 
                 # positions of one instance are consecutive by construction
                 assert js == list(range(js[0], js[0] + len(js)))
                 vrs = (fmi2ValueReference * len(entries))(*[vr for _, vr in entries])
-                slot.getters.append((_raw(slot.slave, getfn[kind]), vrs, len(entries),
+                slot.getters.append((_raw(slot.slave, getfn[kind], slot.hold_gil), vrs, len(entries),
                                      _pointer(values[kind], js[0], ctype[kind])))
                 if kind == "r":
                     slot.real_slice = (js[0], js[0] + len(js))
@@ -413,7 +423,7 @@ def _run(system: System, stats: RunStats, out_path: Path | None, mat, realtime, 
                 js = [j for j, _ in entries]
                 vrs = (fmi2ValueReference * len(entries))(*[vr for _, vr in entries])
                 if js == list(range(js[0], js[0] + len(js))):
-                    slot.setters.append((None, None, _raw(slot.slave, setfn[kind]), vrs,
+                    slot.setters.append((None, None, _raw(slot.slave, setfn[kind], slot.hold_gil), vrs,
                                          len(entries), _pointer(values[kind], js[0], ctype[kind]),
                                          None))
                 else:
@@ -423,7 +433,7 @@ def _run(system: System, stats: RunStats, out_path: Path | None, mat, realtime, 
                     vrs = (fmi2ValueReference * len(entries))(*[vr for _, vr in entries])
                     buf = np.zeros(len(entries), dtype=values[kind].dtype)
                     slot.setters.append((np.array(js, dtype=np.intp), buf,
-                                         _raw(slot.slave, setfn[kind]), vrs, len(entries),
+                                         _raw(slot.slave, setfn[kind], slot.hold_gil), vrs, len(entries),
                                          _pointer(buf, 0, ctype[kind]), values[kind]))
 
         def set_inputs(slot):
@@ -494,9 +504,16 @@ def _run(system: System, stats: RunStats, out_path: Path | None, mat, realtime, 
         # look-ups are a measurable part of a few-microsecond step.
         ordered = [slots[n] for n in order]
         plan = [(s, s.name, s.decimation, s.decimation * h, s.setters, s.getters, s.comp,
-                 _raw(s.slave, "fmi2DoStep"), s.real_slice[0], s.real_slice[1]) for s in ordered]
+                 _raw(s.slave, "fmi2DoStep", s.hold_gil), s.real_slice[0], s.real_slice[1])
+                for s in ordered]
         fmu_time.update({s.name: 0.0 for s in ordered})
+        # Time inside the FMU calls is measured on one call in TIMING_STRIDE of each
+        # instance (the last of each group, so not the first call, which warms caches up)
+        # and scaled to all its calls: a clock read around every call would add about
+        # 0.5 us per step to the loop it measures. Short runs are timed on every call.
         spent = [0.0] * len(plan)
+        timed_calls = [0] * len(plan)
+        stride_mask = TIMING_STRIDE - 1 if n_steps >= 64 * TIMING_STRIDE else 0
         jacobi = system.algorithm == "jacobi"
         flush_every = max(1, min(512, round(0.01 / h))) if realtime else 512
         bar = _progress_bar(n_steps, progress)
@@ -505,6 +522,7 @@ def _run(system: System, stats: RunStats, out_path: Path | None, mat, realtime, 
         isfinite = math.isfinite
         n_take = len(rec_take)
         pace = realtime is not None
+        data_ = data
         # Ctrl-C would raise KeyboardInterrupt inside an FMU's Python code, which
         # pythonfmu turns into a fatal error.  So the first Ctrl-C only sets a flag that
         # stops the run between two macro steps; a second one interrupts at once.
@@ -523,12 +541,14 @@ def _run(system: System, stats: RunStats, out_path: Path | None, mat, realtime, 
             t = t0 + k * h
             if jacobi:
                 # All inputs from the outputs at t_k, then all steps, then all outputs.
+                # (Timed on every step: Jacobi is the slower, checking algorithm anyway.)
                 active = [(i, p) for i, p in enumerate(plan) if k % p[2] == 0]
                 for i, p in active:
                     current[:] = [p[1], "fmi2SetXxx"]
                     ta = perf()
                     set_inputs(p[0])
                     spent[i] += perf() - ta
+                    timed_calls[i] += 1
                 for i, (slot, name, dec, hn, setters, getters, comp, do_step, a, b) in active:
                     current[:] = [name, "fmi2DoStep"]
                     if k + dec > n_steps:
@@ -547,16 +567,22 @@ def _run(system: System, stats: RunStats, out_path: Path | None, mat, realtime, 
                         check_finite(slot, t + hn)
             else:
                 i = -1
+                timed_step = k & stride_mask == stride_mask
                 for slot, name, dec, hn, setters, getters, comp, do_step, a, b in plan:
                     i += 1
-                    if dec != 1 and k % dec:
+                    if dec == 1:
+                        timed = timed_step
+                    elif k % dec:
                         continue
+                    else:
+                        timed = (k // dec) & stride_mask == stride_mask
                     current[0] = name
                     # Gather before starting the clock: numpy's work is the master's.
                     for idx, buf, fn, vrs, nv, ptr, src in setters:
                         if idx is not None:
                             src.take(idx, out=buf)
-                    ta = perf()
+                    if timed:
+                        ta = perf()
                     for idx, buf, fn, vrs, nv, ptr, src in setters:
                         status = fn(comp, vrs, nv, ptr)
                         if status > 1:
@@ -573,7 +599,9 @@ def _run(system: System, stats: RunStats, out_path: Path | None, mat, realtime, 
                         if status > 1:
                             current[1] = "fmi2GetXxx"
                             raise FMICallException("fmi2GetXxx", status)
-                    spent[i] += perf() - ta
+                    if timed:
+                        spent[i] += perf() - ta
+                        timed_calls[i] += 1
                 # One cheap finiteness test per macro step over every output (a NaN or inf
                 # makes the dot product non-finite); the per-instance check, in execution
                 # order, then names the first instance that produced it. A later instance
@@ -583,14 +611,18 @@ def _run(system: System, stats: RunStats, out_path: Path | None, mat, realtime, 
                         check_finite(slot, t + h)
             # Record the row for t_{k+1}.
             t_next = t0 + (k + 1) * h
-            row = data[k + 1]
-            row[0] = t_next
-            if real_block:
-                vreal.take(rec_take, out=row[1:1 + n_take])
+            if real_identity and not rec_other:
+                data_[k + 1, 0] = t_next
+                data_[k + 1, 1:] = vreal
             else:
-                row[rec_cols] = vreal[rec_take]
-            for col, kind, j in rec_other:
-                row[col] = values[kind][j]
+                row = data_[k + 1]
+                row[0] = t_next
+                if real_block:
+                    vreal.take(rec_take, out=row[1:1 + n_take])
+                else:
+                    row[rec_cols] = vreal[rec_take]
+                for col, kind, j in rec_other:
+                    row[col] = values[kind][j]
             recorder.rows = k + 2
             stats.steps = k + 1
             stats.t_end = t_next
@@ -642,8 +674,10 @@ def _run(system: System, stats: RunStats, out_path: Path | None, mat, realtime, 
         if wall0 is not None and stats.loop_time == 0.0:
             stats.loop_time = time.perf_counter() - wall0
         if wall0 is not None:
-            for (slot, *_), dt in zip(plan, spent):
-                fmu_time[slot.name] = dt
+            for (slot, name, dec, *_), dt, n_timed in zip(plan, spent, timed_calls):
+                # The sampled time, scaled to all of the instance's calls (see TIMING_STRIDE).
+                calls = -(-stats.steps // dec)
+                fmu_time[name] = dt * calls / n_timed if n_timed else 0.0
         stats.fmu_time_by_instance = fmu_time
         stats.fmu_time = sum(fmu_time.values())
         stats.record_time = t_rec
@@ -775,15 +809,33 @@ class Session:
         self.close()
 
 
-def _raw(slave, name: str):
+def _raw(slave, name: str, hold_gil: bool = False):
     """The ctypes function behind ``slave.<name>``, which returns the fmi2Status.
 
     fmpy's wrapper methods add a dictionary look-up and a logger test per call; the hot
     path calls the function itself and tests the status.  Falls back to the wrapper
     (which raises on failure itself) if this fmpy version keeps its functions elsewhere.
+
+    ``hold_gil``: the same function through ``ctypes.PyDLL``, which keeps the GIL during
+    the call. For an FMU whose code is Python in this interpreter (pythonfmu) each call
+    takes the GIL back at once, so releasing it is pure cost (about 0.1 us per call);
+    pythonfmu clears any Python error before it returns, so the call behaves the same.
     """
     fn = getattr(slave, "_functions", {}).get(name)
-    return fn if fn is not None else getattr(slave, name)
+    if fn is None:
+        return getattr(slave, name)
+    if hold_gil:
+        dll = getattr(slave, "dll", None)
+        if dll is not None:
+            held = getattr(ctypes.PyDLL(dll._name, handle=dll._handle), name)
+            held.argtypes, held.restype = fn.argtypes, fn.restype
+            return held
+    return fn
+
+
+def _in_this_interpreter(md) -> bool:
+    """True for an FMU whose code runs as Python in the host's interpreter (pythonfmu)."""
+    return (md.generationTool or "").startswith("PythonFMU")
 
 
 def _start_value(sv) -> float | int:

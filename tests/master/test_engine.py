@@ -210,3 +210,32 @@ def test_stats_account_for_fmu_time(mass_spring):
     assert st.steps == 2000 and set(st.fmu_time_by_instance) == {"mass", "spring"}
     assert 0 < st.fmu_time < st.loop_time
     assert st.overhead_per_step_us > 0
+
+
+def test_sampled_fmu_time_covers_decimated_instances(make_system):
+    # The time inside FMU calls is sampled on one call in TIMING_STRIDE per instance and
+    # scaled to its calls: an instance stepping every 8th base step is sampled too.
+    from master.engine import TIMING_STRIDE
+
+    p = make_system("""
+        connections = ["fast.x -> slow.u"]
+        [system]
+        stop = 4.0
+        step = 0.001
+        [instances.fast]
+        fmu = "{fmus}/MsTestDahlquist.fmu"
+        parameters = { k = 1.0, x0 = 1.0, u = 0.0 }
+        [instances.slow]
+        fmu = "{fmus}/MsTestDahlquist.fmu"
+        decimation = 8
+        parameters = { k = 2.0, x0 = 0.0 }
+    """)
+    s = load_system(p)
+    s.run()
+    st = s.stats
+    assert TIMING_STRIDE == 8 and st.steps == 4000
+    fast, slow = st.fmu_time_by_instance["fast"], st.fmu_time_by_instance["slow"]
+    assert 0 < st.fmu_time < 1.5 * st.loop_time
+    # Same FMU, same calls per step: the decimated one costs about 1/8 (sampling noise and
+    # its one extra setReal per step allowed for).
+    assert 0.03 < slow / fast < 0.6
