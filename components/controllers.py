@@ -35,7 +35,7 @@ from dataclasses import dataclass
 from typing import NamedTuple
 
 from .fuzzy import FuzzyInertia, FuzzyInertiaParams
-from .kinematics import body_to_wheel, global_to_local, wheel_acceleration_command, wrap_angle
+from .kinematics import body_to_wheel, wheel_acceleration_command, wrap_angle
 from .parameters import Params, param, param_like
 from .plant import PlantOutputs, WmrParams, mass_matrix
 from .trajectories import Reference
@@ -161,12 +161,12 @@ def rac_wheel_accelerations(p: RacParams, ref: Reference, meas: PlantOutputs) ->
     fbx = p.Kdx * (ref.dx_r - meas.dx) + p.Kpx * ex
     fby = p.Kdy * (ref.dy_r - meas.dy) + p.Kpy * ey
     aphi = ref.ddphi_r + p.Kdphi * (ref.dphi_r - meas.dphi) + p.Kpphi * math.sin(ref.phi_r - meas.phi)
-    if p.alpha_on_feedforward:
-        lx, ly, lphi = global_to_local(meas.phi, ref.ddx_r + fbx, ref.ddy_r + fby, aphi)
-    else:
-        lx, _, lphi = global_to_local(meas.phi, ref.ddx_r + fbx, ref.ddy_r + fby, aphi)
-        _, ly, _ = global_to_local(meas.phi, fbx, fby, 0.0)
-    return wheel_acceleration_command(p.r, p.b, p.alpha, lx, ly, lphi)
+    ax, ay = ref.ddx_r + fbx, ref.ddy_r + fby
+    # global_to_local (eq. 12 inverted) written out, with one cos/sin for both uses.
+    c, s = math.cos(meas.phi), math.sin(meas.phi)
+    lx = c * ax + s * ay
+    ly = -s * ax + c * ay if p.alpha_on_feedforward else -s * fbx + c * fby
+    return wheel_acceleration_command(p.r, p.b, p.alpha, lx, ly, aphi)
 
 
 class AfcLoop:

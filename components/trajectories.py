@@ -182,14 +182,21 @@ class Circle(Trajectory):
             raise ValueError(f"Circle.d: the offset of P_c must be in [0, radius), got {d!r}")
         self.radius, self.rate, self.phase, self.cx, self.cy, self.d = radius, rate, phase, cx, cy, d
         self.offset = -math.copysign(math.asin(d / radius), rate)
+        self._heading_offset = math.copysign(0.5 * math.pi, rate) + self.offset
 
     def __call__(self, t: float) -> Reference:
         if self.d == 0.0:
             return super().__call__(t)
-        p, dp, ddp, _ = self.path(t)
-        w = self.rate
-        phi = w * t + self.phase + math.copysign(0.5 * math.pi, w) + self.offset
-        return reference_with_heading(p, dp, ddp, phi, w, 0.0)
+        # reference_with_heading(*path(t)[:3], phi, w, 0) written out: this runs every
+        # control step (1 kHz in the FMU), and the general path costs twice as much.
+        R, w = self.radius, self.rate
+        a = w * t + self.phase
+        c, s = math.cos(a), math.sin(a)
+        dx, dy = -R * w * s, R * w * c
+        phi = a + self._heading_offset
+        v = dx * math.cos(phi) + dy * math.sin(phi)
+        return Reference(self.cx + R * c, self.cy + R * s, _wrap(phi), dx, dy, w,
+                         -R * w * w * c, -R * w * w * s, 0.0, v, w)
 
     def path(self, t):
         R, w = self.radius, self.rate

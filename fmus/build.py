@@ -14,7 +14,11 @@ that name; adding an FMU is one entry there. Every FMU bundles, under ``resource
   parameters computed at build time (``controller_fmu.PRECOMPUTED``): without it each start
   imports scikit-fuzzy and computes the table, about 0.5 s;
 - ``wmrfmu_<Name>_<hash>_fmu.py``: the generated slave script that pythonfmu loads;
-- ``requirements.txt`` so ``pythonfmu deploy`` can install numpy, scikit-fuzzy and networkx.
+- ``requirements.txt`` so ``pythonfmu deploy`` can install numpy, scikit-fuzzy and networkx;
+- ``__pycache__/*.<tag>.pyc`` beside every Python file: its bytecode for the building
+  interpreter (``<tag>`` such as ``cpython-311``), validated against the source's hash (PEP 552
+  checked-hash pycs). A host running that Python version imports without compiling (about
+  0.04 s of a run's start for the four FMUs of the paper's loop); other versions ignore them.
 
 The build is idempotent: beside each ``<Name>.fmu`` a ``<Name>.fmu.stamp`` records the source
 digest and the FMU's own digest; an FMU whose stamp matches is not rebuilt.
@@ -151,9 +155,33 @@ def _build_one(name: str, out_dir: Path, stage: Path, digest: str) -> Path:
         while str(script.parent) in sys.path:  # FmuBuilder inserts it and leaves it there
             sys.path.remove(str(script.parent))
         _forget_modules(package)
+    _add_bytecode(tmp_dest)
     fmu = out_dir / f"{name}.fmu"
     os.replace(tmp_dest, fmu)  # atomic: a reader never sees half an FMU
     return fmu
+
+
+def _add_bytecode(fmu: Path) -> None:
+    """Append a checked-hash .pyc of every .py under resources/ to the FMU archive."""
+    import importlib.util
+    import py_compile
+    import zipfile
+
+    with tempfile.TemporaryDirectory(prefix="wmrfmu_pyc_") as tmp:
+        with zipfile.ZipFile(fmu, "a", compression=zipfile.ZIP_DEFLATED) as z:
+            names = set(z.namelist())
+            for member in sorted(names):
+                if not (member.startswith("resources/") and member.endswith(".py")):
+                    continue
+                source = Path(tmp) / member
+                source.parent.mkdir(parents=True, exist_ok=True)
+                source.write_bytes(z.read(member))
+                cached = Path(importlib.util.cache_from_source(str(source)))
+                py_compile.compile(str(source), cfile=str(cached), doraise=True,
+                                   invalidation_mode=py_compile.PycInvalidationMode.CHECKED_HASH)
+                arcname = cached.relative_to(tmp).as_posix()
+                if arcname not in names:
+                    z.write(cached, arcname)
 
 
 def _forget_modules(package: str) -> None:

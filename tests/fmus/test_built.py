@@ -344,3 +344,40 @@ def test_many_instances_in_sequence(unpacked):
             r.close()
     import gc
     gc.collect()
+
+
+IMPORT_AND_LIST = r"""
+import sys
+from pathlib import Path
+from fmpy import extract, read_model_description
+from fmpy.fmi2 import FMU2Slave
+path, unzip = sys.argv[1], sys.argv[2]
+md = read_model_description(path)
+extract(path, unzipdir=unzip)
+before = {p: p.stat().st_mtime_ns for p in Path(unzip).rglob("*.pyc")}
+s = FMU2Slave(guid=md.guid, unzipDirectory=unzip, modelIdentifier=md.coSimulation.modelIdentifier,
+              instanceName="c")
+s.instantiate()
+s.freeInstance()
+after = {p: p.stat().st_mtime_ns for p in Path(unzip).rglob("*.pyc")}
+print(len(before), int(after == before))
+"""
+
+
+def test_fmu_ships_bytecode_that_the_import_uses(built, tmp_path):
+    # Every .py under resources/ has a checked-hash .pyc for this interpreter; importing the
+    # FMU's code then compiles nothing (a compiled or stale module would write a new .pyc).
+    import importlib.util
+    import subprocess
+    import sys
+    import zipfile
+
+    path = built["paths"]["IafcController"]
+    names = set(zipfile.ZipFile(path).namelist())
+    sources = [n for n in names if n.startswith("resources/") and n.endswith(".py")]
+    assert len(sources) > 10
+    for src in sources:
+        assert importlib.util.cache_from_source(src) in names, src
+    out = subprocess.run([sys.executable, "-c", IMPORT_AND_LIST, str(path), str(tmp_path / "u")],
+                         capture_output=True, text=True, timeout=120, check=True).stdout.split()
+    assert out == [str(len(sources)), "1"]
