@@ -162,8 +162,8 @@ class _Slot:
         self.comp = slave.component
         self.decimation = decimation
         self.log: deque = deque(maxlen=20)
-        self.getters: list[tuple] = []   # (fmi function, vr array, n, value pointer)
-        self.setters: list[tuple] = []   # (take index or None, buffer, fmi function, vrs, n, ptr, src)
+        self.getters: list[tuple] = []   # (fmi function, its arguments: component, vrs, n, values)
+        self.setters: list[tuple] = []   # (take index or None, buffer, source, fmi function, arguments)
         self.real_slice = (0, 0)
         self.real_names: list[str] = []
         self.initialized = False
@@ -398,6 +398,9 @@ def _run(system: System, stats: RunStats, out_path: Path | None, mat, realtime, 
         setfn = {"r": "fmi2SetReal", "i": "fmi2SetInteger", "b": "fmi2SetBoolean"}
         for n in names:
             inst, slot = system.instances[n], slots[n]
+            # The arguments of the transfer calls, built once as ctypes objects for a
+            # function without argtypes (see _raw_untyped).
+            ccomp = ctypes.c_void_p(slot.comp)
             by_kind: dict[str, list[tuple[int, int]]] = {}
             for var in sorted(dict.fromkeys(needed[n]), key=lambda v: inst.variables[v].valueReference):
                 kind, j = position[(n, var)]
@@ -407,8 +410,9 @@ def _run(system: System, stats: RunStats, out_path: Path | None, mat, realtime, 
                 # positions of one instance are consecutive by construction
                 assert js == list(range(js[0], js[0] + len(js)))
                 vrs = (fmi2ValueReference * len(entries))(*[vr for _, vr in entries])
-                slot.getters.append((_raw(slot.slave, getfn[kind], slot.hold_gil), vrs, len(entries),
-                                     _pointer(values[kind], js[0], ctype[kind])))
+                slot.getters.append((_raw_untyped(slot.slave, getfn[kind], slot.hold_gil),
+                                     (ccomp, vrs, ctypes.c_size_t(len(entries)),
+                                      _pointer(values[kind], js[0], ctype[kind]))))
                 if kind == "r":
                     slot.real_slice = (js[0], js[0] + len(js))
                     slot.real_names = [per_kind_vars["r"][j][1].name for j in js]
@@ -423,32 +427,30 @@ def _run(system: System, stats: RunStats, out_path: Path | None, mat, realtime, 
                 js = [j for j, _ in entries]
                 vrs = (fmi2ValueReference * len(entries))(*[vr for _, vr in entries])
                 if js == list(range(js[0], js[0] + len(js))):
-                    slot.setters.append((None, None, _raw(slot.slave, setfn[kind], slot.hold_gil), vrs,
-                                         len(entries), _pointer(values[kind], js[0], ctype[kind]),
-                                         None))
+                    slot.setters.append((None, None, None, _raw_untyped(slot.slave, setfn[kind], slot.hold_gil),
+                                         (ccomp, vrs, ctypes.c_size_t(len(entries)),
+                                          _pointer(values[kind], js[0], ctype[kind]))))
                 else:
                     # Gathered anyway: in the receiver's value-reference order (see above).
                     entries.sort(key=lambda e: e[1])
                     js = [j for j, _ in entries]
                     vrs = (fmi2ValueReference * len(entries))(*[vr for _, vr in entries])
                     buf = np.zeros(len(entries), dtype=values[kind].dtype)
-                    slot.setters.append((np.array(js, dtype=np.intp), buf,
-                                         _raw(slot.slave, setfn[kind], slot.hold_gil), vrs, len(entries),
-                                         _pointer(buf, 0, ctype[kind]), values[kind]))
+                    slot.setters.append((np.array(js, dtype=np.intp), buf, values[kind],
+                                         _raw_untyped(slot.slave, setfn[kind], slot.hold_gil),
+                                         (ccomp, vrs, ctypes.c_size_t(len(entries)), _pointer(buf, 0, ctype[kind]))))
 
         def set_inputs(slot):
-            comp = slot.comp
-            for idx, buf, fn, vrs, nv, ptr, src in slot.setters:
+            for idx, buf, src, fn, args in slot.setters:
                 if idx is not None:
                     src.take(idx, out=buf)
-                status = fn(comp, vrs, nv, ptr)
+                status = fn(*args)
                 if status > 1:
                     raise FMICallException("fmi2SetXxx", status)
 
         def get_outputs(slot):
-            comp = slot.comp
-            for fn, vrs, nv, ptr in slot.getters:
-                status = fn(comp, vrs, nv, ptr)
+            for fn, args in slot.getters:
+                status = fn(*args)
                 if status > 1:
                     raise FMICallException("fmi2GetXxx", status)
 
@@ -578,13 +580,13 @@ def _run(system: System, stats: RunStats, out_path: Path | None, mat, realtime, 
                         timed = (k // dec) & stride_mask == stride_mask
                     current[0] = name
                     # Gather before starting the clock: numpy's work is the master's.
-                    for idx, buf, fn, vrs, nv, ptr, src in setters:
+                    for idx, buf, src, fn, args in setters:
                         if idx is not None:
                             src.take(idx, out=buf)
                     if timed:
                         ta = perf()
-                    for idx, buf, fn, vrs, nv, ptr, src in setters:
-                        status = fn(comp, vrs, nv, ptr)
+                    for idx, buf, src, fn, args in setters:
+                        status = fn(*args)
                         if status > 1:
                             current[1] = "fmi2SetXxx"
                             raise FMICallException("fmi2SetXxx", status)
@@ -594,8 +596,8 @@ def _run(system: System, stats: RunStats, out_path: Path | None, mat, realtime, 
                     if status > 1:
                         current[1] = "fmi2DoStep"
                         raise FMICallException("fmi2DoStep", status)
-                    for fn, vrs, nv, ptr in getters:
-                        status = fn(comp, vrs, nv, ptr)
+                    for fn, args in getters:
+                        status = fn(*args)
                         if status > 1:
                             current[1] = "fmi2GetXxx"
                             raise FMICallException("fmi2GetXxx", status)
@@ -830,6 +832,24 @@ def _raw(slave, name: str, hold_gil: bool = False):
             held = getattr(ctypes.PyDLL(dll._name, handle=dll._handle), name)
             held.argtypes, held.restype = fn.argtypes, fn.restype
             return held
+    return fn
+
+
+def _raw_untyped(slave, name: str, hold_gil: bool = False):
+    """Like :func:`_raw`, but a function object without ``argtypes``, for arguments that are
+    all ctypes objects built once (component, value references, count, value pointer).
+
+    The transfer calls pass the same arguments every step; converting them through
+    ``argtypes`` costs about 0.3 us per call, a tenth of a getReal into a pythonfmu FMU.
+    Falls back to :func:`_raw`'s function (which accepts the same ctypes objects).
+    """
+    typed = _raw(slave, name, hold_gil)
+    dll = getattr(slave, "dll", None)
+    if dll is None or getattr(slave, "_functions", {}).get(name) is None:
+        return typed
+    lib = (ctypes.PyDLL if hold_gil else ctypes.CDLL)(dll._name, handle=dll._handle)
+    fn = getattr(lib, name)
+    fn.restype = typed.restype   # fmi2Status, an int
     return fn
 
 
