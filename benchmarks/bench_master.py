@@ -1,11 +1,14 @@
 """Benchmark of the co-simulation master: the paper's closed loop at h = 1 ms for 20 s.
 
-Prints the wall time, the real-time factor, the master's own overhead per macro step
-(loop time minus the time inside FMU calls) and the ratio to the in-process component
-loop (components.closed_loop.simulate).  Targets on the project's 2-core machine: at
-least 20x faster than real time, overhead at most 20 % of the total.  Asserts nothing.
+Prints the wall time of ``System.run()`` (set-up, stepping loop and finish: what a user
+waits for), the real-time factor, the master's own overhead per macro step (loop time minus
+the time inside FMU calls, which the engine samples on one call in eight) and the ratio to the
+in-process component loop (components.closed_loop.simulate). Each of ``--repeat`` runs (default
+5) is a fresh process, a user's cold start; the median is the number to quote, as this VM's
+timings vary by 10-30 % from run to run. Targets on the project's 2-core machine: at least 20x
+faster than real time, overhead at most 20 % of the total. Asserts nothing.
 
-Usage: .venv/bin/python benchmarks/bench_master.py [--stop-time T] [--controller NAME]
+Usage: .venv/bin/python benchmarks/bench_master.py [--stop-time T] [--controller NAME] [--repeat N]
 """
 from __future__ import annotations
 
@@ -52,11 +55,42 @@ def toml_table(d: dict) -> str:
     return "\n".join(f"{_toml_key(k)} = {_toml_value(v)}" for k, v in d.items())
 
 
+def run_child(path: Path) -> None:
+    """One run of the system in this (fresh) process; prints its numbers as JSON."""
+    import json
+
+    import master
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", master.SystemWarning)
+        system = master.load_system(path)
+    t = time.perf_counter()
+    r = system.run(progress=False)
+    total = time.perf_counter() - t
+    st = system.stats
+    print(json.dumps({
+        "total": total, "setup": st.setup_time, "loop": st.loop_time, "finish": st.finish_time,
+        "steps": st.steps, "fmu": st.fmu_time, "fmu_by": st.fmu_time_by_instance,
+        "overhead_us": st.overhead_per_step_us, "overhead_frac": st.overhead / st.loop_time,
+        "record_us": 1e6 * st.record_time / st.steps, "columns": len(r.dtype.names) - 1,
+        "final": {c: float(r["plant." + c][-1]) for c in ("x", "y", "phi")}}))
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--stop-time", type=float, default=20.0)
     ap.add_argument("--controller", default="IafcController")
+    ap.add_argument("--repeat", type=int, default=5,
+                    help="runs, each in a fresh process (a user's cold start); the median is reported")
+    ap.add_argument("--child", type=Path, help=argparse.SUPPRESS)
     args = ap.parse_args()
+    if args.child:
+        run_child(args.child)
+        return
+
+    import json
+    import statistics
+    import subprocess
 
     from components.closed_loop import plant_params_on_reference, simulate
     from components.controllers import CONTROLLERS
@@ -64,7 +98,6 @@ def main() -> None:
     from components.plant import WmrPlant
     from components.trajectories import TrajectoryParams
     from fmus.build import build_all
-    import master
 
     with tempfile.TemporaryDirectory(prefix="bench_master_") as tmp:
         tmp = Path(tmp)
@@ -79,36 +112,38 @@ def main() -> None:
                              dist_params=toml_table(paper_disturbance_params().as_dict()))
         path = tmp / "bench.toml"
         path.write_text(text)
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore", master.SystemWarning)
-            system = master.load_system(path)
-        t = time.perf_counter()
-        r = system.run(progress=False)
-        total = time.perf_counter() - t
-        st = system.stats
+        runs = []
+        for _ in range(max(1, args.repeat)):
+            out = subprocess.run([sys.executable, __file__, "--child", str(path)], capture_output=True,
+                                 text=True, check=True, cwd=tmp).stdout
+            runs.append(json.loads(out.strip().splitlines()[-1]))
 
-        name = {"IafcController": "IAFC", "AfcController": "AFC", "FlController": "F&L",
-                "RacController": "RAC", "DobController": "DOB"}.get(args.controller)
-        t = time.perf_counter()
-        ref = simulate(traj, CONTROLLERS[name](), WmrPlant(plant_p), paper_disturbance(),
-                       h=1e-3, stop_time=args.stop_time)
-        in_process = time.perf_counter() - t
-        dev = max(abs(r["plant." + c][-1] - ref[c][-1]) for c in ("x", "y", "phi"))
+    name = {"IafcController": "IAFC", "AfcController": "AFC", "FlController": "F&L",
+            "RacController": "RAC", "DobController": "DOB"}.get(args.controller)
+    t = time.perf_counter()
+    ref = simulate(traj, CONTROLLERS[name](), WmrPlant(plant_p), paper_disturbance(),
+                   h=1e-3, stop_time=args.stop_time)
+    in_process = time.perf_counter() - t
+    dev = max(abs(r["final"][c] - ref[c][-1]) for r in runs for c in ("x", "y", "phi"))
 
-    n = st.steps
-    print(f"closed loop {args.controller}, h = 1 ms, {args.stop_time:g} s simulated, {n} macro steps, "
-          f"{len(r.dtype.names) - 1} recorded columns")
-    print(f"  run() wall time          {total:8.3f} s (set-up {st.setup_time:.3f} s, loop "
-          f"{st.loop_time:.3f} s, finish {st.finish_time:.3f} s)")
-    print(f"  faster than real time    {args.stop_time / total:8.1f} x (loop only "
-          f"{st.realtime_ratio:.1f} x)")
-    print(f"  inside FMU calls         {st.fmu_time:8.3f} s = {1e6 * st.fmu_time / n:.1f} us/step ("
-          + ", ".join(f"{k} {1e6 * v / n:.1f}" for k, v in st.fmu_time_by_instance.items()) + ")")
-    print(f"  master overhead          {st.overhead_per_step_us:8.2f} us/step = "
-          f"{100 * st.overhead / st.loop_time:.1f} % of the loop (CSV hand-off "
-          f"{1e6 * st.record_time / n:.2f} us/step)")
-    print(f"  in-process component loop {in_process:7.3f} s; master / in-process = {total / in_process:.2f}")
-    print(f"  final pose vs in-process loop: max |difference| = {dev:.2e}")
+    med = {k: statistics.median(r[k] for r in runs) for k in
+           ("total", "setup", "loop", "finish", "fmu", "overhead_us", "overhead_frac", "record_us")}
+    n = runs[0]["steps"]
+    T = args.stop_time
+    print(f"closed loop {args.controller}, h = 1 ms, {T:g} s simulated, {n} macro steps, "
+          f"{runs[0]['columns']} recorded columns; {len(runs)} runs, each in a fresh process")
+    print("  run() wall time per run    " + " ".join(f"{r['total']:.3f}" for r in runs) + " s")
+    print(f"  run() wall time, median  {med['total']:8.3f} s (set-up {med['setup']:.3f} s, loop "
+          f"{med['loop']:.3f} s, finish {med['finish']:.3f} s)")
+    print(f"  faster than real time    {T / med['total']:8.1f} x median (worst run {T / max(r['total'] for r in runs):.1f} x, "
+          f"best {T / min(r['total'] for r in runs):.1f} x; loop only {T / med['loop']:.1f} x)")
+    by = {k: statistics.median(r["fmu_by"][k] for r in runs) for k in runs[0]["fmu_by"]}
+    print(f"  inside FMU calls         {med['fmu']:8.3f} s = {1e6 * med['fmu'] / n:.1f} us/step ("
+          + ", ".join(f"{k} {1e6 * v / n:.1f}" for k, v in by.items()) + "; sampled, 1 call in 8)")
+    print(f"  master overhead          {med['overhead_us']:8.2f} us/step = "
+          f"{100 * med['overhead_frac']:.1f} % of the loop (CSV hand-off {med['record_us']:.2f} us/step)")
+    print(f"  in-process component loop {in_process:7.3f} s; master / in-process = {med['total'] / in_process:.2f}")
+    print(f"  final pose vs in-process loop: max |difference| over the runs = {dev:.2e}")
 
 
 if __name__ == "__main__":

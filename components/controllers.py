@@ -133,6 +133,7 @@ class ControlOutput(NamedTuple):
 
 
 CONTROL_OUTPUTS = ControlOutput._fields
+_make_output = ControlOutput._make   # from one tuple: cheaper than 11 arguments, every step
 CONTROL_UNITS = {"tau_r": "N.m", "tau_l": "N.m", "IN_r": "kg.m2", "IN_l": "kg.m2", "tau_dstar_r": "N.m",
                  "tau_dstar_l": "N.m", "e_x": "m", "e_y": "m", "e_phi": "rad", "saturated": "1",
                  "time_saturated": "s"}
@@ -257,7 +258,7 @@ class Controller:
     def _finish(self, h, tr, tl, IN, dstar, ref, meas) -> ControlOutput:
         tr, tl, sat = self.sat.apply(h, tr, tl)
         ex, ey, ephi = tracking_errors(ref, meas)
-        return ControlOutput(tr, tl, IN[0], IN[1], dstar[0], dstar[1], ex, ey, ephi, sat, self.sat.time)
+        return _make_output((tr, tl, IN[0], IN[1], dstar[0], dstar[1], ex, ey, ephi, sat, self.sat.time))
 
 
 class _AfcBase(Controller):

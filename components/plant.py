@@ -208,6 +208,9 @@ def kinetic_energy(p: WmrParams, u: np.ndarray) -> float:
 # The integrating plant
 # ---------------------------------------------------------------------------------------------
 
+_make_outputs = PlantOutputs._make
+
+
 class WmrPlant:
     """Fixed-step RK4 simulation of the WMR with sensor readings.
 
@@ -229,9 +232,10 @@ class WmrPlant:
         self._Mi = [tuple(float(v) for v in Mi.ravel()) for Mi in self._Minv]
         rb = p.r ** 2 / (2.0 * p.b) * p.d
         self._kv = [rb * p.m_c, rb * (p.m_c + p.payload_mass)]
-        # Per payload phase, the constants of _make_deriv (built every step) in one tuple.
+        # Per payload phase, the constants of the state derivative and the derivative itself.
         self._deriv_constants = [(0.5 * p.r, self._c, p.d, self._kv[k], p.friction_viscous, p.friction_coulomb,
                                   p.friction_eps, *self._Mi[k]) for k in (0, 1)]
+        self._derivs = [self._make_deriv(k) for k in (0, 1)]
         self.reset()
 
     # -- state ---------------------------------------------------------------------------------
@@ -283,15 +287,14 @@ class WmrPlant:
         a, b_, c_, d_ = self._Mi[k]
         return a * gr + b_ * gl, c_ * gr + d_ * gl
 
-    def _make_deriv(self, k: int, inputs):
-        """The state derivative for payload phase k and held inputs, as a closure over locals
-        (the integrator's hot path: four calls per substep)."""
+    def _make_deriv(self, k: int):
+        """The state derivative for payload phase k, ``deriv(phi, wr, wl, ur, ul)`` with the
+        net wheel torques ur = tau_r - tau_d_r, ul = tau_l - tau_d_l held: a closure over
+        local constants, built once (the integrator's hot path: four calls per substep)."""
         half_r, c, d, kv0, fv, fc, eps, a11, a12, a21, a22 = self._deriv_constants[k]
-        tau_r, tau_l, td_r, td_l = inputs
-        ur, ul = tau_r - td_r, tau_l - td_l
         cos, sin, tanh = math.cos, math.sin, math.tanh
 
-        def deriv(phi, wr, wl):
+        def deriv(phi, wr, wl, ur, ul):
             # Only phi and the wheel speeds drive the motion; x, y and the wheel angles are
             # quadratures. Returns (dx, dy, dphi, ddtheta_r, ddtheta_l).
             om = c * (wr - wl)
@@ -322,18 +325,19 @@ class WmrPlant:
         dt = h / n
         s = self.state
         # A payload switch inside a step takes effect from the step that starts at/after it.
-        f = self._make_deriv(self._phase(t), inputs)
+        f = self._derivs[self._phase(t)]
+        ur, ul = inputs[0] - inputs[2], inputs[1] - inputs[3]
         hdt, sixth = 0.5 * dt, dt / 6.0
         x, y, ph, thr, thl, wr, wl = s
         for _ in range(n):
             # Classical RK4 on (x, y, phi, theta_r, theta_l, w_r, w_l), written out.
-            x1, y1, p1, ar1, al1 = f(ph, wr, wl)
+            x1, y1, p1, ar1, al1 = f(ph, wr, wl, ur, ul)
             wr2, wl2 = wr + hdt * ar1, wl + hdt * al1
-            x2, y2, p2, ar2, al2 = f(ph + hdt * p1, wr2, wl2)
+            x2, y2, p2, ar2, al2 = f(ph + hdt * p1, wr2, wl2, ur, ul)
             wr3, wl3 = wr + hdt * ar2, wl + hdt * al2
-            x3, y3, p3, ar3, al3 = f(ph + hdt * p2, wr3, wl3)
+            x3, y3, p3, ar3, al3 = f(ph + hdt * p2, wr3, wl3, ur, ul)
             wr4, wl4 = wr + dt * ar3, wl + dt * al3
-            x4, y4, p4, ar4, al4 = f(ph + dt * p3, wr4, wl4)
+            x4, y4, p4, ar4, al4 = f(ph + dt * p3, wr4, wl4, ur, ul)
             x += sixth * (x1 + 2.0 * x2 + 2.0 * x3 + x4)
             y += sixth * (y1 + 2.0 * y2 + 2.0 * y3 + y4)
             ph += sixth * (p1 + 2.0 * p2 + 2.0 * p3 + p4)
@@ -360,11 +364,13 @@ class WmrPlant:
         v = 0.5 * p.r * (wr + wl)
         om = self._c * (wr - wl)
         cp, sp = math.cos(phi), math.sin(phi)
+        inputs = self.inputs
         if p.accel_delay_steps:
             ar, al = self.accel_reading
         else:
-            ar, al = self._wheel_accel(self._phase(self.t), wr, wl, self.inputs)
+            ar, al = self._wheel_accel(self._phase(self.t), wr, wl, inputs)
         nr, nl, ntr, ntl = self.noise
-        return PlantOutputs(x, y, phi, v * cp - p.d * om * sp, v * sp + p.d * om * cp, om, v, om,
-                            thr, thl, wr, wl, ar + nr, al + nl,
-                            self.inputs[0] + ntr, self.inputs[1] + ntl)
+        d = p.d
+        # _make (tuple construction from one tuple) rather than 16 keyword-capable arguments.
+        return _make_outputs((x, y, phi, v * cp - d * om * sp, v * sp + d * om * cp, om, v, om,
+                              thr, thl, wr, wl, ar + nr, al + nl, inputs[0] + ntr, inputs[1] + ntl))

@@ -361,6 +361,11 @@ s.instantiate()
 s.freeInstance()
 after = {p: p.stat().st_mtime_ns for p in Path(unzip).rglob("*.pyc")}
 print(len(before), int(after == before))
+# A process that hosted pythonfmu FMUs can abort in interpreter shutdown (README,
+# hazards): leave at once, the result is printed.
+import os
+sys.stdout.flush()
+os._exit(0)
 """
 
 

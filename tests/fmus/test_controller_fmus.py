@@ -158,6 +158,11 @@ s.doStep(0.0, 1e-3)
 print("skfuzzy" in sys.modules, time.perf_counter() - t0, *s.getReal([vr["IN_r"], vr["IN_l"]]))
 s.terminate()
 s.freeInstance()
+# A process that hosted pythonfmu FMUs can abort in interpreter shutdown (README,
+# hazards): leave at once, the result is printed.
+import os
+sys.stdout.flush()
+os._exit(0)
 """
 
 
