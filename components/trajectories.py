@@ -182,7 +182,7 @@ class Circle(Trajectory):
             raise ValueError(f"Circle.d: the offset of P_c must be in [0, radius), got {d!r}")
         self.radius, self.rate, self.phase, self.cx, self.cy, self.d = radius, rate, phase, cx, cy, d
         self.offset = -math.copysign(math.asin(d / radius), rate)
-        self._heading_offset = math.copysign(0.5 * math.pi, rate) + self.offset
+        self._quarter_turn = math.copysign(0.5 * math.pi, rate)
 
     def __call__(self, t: float) -> Reference:
         if self.d == 0.0:
@@ -193,7 +193,7 @@ class Circle(Trajectory):
         a = w * t + self.phase
         c, s = math.cos(a), math.sin(a)
         dx, dy = -R * w * s, R * w * c
-        phi = a + self._heading_offset
+        phi = a + self._quarter_turn + self.offset
         v = dx * math.cos(phi) + dy * math.sin(phi)
         return Reference(self.cx + R * c, self.cy + R * s, _wrap(phi), dx, dy, w,
                          -R * w * w * c, -R * w * w * s, 0.0, v, w)
