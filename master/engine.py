@@ -32,8 +32,14 @@ Integer, Boolean); each instance reads its outputs with one ``fmi2GetReal`` (and
 ``fmi2GetInteger``/``fmi2GetBoolean`` only if it has such outputs) straight into its
 slice, and sets its inputs with one ``fmi2SetReal`` from a buffer gathered by
 ``numpy.take`` (or straight from the producer's slice when the inputs are one contiguous
-run of it).  All ctypes arrays and pointers are created once.  Time spent inside FMU
-calls is measured per instance so the master's own overhead is known (:class:`RunStats`).
+run of it).  The global arrays follow the results' columns (instances in system-file
+order, each instance's variables by value reference), so with every output recorded a row
+is one copy.  All ctypes arrays, pointers and call arguments are created once; the transfer
+calls go through functions without ``argtypes``, and FMUs made by pythonfmu (Python in this
+interpreter) are called through ``ctypes.PyDLL``, which keeps the GIL rather than handing
+it over for every call.  Time spent inside FMU calls is sampled per instance (one call in
+:data:`TIMING_STRIDE`, scaled to all calls) so the master's own overhead is known
+(:class:`RunStats`) without clocking every call.
 
 Failures
 --------
