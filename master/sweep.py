@@ -666,7 +666,13 @@ def read_table(path: str | Path) -> list[dict]:
     import csv
 
     with path.open(newline="") as f:
-        return [{k: _from_text(v) for k, v in r.items()} for r in csv.DictReader(f)]
+        return [{k: v if k in TEXT_COLUMNS else _from_text(v) for k, v in r.items()}
+                for r in csv.DictReader(f)]
+
+
+#: Columns that are text whatever they look like: a run id is 16 hex digits, and one such as
+#: "906907571952e141" reads as a float (then a resumed study would not recognise the run).
+TEXT_COLUMNS = frozenset({"run_id", "system", "status", "message"})
 
 
 def _from_text(v: str):

@@ -131,3 +131,15 @@ def test_shipped_study_loads(sweep_dirs, tmp_path):
     amps = sorted({r["params"]["constant"] for r in study.runs})
     freqs = sorted({r["params"]["frequency"] for r in study.runs})
     assert amps[0] == 0.0 and amps[-1] == 12.0 and freqs[0] == 0.1 and freqs[-1] == 5.0
+
+
+def test_csv_table_keeps_text_columns_that_look_like_numbers(tmp_path):
+    # Run ids are 16 hex digits: "906907571952e141" parses as a float and "1234567890123456"
+    # as an int. Read back as numbers, a resumed study would not find its finished runs.
+    from master.sweep import read_table, write_table
+
+    rows = [{"run_id": "906907571952e141", "system": "1", "constant": 6.0, "status": "ok", "message": "12"},
+            {"run_id": "1234567890123456", "system": "IAFC", "constant": 3, "status": "error", "message": "x"}]
+    path = tmp_path / "t.csv"
+    write_table(path, rows, ["run_id", "system", "constant", "status", "message"])
+    assert read_table(path) == rows
