@@ -727,8 +727,10 @@ class _MemoryRecorder:
     background = False
 
     def __init__(self, names, n_rows: int):
+        from .results import row_store
+
         self.names = list(names)
-        self.data = np.zeros((n_rows, len(self.names)))
+        self.data = row_store(n_rows, len(self.names))
         self.rows = 0
 
     def flush(self) -> None:
@@ -738,9 +740,9 @@ class _MemoryRecorder:
         pass
 
     def structured(self):
-        from .results import to_structured
+        from .results import structured_view
 
-        return to_structured(self.data[:self.rows], self.names)
+        return structured_view(self.data[:self.rows], self.names)
 
 
 def _fmu_key(fmu: Path) -> tuple:

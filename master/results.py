@@ -21,9 +21,11 @@ from __future__ import annotations
 
 import csv
 import io
+import os
 import re
 import subprocess
 import sys
+import tempfile
 from pathlib import Path
 from typing import Sequence
 
@@ -65,6 +67,36 @@ with open(path, "a", newline="") as f:
 #: the writer costs more than it saves.
 BACKGROUND_MIN_VALUES = 50_000
 
+#: A run's rows take at most this many bytes of process memory: above it they live in a
+#: memory-mapped scratch file (see :func:`row_store`). 256 MiB is 13 minutes at 1 kHz with
+#: the paper loop's 41 columns; a 1-hour hardware-in-the-loop run would otherwise need 1.2 GB.
+ROWS_IN_MEMORY_MAX = 256 * 2**20
+
+
+def row_store(n_rows: int, n_cols: int, folder: str | Path | None = None) -> np.ndarray:
+    """A zeroed float64 array (n_rows, n_cols) for a run's rows.
+
+    Small: ordinary memory. Larger than :data:`ROWS_IN_MEMORY_MAX`: a ``numpy.memmap`` of a
+    sparse scratch file in ``folder`` (the system's temporary folder if None), unlinked at
+    once, so it takes no name and its disk space is returned when the array is freed. The
+    kernel writes its pages out and can drop them, so a long run does not grow the process:
+    the rows written so far are page cache, not anonymous memory.
+    """
+    if n_rows * n_cols * 8 <= ROWS_IN_MEMORY_MAX:
+        return np.zeros((n_rows, n_cols))
+    fd, name = tempfile.mkstemp(prefix=".wmr-cosim-rows-", suffix=".f64", dir=folder)
+    os.close(fd)
+    try:
+        data = np.memmap(name, dtype=np.float64, mode="w+", shape=(n_rows, n_cols))
+    finally:
+        try:
+            os.unlink(name)
+        except OSError:  # cannot unlink a mapped file here (Windows): remove it at exit
+            import atexit
+
+            atexit.register(lambda: os.path.exists(name) and os.unlink(name))
+    return data.view(np.ndarray)
+
 
 def column_header(name: str, unit: str | None) -> str:
     """The CSV header cell of a column: ``"plant.x [m]"`` or ``"gain.n"``."""
@@ -101,7 +133,7 @@ class CsvRecorder:
         self.path = Path(path)
         self.names = list(names)
         self.units = list(units)
-        self.data = np.zeros((n_rows, len(self.names)))
+        self.data = row_store(n_rows, len(self.names), self.path.parent)
         self.rows = 0          # rows filled by the engine
         self._written = 0      # rows already in the file
         self.path.parent.mkdir(parents=True, exist_ok=True)
@@ -161,8 +193,8 @@ class CsvRecorder:
             self._file.close()
 
     def structured(self) -> np.ndarray:
-        """The rows recorded so far as a structured array (a copy)."""
-        return to_structured(self.data[:self.rows], self.names)
+        """The rows recorded so far as a structured array (a view, no copy)."""
+        return structured_view(self.data[:self.rows], self.names)
 
 
 def _widen_pipe(stream) -> None:
@@ -174,6 +206,14 @@ def _widen_pipe(stream) -> None:
         fcntl.fcntl(stream.fileno(), getattr(fcntl, "F_SETPIPE_SZ", 1031), 1 << 20)
     except (ImportError, OSError):
         pass  # a smaller pipe only means the parent may wait now and then
+
+
+def structured_view(data: np.ndarray, names: Sequence[str]) -> np.ndarray:
+    """A C-contiguous 2-D float64 array with one column per name as a structured array
+    sharing its memory (a run's results are as large as its rows: no second copy)."""
+    if not (data.flags.c_contiguous and data.dtype == np.float64):
+        return to_structured(data, names)
+    return data.view([(n, "f8") for n in names]).reshape(data.shape[0])
 
 
 def to_structured(data: np.ndarray, names: Sequence[str]) -> np.ndarray:

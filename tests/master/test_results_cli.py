@@ -166,3 +166,32 @@ def test_cli_export_and_import_ssp(mass_spring, tmp_path, capsys):
     b = load_system(toml).run(out=tmp_path / "b.csv")
     for n in a.dtype.names:
         assert np.array_equal(a[n], b[n])
+
+
+def test_large_runs_keep_their_rows_in_an_unlinked_memory_map(mass_spring, tmp_path, monkeypatch):
+    # Above ROWS_IN_MEMORY_MAX the rows live in a memory-mapped scratch file (a long HIL
+    # run must not grow the process by its results); nothing else changes.
+    import master.results as results
+
+    s = load_system(mass_spring(stop=1.0, step=0.001))
+    small = s.run(out=tmp_path / "small.csv")
+    monkeypatch.setattr(results, "ROWS_IN_MEMORY_MAX", 0)
+    store = results.row_store(10, 3, tmp_path)
+    assert type(store) is np.ndarray and isinstance(store.base, np.memmap) and not store.any()
+    (tmp_path / "big").mkdir()
+    big = s.run(out=tmp_path / "big" / "big.csv")
+    also = s.run(out=False)   # the in-memory recorder of runs without a file, too
+    for n in small.dtype.names:
+        assert np.array_equal(big[n], small[n]) and np.array_equal(also[n], small[n]), n
+    assert (tmp_path / "big" / "big.csv").read_text() == (tmp_path / "small.csv").read_text()
+    assert [p.name for p in (tmp_path / "big").iterdir()] == ["big.csv"], "scratch file left behind"
+
+
+def test_results_share_the_recorded_rows():
+    from master.results import structured_view
+
+    data = np.arange(12.0).reshape(4, 3)
+    view = structured_view(data[:3], ["time", "a", "b"])
+    assert np.shares_memory(view, data) and view["a"].tolist() == [1.0, 4.0, 7.0]
+    copy = structured_view(data[:, :2], ["time", "a"])   # not contiguous: a copy
+    assert not np.shares_memory(copy, data) and copy["a"].tolist() == [1.0, 4.0, 7.0, 10.0]
