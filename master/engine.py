@@ -119,7 +119,7 @@ class RunStats:
             f"{self.steps} steps of {self.step:g} s to t = {self.t_end:g} s in "
             f"{self.loop_time:.3f} s wall ({self.realtime_ratio:.1f}x real time), "
             f"set-up {self.setup_time:.3f} s, finish {self.finish_time:.3f} s",
-            f"inside FMUs {self.fmu_time:.3f} s ("
+            f"inside FMUs {self.fmu_time:.3f} s (sampled; "
             + ", ".join(f"{k} {v:.3f}" for k, v in self.fmu_time_by_instance.items())
             + f"); master overhead {self.overhead_per_step_us:.1f} us/step "
             f"({100 * self.overhead / self.loop_time if self.loop_time else 0:.0f} %), "

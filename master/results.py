@@ -20,6 +20,7 @@ killed mid-write leaves at most one partial last line, which :func:`read_results
 from __future__ import annotations
 
 import csv
+import errno
 import io
 import os
 import re
@@ -30,6 +31,8 @@ from pathlib import Path
 from typing import Sequence
 
 import numpy as np
+
+from .errors import UserError
 
 _HEADER_RE = re.compile(r"^(.*?) \[([^\[\]]*)\]$")
 
@@ -77,17 +80,35 @@ def row_store(n_rows: int, n_cols: int, folder: str | Path | None = None) -> np.
     """A zeroed float64 array (n_rows, n_cols) for a run's rows.
 
     Small: ordinary memory. Larger than :data:`ROWS_IN_MEMORY_MAX`: a ``numpy.memmap`` of a
-    sparse scratch file in ``folder`` (the system's temporary folder if None), unlinked at
+    scratch file in ``folder`` (the system's temporary folder if None), its blocks reserved
+    up front (a full disk is a :class:`UserError` now, not a crash mid-run) and unlinked at
     once, so it takes no name and its disk space is returned when the array is freed. The
     kernel writes its pages out and can drop them, so a long run does not grow the process:
     the rows written so far are page cache, not anonymous memory.
     """
-    if n_rows * n_cols * 8 <= ROWS_IN_MEMORY_MAX:
+    nbytes = n_rows * n_cols * 8
+    if nbytes <= ROWS_IN_MEMORY_MAX:
         return np.zeros((n_rows, n_cols))
     fd, name = tempfile.mkstemp(prefix=".wmr-cosim-rows-", suffix=".f64", dir=folder)
-    os.close(fd)
     try:
-        data = np.memmap(name, dtype=np.float64, mode="w+", shape=(n_rows, n_cols))
+        # Reserve the blocks now: a full disk under a sparse mapping would kill the process
+        # with SIGBUS mid-run; here it is a message before the first step.
+        if hasattr(os, "posix_fallocate"):
+            try:
+                os.posix_fallocate(fd, 0, nbytes)
+            except OSError as e:
+                if e.errno == errno.ENOSPC:
+                    os.unlink(name)
+                    raise UserError(
+                        f"{Path(name).parent}: not enough disk space for the run's "
+                        f"{nbytes / 2**20:.0f} MiB of rows (its CSV needs about three times "
+                        f"that); free space there, shorten the run or record fewer variables") from None
+                # Not supported by this file system: the mapping stays sparse.
+    finally:
+        os.close(fd)
+    try:
+        # r+ keeps the reserved blocks (w+ would truncate the file first).
+        data = np.memmap(name, dtype=np.float64, mode="r+", shape=(n_rows, n_cols))
     finally:
         try:
             os.unlink(name)

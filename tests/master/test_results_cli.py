@@ -195,3 +195,20 @@ def test_results_share_the_recorded_rows():
     assert np.shares_memory(view, data) and view["a"].tolist() == [1.0, 4.0, 7.0]
     copy = structured_view(data[:, :2], ["time", "a"])   # not contiguous: a copy
     assert not np.shares_memory(copy, data) and copy["a"].tolist() == [1.0, 4.0, 7.0, 10.0]
+
+
+def test_no_disk_space_for_the_rows_is_a_user_error_before_the_run(tmp_path, monkeypatch):
+    import errno
+    import os
+
+    import master.results as results
+    from master import UserError
+
+    def full(fd, offset, length):
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    monkeypatch.setattr(results, "ROWS_IN_MEMORY_MAX", 0)
+    monkeypatch.setattr(os, "posix_fallocate", full, raising=False)
+    with pytest.raises(UserError, match=r"not enough disk space for the run's \d+ MiB of rows.*free space"):
+        results.row_store(1000, 41, tmp_path)
+    assert list(tmp_path.iterdir()) == []
