@@ -462,19 +462,47 @@ def _run(system: System, stats: RunStats, out_path: Path | None, mat, realtime, 
 
         vreal = values["r"]
 
-        def check_finite(slot, when):
+        def check_finite(slot, when, vals=None):
+            """Raise for the slot's first non-finite real output in ``vals`` (default: the
+            current outputs)."""
+            vals = vreal if vals is None else vals
             a, b = slot.real_slice
             if b > a:
-                bad = [nm for nm, v in zip(slot.real_names, vreal[a:b]) if not math.isfinite(v)]
+                bad = [nm for nm, v in zip(slot.real_names, vals[a:b]) if not math.isfinite(v)]
                 if bad:
                     stats.stopped_by = "error"
                     raise SimulationError(
                         f"{system.path}: instance '{slot.name}', variable '{bad[0]}': output is "
-                        f"{vreal[a + slot.real_names.index(bad[0])]} at t = {when:.9g} s; the run "
+                        f"{vals[a + slot.real_names.index(bad[0])]} at t = {when:.9g} s; the run "
                         f"stopped, results up to t = {stats.t_end:.9g} s are in {recorder.path}; "
                         f"check the block's parameters and inputs before that time",
                         instance=slot.name, time=when, variable=bad[0],
                         results_path=recorder.path)
+
+        # With every real value recorded (the default), NaN/inf outputs are looked for in
+        # the recorded rows, a block at a time before the block goes to the CSV, instead of
+        # once per macro step (a dot product per step costs 0.6 us, a block test 0.02 us per
+        # row). The first bad row is reported exactly as the per-step test would have done it
+        # (the first instance in execution order, its time) and the rows from it on are
+        # dropped, so the results on disk are the same. In between, the FMUs may have stepped
+        # on with the bad value: ours refuse a non-finite input at once, and then the failed
+        # call is attributed back to the output (see the except clause below).
+        row_check = real_identity and system.algorithm != "jacobi"
+        checked = [1]   # rows before this one are known finite
+
+        def check_rows(end):
+            start = checked[0]
+            if end <= start:
+                return
+            ok = np.isfinite(data[start:end, 1:1 + n_real]).all(axis=1)
+            if ok.all():
+                checked[0] = end
+                return
+            bad = start + int(np.argmin(ok))
+            recorder.rows = bad
+            stats.steps, stats.t_end = bad - 1, t0 + (bad - 1) * h
+            for slot_ in ordered:
+                check_finite(slot_, t0 + bad * h, data[bad, 1:1 + n_real])
 
         # Initial exchange in execution order: each instance sees the outputs of the
         # ones before it (start values of those after it).
@@ -614,7 +642,7 @@ def _run(system: System, stats: RunStats, out_path: Path | None, mat, realtime, 
                 # makes the dot product non-finite); the per-instance check, in execution
                 # order, then names the first instance that produced it. A later instance
                 # that rejected such an input is attributed back here too (see below).
-                if not isfinite(vreal @ vreal):
+                if not row_check and not isfinite(vreal @ vreal):
                     for slot in ordered:
                         check_finite(slot, t + h)
             # Record the row for t_{k+1}.
@@ -636,6 +664,8 @@ def _run(system: System, stats: RunStats, out_path: Path | None, mat, realtime, 
             stats.t_end = t_next
             if (k + 1) % flush_every == 0:
                 tr = perf()
+                if row_check:
+                    check_rows(k + 2)
                 recorder.flush()
                 t_rec += perf() - tr
                 if bar is not None:
@@ -653,12 +683,17 @@ def _run(system: System, stats: RunStats, out_path: Path | None, mat, realtime, 
                         if late > stats.worst_lateness:
                             stats.worst_lateness = late
         stats.loop_time = perf() - wall0
+        if row_check:
+            check_rows(recorder.rows)
         if bar is not None:
             bar.update(n_steps - bar.n)
     except FMICallException as e:
         stats.stopped_by = "error"
         inst_name, call = current
-        # If an earlier instance's NaN/inf output is why this call failed, name that output.
+        # If an earlier instance's NaN/inf output is why this call failed, name that output:
+        # in a row not yet checked, or among this macro step's outputs.
+        if ordered and row_check:
+            check_rows(recorder.rows)
         if ordered and not math.isfinite(float(vreal @ vreal)):
             for s_ in ordered:
                 check_finite(s_, t + h)
@@ -675,6 +710,8 @@ def _run(system: System, stats: RunStats, out_path: Path | None, mat, realtime, 
             instance=inst_name, time=t, results_path=recorder.path) from None
     except KeyboardInterrupt:
         stats.stopped_by = "interrupt"
+        if ordered and row_check:
+            check_rows(recorder.rows)   # a NaN before the interrupt is the better report
         raise
     finally:
         if old_sigint is not None:

@@ -239,3 +239,35 @@ def test_sampled_fmu_time_covers_decimated_instances(make_system):
     # Same FMU, same calls per step: the decimated one costs about 1/8 (sampling noise and
     # its one extra setReal per step allowed for).
     assert 0.03 < slow / fast < 0.6
+
+
+FAULTY_FEEDING = """
+    connections = ["f.y -> d.u"]
+    [system]
+    stop = 2.0
+    step = 0.1
+    algorithm = "{algorithm}"
+    [instances.f]
+    fmu = "{fmus}/MsTestFaulty.fmu"
+    parameters = {{ mode = 1, t_fail = 1.0 }}
+    record = {record}
+    [instances.d]
+    fmu = "{fmus}/MsTestGain.fmu"
+    parameters = {{ k = 2.0 }}
+"""
+
+
+@pytest.mark.parametrize("algorithm, record", [
+    ("gauss-seidel", "[]"),          # f.y not recorded: the per-step test over the outputs
+    ("gauss-seidel", '["y"]'),       # everything recorded: the test over recorded rows
+    ("jacobi", '["y"]'),             # Jacobi: per instance after its getReal
+])
+def test_nan_output_is_named_whether_or_not_it_is_recorded(make_system, tmp_path, algorithm, record):
+    p = make_system(FAULTY_FEEDING.format(algorithm=algorithm, record=record, fmus="{fmus}"))
+    out = tmp_path / "partial.csv"
+    with pytest.raises(SimulationError, match=r"instance 'f', variable 'y': output is nan at t = 1 s"
+                                              r".*results up to t = 0\.9 s"):
+        load_system(p).run(out=out)
+    r = read_results(out)
+    np.testing.assert_allclose(r["time"], np.arange(10) * 0.1, atol=1e-15)
+    assert np.isfinite(r["d.y"]).all()
