@@ -47,6 +47,10 @@ An FMU returning discard, error or fatal, raising in its slave code, or producin
 or infinite output stops the run with a :class:`master.errors.SimulationError` naming
 the instance, the time and (for NaN/inf) the variable.  Ctrl-C stops the run too and
 re-raises :class:`KeyboardInterrupt`.  In both cases the CSV holds every completed step.
+When every real value is recorded, NaN/inf is looked for in the recorded rows a block
+(up to 512 steps) at a time, before the block is written: the report and the rows on disk
+are those of a per-step test, but a block that accepts a NaN input silently may have
+stepped on with it until the end of the block (ours refuse it at once).
 """
 from __future__ import annotations
 
