@@ -80,6 +80,15 @@ _KIND_OF_TYPE = {"Real": "r", "Integer": "i", "Enumeration": "i", "Boolean": "b"
 TIMING_STRIDE = 8
 
 
+class _FmuCallRaised(Exception):
+    """A Python exception out of an FMI call: a pythonfmu FMU, called with the GIL held
+    (``_raw(..., hold_gil=True)``), that returned with a Python error still set."""
+
+    def __init__(self, call: str, error: Exception):
+        super().__init__(call, error)
+        self.call, self.error = call, error
+
+
 @dataclass
 class RunStats:
     """What a run did and how long it took.
@@ -454,13 +463,19 @@ def _run(system: System, stats: RunStats, out_path: Path | None, mat, realtime, 
             for idx, buf, src, fn, args in slot.setters:
                 if idx is not None:
                     src.take(idx, out=buf)
-                status = fn(*args)
+                try:
+                    status = fn(*args)
+                except Exception as e:
+                    raise _FmuCallRaised("fmi2SetXxx", e) from e
                 if status > 1:
                     raise FMICallException("fmi2SetXxx", status)
 
         def get_outputs(slot):
             for fn, args in slot.getters:
-                status = fn(*args)
+                try:
+                    status = fn(*args)
+                except Exception as e:
+                    raise _FmuCallRaised("fmi2GetXxx", e) from e
                 if status > 1:
                     raise FMICallException("fmi2GetXxx", status)
 
@@ -594,7 +609,10 @@ def _run(system: System, stats: RunStats, out_path: Path | None, mat, realtime, 
                     if k + dec > n_steps:
                         hn = (n_steps - k) * h
                     ta = perf()
-                    status = do_step(comp, t, hn, 1)
+                    try:
+                        status = do_step(comp, t, hn, 1)
+                    except Exception as e:
+                        raise _FmuCallRaised("fmi2DoStep", e) from e
                     spent[i] += perf() - ta
                     if status > 1:
                         raise FMICallException("fmi2DoStep", status)
@@ -623,22 +641,31 @@ def _run(system: System, stats: RunStats, out_path: Path | None, mat, realtime, 
                             src.take(idx, out=buf)
                     if timed:
                         ta = perf()
-                    for idx, buf, src, fn, args in setters:
-                        status = fn(*args)
+                    # (A try block costs nothing until something raises; `call` is a local.)
+                    try:
+                        call = "fmi2SetXxx"
+                        for idx, buf, src, fn, args in setters:
+                            status = fn(*args)
+                            if status > 1:
+                                current[1] = call
+                                raise FMICallException(call, status)
+                        if k + dec > n_steps:
+                            hn = (n_steps - k) * h
+                        call = "fmi2DoStep"
+                        status = do_step(comp, t, hn, 1)
                         if status > 1:
-                            current[1] = "fmi2SetXxx"
-                            raise FMICallException("fmi2SetXxx", status)
-                    if k + dec > n_steps:
-                        hn = (n_steps - k) * h
-                    status = do_step(comp, t, hn, 1)
-                    if status > 1:
-                        current[1] = "fmi2DoStep"
-                        raise FMICallException("fmi2DoStep", status)
-                    for fn, args in getters:
-                        status = fn(*args)
-                        if status > 1:
-                            current[1] = "fmi2GetXxx"
-                            raise FMICallException("fmi2GetXxx", status)
+                            current[1] = call
+                            raise FMICallException(call, status)
+                        call = "fmi2GetXxx"
+                        for fn, args in getters:
+                            status = fn(*args)
+                            if status > 1:
+                                current[1] = call
+                                raise FMICallException(call, status)
+                    except FMICallException:
+                        raise
+                    except Exception as e:
+                        raise _FmuCallRaised(call, e) from e
                     if timed:
                         spent[i] += perf() - ta
                         timed_calls[i] += 1
@@ -710,6 +737,18 @@ def _run(system: System, stats: RunStats, out_path: Path | None, mat, realtime, 
             f"{system.path}: instance '{inst_name}': {call.replace('Xxx', 'Real')} returned {status} "
             + (f"in the step from t = {t:.9g} s" if call.endswith("DoStep") else f"at t = {t:.9g} s")
             + (f" ({detail[:300]})" if detail else "")
+            + f"; the run stopped, results up to t = {stats.t_end:.9g} s are in {recorder.path}",
+            instance=inst_name, time=t, results_path=recorder.path) from None
+    except _FmuCallRaised as e:
+        stats.stopped_by = "error"
+        inst_name = current[0]
+        slot = slots.get(inst_name)
+        detail = slot.last_log() if slot is not None else ""
+        raise SimulationError(
+            f"{system.path}: instance '{inst_name}': {e.call.replace('Xxx', 'Real')} failed in the "
+            f"master with {type(e.error).__name__}: {' '.join(str(e.error).split())} at t = {t:.9g} s: "
+            f"the FMU returned with a Python error set (a pythonfmu slave breaking pythonfmu's "
+            f"contract, e.g. get_real returning a tuple)" + (f" ({detail[:300]})" if detail else "")
             + f"; the run stopped, results up to t = {stats.t_end:.9g} s are in {recorder.path}",
             instance=inst_name, time=t, results_path=recorder.path) from None
     except KeyboardInterrupt:

@@ -271,3 +271,16 @@ def test_nan_output_is_named_whether_or_not_it_is_recorded(make_system, tmp_path
     r = read_results(out)
     np.testing.assert_allclose(r["time"], np.arange(10) * 0.1, atol=1e-15)
     assert np.isfinite(r["d.y"]).all()
+
+
+def test_fmu_breaking_pythonfmus_contract_is_named(make_system, tmp_path):
+    # An FMU's get_real that returns a tuple makes pythonfmu return with a Python error
+    # set; called with the GIL held (PyDLL), ctypes raises it in the master, which names the
+    # instance and keeps the results.
+    p = make_system(FAULTY.format(mode=5, fmus="{fmus}"))
+    out = tmp_path / "partial.csv"
+    with pytest.raises(SimulationError, match=r"instance 'f': fmi2GetReal failed in the master "
+                                              r"with TypeError.*results up to t = 0\.9 s") as info:
+        load_system(p).run(out=out)
+    assert info.value.instance == "f"
+    assert len(read_results(out)) == 10

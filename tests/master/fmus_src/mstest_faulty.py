@@ -1,7 +1,8 @@
 """Test FMU that fails on purpose at time t_fail: y = t until then.
 
 mode 0: never fails; 1: y becomes NaN; 2: y becomes +inf; 3: do_step returns False
-(error status); 4: do_step raises.
+(error status); 4: do_step raises; 5: get_real breaks pythonfmu's contract (a tuple, not a
+list), so pythonfmu returns with a Python error still set.
 """
 from pythonfmu import Fmi2Causality, Fmi2Slave, Fmi2Variability, Integer, Real
 from pythonfmu.enums import Fmi2Initial
@@ -27,6 +28,10 @@ class MsTestFaulty(Fmi2Slave):
     def to_xml(self, model_options=dict()):
         return augment_xml(self, super().to_xml(model_options),
                            units={"t_fail": "s", "y": "s"}, deps={"y": []})
+
+    def get_real(self, vrs):
+        values = super().get_real(vrs)
+        return tuple(values) if self.mode == 5 and self.y >= self.t_fail - 1e-12 else values
 
     def do_step(self, current_time, step_size):
         t = current_time + step_size
