@@ -525,14 +525,14 @@ class ComponentSlave(Fmi2Slave):
         # pythonfmu hands over a new list of Python floats per call. All inputs in
         # declaration order: keep that list as the inputs (no copy).
         if vrs == self._in_vrs:
-            self._in = values
+            self._in = values if type(values) is list else list(values)
             return
         index, inputs = self._in_index, self._in
         try:
             for vr, v in zip(vrs, values):
                 inputs[index[vr]] = v
-        except KeyError:
-            self._guarded_set(super().set_real, vrs, values)  # parameters, outputs, bad refs
+        except Exception:  # noqa: BLE001 - parameters, outputs, bad refs: the checked path logs
+            self._guarded_set(super().set_real, vrs, values)
 
     def set_integer(self, vrs, values):
         self._guarded_set(super().set_integer, vrs, values)
