@@ -542,3 +542,17 @@ class ComponentSlave(Fmi2Slave):
 
     def set_string(self, vrs, values):
         self._guarded_set(super().set_string, vrs, values)
+
+
+class TimeFunctionSlave(ComponentSlave):
+    """A block whose outputs are a function of time only: the component is built by the
+    parameters' ``build()`` and called with the time (the trajectory, the disturbance)."""
+
+    def make_component(self, params):
+        return params.build()
+
+    def component_outputs(self, t):
+        return self.component(t)
+
+    def step_outputs(self, t, h, inputs):
+        return list(self.component(t + h))

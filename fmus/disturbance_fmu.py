@@ -6,12 +6,12 @@ bumps are drawn from their seed when built), so the FMU state is the time and th
 """
 from __future__ import annotations
 
-from .base import ComponentSlave, component_module
+from .base import TimeFunctionSlave, component_module
 
 disturbances = component_module("disturbances")
 
 
-class Disturbance(ComponentSlave):
+class Disturbance(TimeFunctionSlave):
     """Disturbance torque generator (constant, harmonic, terrain bumps; summed)."""
 
     description = "Disturbance torques on the wheels (wmr-cosim components.disturbances)"
@@ -22,12 +22,3 @@ class Disturbance(ComponentSlave):
         "tau_d_r": "disturbance torque, right wheel (opposes positive motor torque)",
         "tau_d_l": "disturbance torque, left wheel (opposes positive motor torque)",
     }
-
-    def make_component(self, params):
-        return params.build()
-
-    def component_outputs(self, t):
-        return self.component(t)
-
-    def step_outputs(self, t, h, inputs):
-        return list(self.component(t + h))

@@ -6,12 +6,12 @@ so its FMU state is the time and the parameters.
 """
 from __future__ import annotations
 
-from .base import ComponentSlave, component_module
+from .base import TimeFunctionSlave, component_module
 
 trajectories = component_module("trajectories")
 
 
-class Trajectory(ComponentSlave):
+class Trajectory(TimeFunctionSlave):
     """Reference trajectory generator (circle, line, figure-eight, waypoint spline)."""
 
     description = "Reference trajectory of the point P_c and its derivatives (wmr-cosim components.trajectories)"
@@ -25,12 +25,3 @@ class Trajectory(ComponentSlave):
         "ddy_r": "reference acceleration along y", "ddphi_r": "reference heading acceleration",
         "v_r": "reference speed", "omega_r": "reference yaw rate",
     }
-
-    def make_component(self, params):
-        return params.build()
-
-    def component_outputs(self, t):
-        return self.component(t)
-
-    def step_outputs(self, t, h, inputs):
-        return list(self.component(t + h))
