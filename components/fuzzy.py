@@ -152,12 +152,14 @@ def evaluate_exact(p: FuzzyInertiaParams, inputs) -> np.ndarray:
 #: about 0.15 s plus 0.2-0.4 s to import scikit-fuzzy, most of an FMU's start-up otherwise.
 TABLE_DIRS: list[Path] = []
 TABLE_FORMAT = "wmr-fuzzy-table-1"
+#: The parameters a table depends on (not input_scale, which scales the input before the look-up).
+TABLE_FIELDS = ("IN_min", "IN_max", "input_points", "output_points", "table_nodes")
 
 
 def table_key(p: FuzzyInertiaParams) -> str:
     """The name of p's table: a digest of the fields the table depends on (not input_scale,
     which scales the input before the look-up) and of the table format."""
-    fields = {k: getattr(p, k) for k in ("IN_min", "IN_max", "input_points", "output_points", "table_nodes")}
+    fields = {k: getattr(p, k) for k in TABLE_FIELDS}
     text = json.dumps({"format": TABLE_FORMAT, **fields}, sort_keys=True)
     return "fuzzy_table_" + hashlib.sha256(text.encode()).hexdigest()[:20]
 
@@ -198,8 +200,7 @@ def _table(p: FuzzyInertiaParams) -> tuple[tuple[float, ...], tuple[float, ...]]
     """(IN_R, IN_L) at the table nodes: a shipped table (TABLE_DIRS) or computed, then cached,
     as every controller instance (and an FMU, once with defaults and once with its
     parameters) needs the same table."""
-    return _cached_table(tuple(sorted((k, getattr(p, k)) for k in
-                                      ("IN_min", "IN_max", "input_points", "output_points", "table_nodes"))))
+    return _cached_table(tuple((k, getattr(p, k)) for k in TABLE_FIELDS))
 
 
 class FuzzyInertia:

@@ -70,9 +70,6 @@ class _DiscreteBlock(ComponentSlave):
     def compute(self, h, inputs):
         raise NotImplementedError
 
-    def advance(self, t, h, inputs):
-        self._last = list(self.compute(h, inputs))
-
     def step_outputs(self, t, h, inputs):
         # The held outputs and the FMU's output list are one list; neither is mutated.
         self._last = out = list(self.compute(h, inputs))

@@ -49,9 +49,6 @@ class WmrPlant(ComponentSlave):
     def component_outputs(self, t):
         return self.component.outputs()
 
-    def advance(self, t, h, inputs):
-        self.component.step(t, h, *inputs)
-
     def step_outputs(self, t, h, inputs):
         component = self.component
         component.step(t, h, *inputs)

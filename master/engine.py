@@ -577,7 +577,6 @@ def _run(system: System, stats: RunStats, out_path: Path | None, mat, realtime, 
         isfinite = math.isfinite
         n_take = len(rec_take)
         pace = realtime is not None
-        data_ = data
         # Ctrl-C would raise KeyboardInterrupt inside an FMU's Python code, which
         # pythonfmu turns into a fatal error.  So the first Ctrl-C only sets a flag that
         # stops the run between two macro steps; a second one interrupts at once.
@@ -679,10 +678,10 @@ def _run(system: System, stats: RunStats, out_path: Path | None, mat, realtime, 
             # Record the row for t_{k+1}.
             t_next = t0 + (k + 1) * h
             if real_identity and not rec_other:
-                data_[k + 1, 0] = t_next
-                data_[k + 1, 1:] = vreal
+                data[k + 1, 0] = t_next
+                data[k + 1, 1:] = vreal
             else:
-                row = data_[k + 1]
+                row = data[k + 1]
                 row[0] = t_next
                 if real_block:
                     vreal.take(rec_take, out=row[1:1 + n_take])
@@ -931,12 +930,11 @@ def _raw_untyped(slave, name: str, hold_gil: bool = False):
     ``argtypes`` costs about 0.3 us per call, a tenth of a getReal into a pythonfmu FMU.
     Falls back to :func:`_raw`'s function (which accepts the same ctypes objects).
     """
-    typed = _raw(slave, name, hold_gil)
+    typed = getattr(slave, "_functions", {}).get(name)
     dll = getattr(slave, "dll", None)
-    if dll is None or getattr(slave, "_functions", {}).get(name) is None:
-        return typed
-    lib = (ctypes.PyDLL if hold_gil else ctypes.CDLL)(dll._name, handle=dll._handle)
-    fn = getattr(lib, name)
+    if dll is None or typed is None:
+        return _raw(slave, name, hold_gil)
+    fn = getattr((ctypes.PyDLL if hold_gil else ctypes.CDLL)(dll._name, handle=dll._handle), name)
     fn.restype = typed.restype   # fmi2Status, an int
     return fn
 
