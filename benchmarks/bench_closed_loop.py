@@ -4,11 +4,11 @@ Prints wall time and real-time factor; the master's benchmark compares against t
 """
 import time
 
-from components.closed_loop import plant_params_on_reference, simulate
-from components.controllers import CONTROLLERS
-from components.disturbances import paper_disturbance
-from components.plant import WmrPlant
-from components.trajectories import TrajectoryParams
+from wmr_cosim.components.closed_loop import plant_params_on_reference, simulate
+from wmr_cosim.components.controllers import CONTROLLERS
+from wmr_cosim.components.disturbances import paper_disturbance
+from wmr_cosim.components.plant import WmrPlant
+from wmr_cosim.components.trajectories import TrajectoryParams
 
 
 def main():

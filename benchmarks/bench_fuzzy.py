@@ -7,7 +7,7 @@ import warnings
 
 import numpy as np
 
-from components.fuzzy import FuzzyInertia, reference_simulation
+from wmr_cosim.components.fuzzy import FuzzyInertia, reference_simulation
 
 
 def per_call_us(fn, xs, repeat=3):

@@ -25,15 +25,15 @@ from pathlib import Path
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
 
-from components import hil  # noqa: E402
-from components.plant import PLANT_OUTPUTS  # noqa: E402
+
+from wmr_cosim.components import hil  # noqa: E402
+from wmr_cosim.components.plant import PLANT_OUTPUTS  # noqa: E402
 from tests.hil.conftest import HIL_FMUS, _write_toml  # noqa: E402
 
 
 def emulator(*args):
-    proc = subprocess.Popen([sys.executable, "-m", "master.cli", "emulate-hardware", "--port", "0",
+    proc = subprocess.Popen([sys.executable, "-m", "wmr_cosim.master.cli", "emulate-hardware", "--port", "0",
                              "--duration", "600", "--params-from", str(ROOT / "systems" / "iafc_circle.toml"),
                              *args], cwd=ROOT, stdout=subprocess.PIPE, text=True)
     ready, _, _ = select.select([proc.stdout], [], [], 30.0)
@@ -70,8 +70,8 @@ def main() -> None:
     ap.add_argument("--steps", type=int, default=10000)
     ap.add_argument("--loss", type=float, default=0.0, help="emulator packet loss in percent (real-time run)")
     args = ap.parse_args()
-    from fmus.build import build_all
-    from master.system import load_system
+    from wmr_cosim.fmus.build import build_all
+    from wmr_cosim.master.system import load_system
 
     with tempfile.TemporaryDirectory() as d:
         tmp = Path(d)

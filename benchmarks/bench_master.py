@@ -3,7 +3,7 @@
 Prints the wall time of ``System.run()`` (set-up, stepping loop and finish: what a user
 waits for), the real-time factor, the master's own overhead per macro step (loop time minus
 the time inside FMU calls, which the engine samples on one call in eight) and the ratio to the
-in-process component loop (components.closed_loop.simulate). Each of ``--repeat`` runs (default
+in-process component loop (wmr_cosim.components.closed_loop.simulate). Each of ``--repeat`` runs (default
 5) is a fresh process, a user's cold start; the median is the number to quote, as this VM's
 timings vary by 10-30 % from run to run. Targets on the project's 2-core machine: at least 20x
 faster than real time, overhead at most 20 % of the total. Asserts nothing.
@@ -20,7 +20,7 @@ import warnings
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
+
 
 SYSTEM = """
 connections = [
@@ -50,7 +50,7 @@ fmu = "{fmus}/Disturbance.fmu"
 
 
 def toml_table(d: dict) -> str:
-    from master.system import _toml_key, _toml_value
+    from wmr_cosim.master.system import _toml_key, _toml_value
 
     return "\n".join(f"{_toml_key(k)} = {_toml_value(v)}" for k, v in d.items())
 
@@ -59,7 +59,7 @@ def run_child(path: Path) -> None:
     """One run of the system in this (fresh) process; prints its numbers as JSON."""
     import json
 
-    import master
+    from wmr_cosim import master
 
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", master.SystemWarning)
@@ -92,12 +92,12 @@ def main() -> None:
     import statistics
     import subprocess
 
-    from components.closed_loop import plant_params_on_reference, simulate
-    from components.controllers import CONTROLLERS
-    from components.disturbances import paper_disturbance, paper_disturbance_params
-    from components.plant import WmrPlant
-    from components.trajectories import TrajectoryParams
-    from fmus.build import build_all
+    from wmr_cosim.components.closed_loop import plant_params_on_reference, simulate
+    from wmr_cosim.components.controllers import CONTROLLERS
+    from wmr_cosim.components.disturbances import paper_disturbance, paper_disturbance_params
+    from wmr_cosim.components.plant import WmrPlant
+    from wmr_cosim.components.trajectories import TrajectoryParams
+    from wmr_cosim.fmus.build import build_all
 
     with tempfile.TemporaryDirectory(prefix="bench_master_") as tmp:
         tmp = Path(tmp)

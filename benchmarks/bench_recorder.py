@@ -3,7 +3,7 @@
 Writes ``--minutes`` of 1 kHz rows with the paper loop's 41 columns through the engine's CSV
 recorder, the way the engine does (a row copy per step, a flush every 512 steps), once with
 the rows in ordinary memory and once in the memory-mapped scratch file that
-``master.results.row_store`` uses above ``ROWS_IN_MEMORY_MAX``. Prints the growth of the
+``wmr_cosim.master.results.row_store`` uses above ``ROWS_IN_MEMORY_MAX``. Prints the growth of the
 process's anonymous memory (RssAnon, Linux), its file-backed resident pages (RssFile:
 page cache the kernel may write out and drop) and the rows per second, which here is the pace
 of the CSV writer process (the engine's loop is slower than that). Asserts nothing.
@@ -21,9 +21,9 @@ from pathlib import Path
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
 
-import master.results as results  # noqa: E402
+
+import wmr_cosim.master.results as results  # noqa: E402
 
 
 def rss_kib() -> dict[str, int]:

@@ -24,7 +24,7 @@ import warnings
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
+
 
 SYSTEMS = {"IAFC": "iafc_circle", "AFC": "afc_circle", "F&L": "fl_circle"}
 FMUS = ["Trajectory", "WmrPlant", "Disturbance", "IafcController", "AfcController", "FlController"]
@@ -48,9 +48,9 @@ def main() -> None:
     ap.add_argument("--amplitudes", type=int, default=8)
     args = ap.parse_args()
 
-    import master
-    from fmus.build import build_all
-    from master.sweep import load_study, run_study
+    from wmr_cosim import master
+    from wmr_cosim.fmus.build import build_all
+    from wmr_cosim.master.sweep import load_study, run_study
 
     with tempfile.TemporaryDirectory(prefix="bench_sweep_") as tmp:
         tmp = Path(tmp)

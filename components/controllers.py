@@ -1,8 +1,8 @@
 """Trajectory controllers of the WMR, all behind one interface.
 
 ``controller.step(ref, meas, h) -> ControlOutput`` takes the reference (a
-:class:`~components.trajectories.Reference`) and the measurements (a
-:class:`~components.plant.PlantOutputs`: pose, velocities, wheel speeds, wheel accelerations
+:class:`~wmr_cosim.components.trajectories.Reference`) and the measurements (a
+:class:`~wmr_cosim.components.plant.PlantOutputs`: pose, velocities, wheel speeds, wheel accelerations
 and applied torque, as read at the current sample) and returns the wheel torque commands
 with diagnostics. Internal state (AFC memory, filters, the saturation clock) is explicit:
 ``get_state()`` / ``set_state()`` / ``reset()``.
@@ -316,7 +316,7 @@ class _ComputedTorque:
     def __init__(self, p: ControllerParams):
         nominal = p.nominal_model()
         self.M = mass_matrix(nominal).ravel().tolist()
-        # V_bar = kv dphi [wl, -wr] (components.plant.coriolis)
+        # V_bar = kv dphi [wl, -wr] (wmr_cosim.components.plant.coriolis)
         self.kv = nominal.r ** 2 / (2.0 * nominal.b) * nominal.m_c * nominal.d
         self.c = nominal.c
 

@@ -1,6 +1,6 @@
 """Generate docs/parameters.md from the parameter dataclasses (defaults are written only once).
 
-Run ``python -m components.docs`` after changing a parameter; a test checks the file is current.
+Run ``python -m wmr_cosim.components.docs`` after changing a parameter; a test checks the file is current.
 """
 from __future__ import annotations
 
@@ -31,7 +31,7 @@ SECTIONS = [
 
 def render() -> str:
     parts = ["# Parameters\n",
-             "Generated from the parameter dataclasses in `components/` by `python -m components.docs`;"
+             "Generated from the parameter dataclasses in `components/` by `python -m wmr_cosim.components.docs`;"
              " every FMU registers the same names, defaults and units.\n"]
     for title, cls in SECTIONS:
         parts.append(f"## {title}\n\n{markdown_table(cls)}\n")

@@ -1,10 +1,10 @@
 """The blocks as FMI 2.0 co-simulation FMUs, built with pythonfmu over ``components/``.
 
-- ``base.py``: :class:`~fmus.base.ComponentSlave`, the FMI side shared by every block
+- ``base.py``: :class:`~wmr_cosim.fmus.base.ComponentSlave`, the FMI side shared by every block
   (variables registered from the component's parameter dataclass and name tuples, units,
   hidden-state save/restore, errors that name the variable and never crash the host).
 - ``plant_fmu.py``, ``trajectory_fmu.py``, ``disturbance_fmu.py``: one thin slave class each.
-- ``build.py``: ``build_all`` / ``python -m fmus.build``, with ``REGISTRY`` (FMU name -> module).
+- ``build.py``: ``build_all`` / ``python -m wmr_cosim.fmus.build``, with ``REGISTRY`` (FMU name -> module).
 
 Adding an FMU (e.g. a controller): write ``fmus/<block>_fmu.py`` with a ``ComponentSlave``
 subclass named like the FMU (set ``params_class``, ``input_names``/``input_units``,

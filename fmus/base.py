@@ -28,8 +28,8 @@ outputs); :class:`ComponentSlave` does the FMI side once for all of them:
 
 Inside an FMU this module lives in a content-addressed package ``wmrfmu_<hash>`` next to a
 copy of ``components/`` (see ``fmus/build.py``), so FMUs built from different sources never
-share modules in one interpreter. In the repository it is ``fmus.base`` and the components
-come from the top-level ``components`` package.
+share modules in one interpreter. In the repository it is ``wmr_cosim.fmus.base`` and the components
+come from ``wmr_cosim.components``.
 """
 from __future__ import annotations
 
@@ -54,10 +54,10 @@ STATE_FORMAT = "wmrfmu-state-1"
 
 
 def component_module(name: str):
-    """Import ``components.<name>``: the bundled copy inside an FMU, else the repository's."""
+    """Import ``components.<name>``: the bundled copy inside an FMU, else the installed package's."""
     if BUNDLED:
         return importlib.import_module(f"{__package__}.components.{name}")
-    return importlib.import_module(f"components.{name}")
+    return importlib.import_module(f"wmr_cosim.components.{name}")
 
 
 # ---------------------------------------------------------------------------------------------
@@ -178,7 +178,7 @@ class ComponentSlave(Fmi2Slave):
     are at the start time.
     """
 
-    #: the component's parameter dataclass (a ``components.parameters.Params``); None: none
+    #: the component's parameter dataclass (a ``wmr_cosim.components.parameters.Params``); None: none
     params_class: ClassVar[type | None] = None
     input_names: ClassVar[tuple[str, ...]] = ()
     input_units: ClassVar[dict[str, str]] = {}

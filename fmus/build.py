@@ -1,4 +1,4 @@
-"""Build the wmr-cosim FMUs with pythonfmu: ``python -m fmus.build [--out DIR] [NAME ...]``.
+"""Build the wmr-cosim FMUs with pythonfmu: ``python -m wmr_cosim.fmus.build [--out DIR] [NAME ...]``.
 
 ``REGISTRY`` maps each FMU name to the module in ``fmus/`` that defines the slave class of
 that name; adding an FMU is one entry there. Every FMU bundles, under ``resources/``:
@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import argparse
 import hashlib
+import importlib.util
 import json
 import os
 import shutil
@@ -36,8 +37,8 @@ import time
 from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
-ROOT = HERE.parent
-COMPONENTS = ROOT / "components"
+# Where wmr_cosim.components lives: components/ in a checkout, wmr_cosim/components in a wheel.
+COMPONENTS = Path(importlib.util.find_spec("wmr_cosim.components").origin).parent
 REQUIREMENTS = HERE / "requirements.txt"
 DEFAULT_OUT = Path("build") / "fmus"
 
@@ -129,7 +130,7 @@ def _stage(stage: Path, name: str, digest: str) -> str:
             dest.parent.mkdir(parents=True, exist_ok=True)
             shutil.copy2(path, dest)
     if REGISTRY[name] == "controller_fmu":
-        from fmus.controller_fmu import PRECOMPUTED  # the repository's copy of the same sources
+        from wmr_cosim.fmus.controller_fmu import PRECOMPUTED  # the repository's copy of the same sources
 
         if name in PRECOMPUTED:
             PRECOMPUTED[name](stage / package)
@@ -225,7 +226,7 @@ def build_all(out_dir: Path = DEFAULT_OUT, names=None, force: bool = False, log=
 
 
 def main(argv=None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m fmus.build", description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(prog="python -m wmr_cosim.fmus.build", description=__doc__.splitlines()[0])
     parser.add_argument("names", nargs="*", metavar="NAME", help=f"FMUs to build (default all: {', '.join(REGISTRY)})")
     parser.add_argument("--out", type=Path, default=DEFAULT_OUT, help=f"output folder (default {DEFAULT_OUT})")
     parser.add_argument("--force", action="store_true", help="rebuild even when up to date")

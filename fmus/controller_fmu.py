@@ -2,7 +2,7 @@
 
 Every controller FMU has the same interface (README "FMU interface"): inputs are the
 trajectory outputs and the plant outputs under the same names, outputs the wheel torque
-commands and the diagnostics of ``components.controllers.ControlOutput``. Swapping one for
+commands and the diagnostics of ``wmr_cosim.components.controllers.ControlOutput``. Swapping one for
 another in a system file needs no rewiring.
 
 A controller is a discrete-time block: ``do_step(t, h)`` samples its inputs, computes the
@@ -103,7 +103,7 @@ class _ControllerSlave(_DiscreteBlock):
 class IafcController(_ControllerSlave):
     """RAC + AFC with the fuzzy IN estimator: the paper's IAFC."""
 
-    description = "RAC + active force control with fuzzy-estimated IN (IAFC; wmr-cosim components.controllers)"
+    description = "RAC + active force control with fuzzy-estimated IN (IAFC; wmr_cosim.components.controllers)"
     params_class = controllers.IafcParams
     block_class = controllers.IafcController
 

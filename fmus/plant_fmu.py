@@ -1,7 +1,7 @@
-"""The ``WmrPlant`` FMU: the WMR dynamics of ``components.plant`` as an FMI co-simulation slave.
+"""The ``WmrPlant`` FMU: the WMR dynamics of ``wmr_cosim.components.plant`` as an FMI co-simulation slave.
 
 Inputs are the motor and disturbance torques, held over each communication step; outputs are
-``components.plant.PlantOutputs`` (pose, velocities, wheel states and the sensor readings) at
+``wmr_cosim.components.plant.PlantOutputs`` (pose, velocities, wheel states and the sensor readings) at
 the end of the step. Every ``WmrParams`` field is an FMU parameter. The integrator state, the
 held inputs, the noise sample and the noise generator's state are all in the FMU state.
 """
@@ -16,7 +16,7 @@ class WmrPlant(ComponentSlave):
     """Nonholonomic differential-drive WMR (reduced Lagrangian model, RK4)."""
 
     description = ("Differential-drive wheeled mobile robot: reduced Lagrangian dynamics with payload, "
-                   "friction and sensor noise (wmr-cosim components.plant)")
+                   "friction and sensor noise (wmr_cosim.components.plant)")
     params_class = plant.WmrParams
     input_names = plant.PLANT_INPUTS
     input_units = {n: "N.m" for n in plant.PLANT_INPUTS}

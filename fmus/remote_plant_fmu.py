@@ -1,12 +1,12 @@
 """The ``RemotePlant`` FMU: the ``WmrPlant`` interface served by hardware over UDP.
 
 Same inputs (``tau_r``, ``tau_l``, ``tau_d_r``, ``tau_d_l``) and outputs
-(``components.plant.PLANT_OUTPUTS``) as ``WmrPlant``; its parameters are the link's
-(``components.hil.HilParams``: host, port, mode, timeouts, retries). Each ``doStep`` sends
+(``wmr_cosim.components.plant.PLANT_OUTPUTS``) as ``WmrPlant``; its parameters are the link's
+(``wmr_cosim.components.hil.HilParams``: host, port, mode, timeouts, retries). Each ``doStep`` sends
 the torque commands to the hardware and returns the measured outputs (``docs/hil.md`` has
 the message layout). Link diagnostics are *local* variables (not part of the interface,
 recordable by the master with ``record = [...]``): ``hil_<counter>`` for every counter of
-``components.hil.COUNTERS``, ``hil_local_port``, ``hil_rtt``, ``hil_rtt_mean``,
+``wmr_cosim.components.hil.COUNTERS``, ``hil_local_port``, ``hil_rtt``, ``hil_rtt_mean``,
 ``hil_rtt_max`` and ``hil_hw_time``.
 
 Faults: a lost or late reply holds the last measurement (counted, logged as a warning, rate

@@ -1,6 +1,6 @@
-"""The ``Trajectory`` FMU: the reference posture of ``components.trajectories`` at the FMU's time.
+"""The ``Trajectory`` FMU: the reference posture of ``wmr_cosim.components.trajectories`` at the FMU's time.
 
-No inputs; outputs ``components.trajectories.Reference`` at the current time (the start time
+No inputs; outputs ``wmr_cosim.components.trajectories.Reference`` at the current time (the start time
 after initialisation, t + h after ``do_step(t, h)``). The block is a pure function of time,
 so its FMU state is the time and the parameters.
 """
@@ -14,7 +14,7 @@ trajectories = component_module("trajectories")
 class Trajectory(TimeFunctionSlave):
     """Reference trajectory generator (circle, line, figure-eight, waypoint spline)."""
 
-    description = "Reference trajectory of the point P_c and its derivatives (wmr-cosim components.trajectories)"
+    description = "Reference trajectory of the point P_c and its derivatives (wmr_cosim.components.trajectories)"
     params_class = trajectories.TrajectoryParams
     output_names = trajectories.REFERENCE_OUTPUTS
     output_units = trajectories.REFERENCE_UNITS

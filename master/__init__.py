@@ -2,7 +2,7 @@
 
 Python API::
 
-    import master
+    from wmr_cosim import master
     system = master.load_system("systems/iafc_circle.toml")
     results = system.run(stop_time=5.0)     # numpy structured array, CSV written
     print(system.stats.summary())

@@ -1,7 +1,7 @@
 """The ``wmr-cosim`` command line.
 
-Subcommands: ``paper``, ``run``, ``validate``, ``plot``, ``build``, ``host-env``, ``export-ssp``,
-``import-ssp``, ``sweep``, ``emulate-hardware``.  Exit status 0 on success, 2 on a user error (one line on stderr, no
+Subcommands: ``paper``, ``run``, ``validate``, ``plot``, ``build``, ``examples``, ``host-env``,
+``export-ssp``, ``import-ssp``, ``sweep``, ``emulate-hardware``; ``--version``.  Exit status 0 on success, 2 on a user error (one line on stderr, no
 traceback unless ``--debug``), 130 when interrupted by Ctrl-C (results kept).
 The modules behind ``build``, ``host-env`` and the SSP commands are imported only when
 those commands run, so the rest works without them.
@@ -13,13 +13,19 @@ import sys
 import warnings
 from pathlib import Path
 
+from wmr_cosim import __version__
+
 from .errors import SystemWarning, UserError
+
+FMUS_HELP = ("folder of FMUs, used by file name before the system file's paths (repeatable; "
+             "$WMR_COSIM_FMU_PATH is looked in after them)")
 
 
 def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="wmr-cosim",
                                 description="FMI 2.0 co-simulation of a wheeled mobile robot")
     p.add_argument("--debug", action="store_true", help="show tracebacks and FMU log messages")
+    p.add_argument("--version", action="version", version=f"wmr-cosim {__version__}")
     sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
     r = sub.add_parser("run", help="simulate a system file")
@@ -32,12 +38,14 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument("--mat", action="store_true", help="also write a .mat file next to the CSV")
     r.add_argument("--realtime", type=float, nargs="?", const=1.0, default=None, metavar="F",
                    help="pace to the wall clock, F simulated seconds per second (default 1)")
+    r.add_argument("--fmus", action="append", default=[], type=Path, metavar="DIR", help=FMUS_HELP)
     r.add_argument("--quiet", action="store_true", help="no progress bar, no summary")
     r.add_argument("--debug", action="store_true", default=argparse.SUPPRESS,
                    help="show tracebacks and FMU log messages")
 
     v = sub.add_parser("validate", help="check a system file without running it")
     v.add_argument("system", type=Path, metavar="SYSTEM.toml")
+    v.add_argument("--fmus", action="append", default=[], type=Path, metavar="DIR", help=FMUS_HELP)
     v.add_argument("--debug", action="store_true", default=argparse.SUPPRESS)
 
     pl = sub.add_parser("plot", help="plot a results CSV (PNG and PDF)")
@@ -46,8 +54,17 @@ def _parser() -> argparse.ArgumentParser:
     pl.add_argument("--debug", action="store_true", default=argparse.SUPPRESS)
 
     b = sub.add_parser("build", help="build the project's FMUs")
-    b.add_argument("--out", type=Path, default=Path("build/fmus"), metavar="DIR")
+    b.add_argument("--out", type=Path, default=Path("build/fmus"), metavar="DIR",
+                   help="output folder (default build/fmus under the current folder)")
     b.add_argument("--debug", action="store_true", default=argparse.SUPPRESS)
+
+    ex = sub.add_parser("examples", help="copy the shipped systems and studies into a folder and "
+                        "build their FMUs there")
+    ex.add_argument("dir", type=Path, metavar="DIR")
+    ex.add_argument("--no-build", action="store_true", help="copy only; build later with "
+                    "`wmr-cosim build --out DIR/build/fmus`")
+    ex.add_argument("--force", action="store_true", help="overwrite files that exist")
+    ex.add_argument("--debug", action="store_true", default=argparse.SUPPRESS)
 
     h = sub.add_parser("host-env", help="print the environment a non-Python FMI host needs")
     h.add_argument("--debug", action="store_true", default=argparse.SUPPRESS)
@@ -55,6 +72,7 @@ def _parser() -> argparse.ArgumentParser:
     e = sub.add_parser("export-ssp", help="write a system file as an SSP 1.0 archive")
     e.add_argument("system", type=Path, metavar="SYSTEM.toml")
     e.add_argument("ssp", type=Path, metavar="OUT.ssp")
+    e.add_argument("--fmus", action="append", default=[], type=Path, metavar="DIR", help=FMUS_HELP)
     e.add_argument("--debug", action="store_true", default=argparse.SUPPRESS)
 
     pa = sub.add_parser("paper", help="reproduce the paper: Table 1, Figures 5-8, report")
@@ -72,6 +90,7 @@ def _parser() -> argparse.ArgumentParser:
     sw.add_argument("--workers", type=int, default=None, metavar="N",
                     help="LocalCluster worker processes (default: CPU count; 0: in this process)")
     sw.add_argument("--scheduler", metavar="tcp://HOST:PORT", help="use an existing Dask cluster")
+    sw.add_argument("--fmus", action="append", default=[], type=Path, metavar="DIR", help=FMUS_HELP)
     sw.add_argument("--quiet", action="store_true", help="no progress bar, no summary")
     sw.add_argument("--debug", action="store_true", default=argparse.SUPPRESS)
 
@@ -106,19 +125,19 @@ def _parse_sets(items: list[str]) -> dict[str, str]:
     return values
 
 
-def _load(path: Path, values=None):
+def _load(path: Path, values=None, fmu_dirs=()):
     from .system import load_system
 
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", SystemWarning)
-        system = load_system(path, values=values)
+        system = load_system(path, values=values, fmu_dirs=fmu_dirs)
     for w in caught:
         print(f"warning: {w.message}", file=sys.stderr)
     return system
 
 
 def _cmd_run(args) -> int:
-    system = _load(args.system, _parse_sets(args.set))
+    system = _load(args.system, _parse_sets(args.set), args.fmus)
     progress = False if args.quiet else None
     try:
         system.run(stop_time=args.stop_time, step=args.step, out=args.out, mat=args.mat,
@@ -136,7 +155,7 @@ def _cmd_run(args) -> int:
 
 
 def _cmd_validate(args) -> int:
-    system = _load(args.system)
+    system = _load(args.system, fmu_dirs=args.fmus)
     order = " -> ".join(system.execution_order())
     print(f"{args.system}: OK, {len(system.instances)} instances, {len(system.connections)} "
           f"connections, {system.n_steps} steps of {system.step:g} s, {system.algorithm} "
@@ -153,10 +172,19 @@ def _cmd_plot(args) -> int:
 
 
 def _cmd_build(args) -> int:
-    from fmus.build import build_all
+    from wmr_cosim.fmus.build import build_all
 
     for p in build_all(args.out):
         print(p)
+    return 0
+
+
+def _cmd_examples(args) -> int:
+    from .examples import copy_examples
+
+    for p in copy_examples(args.dir, force=args.force, build=not args.no_build):
+        print(p)
+    print(f"next: wmr-cosim run {args.dir / 'systems' / 'iafc_circle.toml'}", file=sys.stderr)
     return 0
 
 
@@ -172,7 +200,7 @@ def _cmd_export_ssp(args) -> int:
     from .ssp import export_ssp
     from .system import system_to_dict
 
-    system = _load(args.system)
+    system = _load(args.system, fmu_dirs=args.fmus)
     print(export_ssp(system_to_dict(system), args.ssp, name=system.name))
     return 0
 
@@ -198,7 +226,7 @@ def _cmd_paper(args) -> int:
 def _cmd_sweep(args) -> int:
     from .sweep import load_study, run_study
 
-    study = load_study(args.study)
+    study = load_study(args.study, fmu_dirs=args.fmus)
     try:
         res = run_study(study, workers=args.workers, scheduler=args.scheduler,
                         progress=False if args.quiet else None)
@@ -242,7 +270,7 @@ def _cmd_emulate_hardware(args) -> int:
     return 0
 
 
-_COMMANDS = {"sweep": _cmd_sweep, "paper": _cmd_paper, "run": _cmd_run, "validate": _cmd_validate, "plot": _cmd_plot, "build": _cmd_build,
+_COMMANDS = {"sweep": _cmd_sweep, "paper": _cmd_paper, "run": _cmd_run, "validate": _cmd_validate, "plot": _cmd_plot, "build": _cmd_build, "examples": _cmd_examples,
              "host-env": _cmd_host_env, "export-ssp": _cmd_export_ssp,
              "import-ssp": _cmd_import_ssp, "emulate-hardware": _cmd_emulate_hardware}
 

@@ -1,4 +1,4 @@
-"""The stepping engine: runs a validated :class:`master.system.System` over fmpy's FMU2Slave.
+"""The stepping engine: runs a validated :class:`wmr_cosim.master.system.System` over fmpy's FMU2Slave.
 
 Algorithm
 ---------
@@ -44,7 +44,7 @@ it over for every call.  Time spent inside FMU calls is sampled per instance (on
 Failures
 --------
 An FMU returning discard, error or fatal, raising in its slave code, or producing a NaN
-or infinite output stops the run with a :class:`master.errors.SimulationError` naming
+or infinite output stops the run with a :class:`wmr_cosim.master.errors.SimulationError` naming
 the instance, the time and (for NaN/inf) the variable.  Ctrl-C stops the run too and
 re-raises :class:`KeyboardInterrupt`.  In both cases the CSV holds every completed step.
 When every real value is recorded, NaN/inf is looked for in the recorded rows a block

@@ -3,7 +3,7 @@
 Both are C++ co-simulation libraries with ctypes wrappers from PyPI. They load our
 pythonfmu FMUs fine inside a Python process (libpython is already loaded globally). By
 default each run still happens in a **subprocess** (``isolated=True``), with the
-environment of :func:`master.hostenv.host_env`, because:
+environment of :func:`wmr_cosim.master.hostenv.host_env`, because:
 
 * a crash inside a native host (pythonfmu segfaults when a slave's import fails) must not
   take the caller (e.g. pytest) down with it;
@@ -248,7 +248,7 @@ def run_fmu(host: str, fmu: str | os.PathLike, *, step: float, stop: float, star
     outputs : iterable of str, optional
         ``"instance.variable"`` names to record; default every Real/Integer output.
     isolated : bool
-        Run the host in a subprocess with :func:`master.hostenv.host_env` (default).
+        Run the host in a subprocess with :func:`wmr_cosim.master.hostenv.host_env` (default).
     proxy : bool
         ecospy only: run the FMU out of process in ecos' native ``proxyfmu`` worker (needs
         ``isolated=True``, which provides the libpython environment).
@@ -296,7 +296,7 @@ def run_ssp(host: str, ssp_path: str | os.PathLike, *, step: float | None = None
     ----------
     host : {"libcosimpy", "ecospy"}
     ssp_path : path-like
-        An ``.ssp`` archive (as written by :func:`master.ssp.export_ssp`).
+        An ``.ssp`` archive (as written by :func:`wmr_cosim.master.ssp.export_ssp`).
     step, stop : float, optional
         Default: the archive's step (``osp:FixedStepAlgorithm``) and ``stopTime``. The start
         time is the archive's ``startTime``.

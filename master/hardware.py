@@ -1,7 +1,7 @@
 """A hardware emulator: the WMR plant behind the ``RemotePlant`` UDP protocol, with link faults.
 
 ``wmr-cosim emulate-hardware --port P [--lockstep]`` runs :class:`HardwareEmulator`. It speaks
-protocol v1 of :mod:`components.hil` (``docs/hil.md``) exactly as a robot would:
+protocol v1 of :mod:`wmr_cosim.components.hil` (``docs/hil.md``) exactly as a robot would:
 
 * **lockstep** (``--lockstep``): each new COMMAND (seq newer than the last) steps the plant
   once over [time, time + h] with its torques and is answered by one MEASUREMENT (ack = the
@@ -31,8 +31,8 @@ import threading
 import time
 from dataclasses import dataclass
 
-from components import hil
-from components.plant import WmrParams, WmrPlant
+from wmr_cosim.components import hil
+from wmr_cosim.components.plant import WmrParams, WmrPlant
 
 
 @dataclass

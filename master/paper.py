@@ -3,7 +3,7 @@
 The six runs of Table 1 (IAFC, AFC, F&L; without and with disturbance) go through the master
 and the FMUs, from the shipped ``systems/*_circle.toml`` files (FMUs built on the way). The
 ablation, which asks when the fuzzy IN matters against a fixed IN, runs many more cases and
-uses the in-process loop of ``components.closed_loop``: the test suite shows it equals the
+uses the in-process loop of ``wmr_cosim.components.closed_loop``: the test suite shows it equals the
 master's run of the same system to 1e-9.
 """
 from __future__ import annotations
@@ -16,7 +16,6 @@ from pathlib import Path
 
 import numpy as np
 
-ROOT = Path(__file__).resolve().parent.parent
 PAPER_TABLE1 = {  # the paper's Table 1 (percent)
     ("IAFC", "without"): (0.35, 0.38, 0.32, 0.35), ("IAFC", "with"): (0.49, 0.53, 0.65, 0.56),
     ("AFC", "without"): (0.35, 0.38, 0.32, 0.35), ("AFC", "with"): (0.86, 0.96, 1.27, 1.03),
@@ -28,22 +27,23 @@ COLORS = {"IAFC": "tab:blue", "AFC": "tab:orange", "F&L": "tab:green"}
 
 
 def _metrics(res) -> dict[str, float]:
-    from components.metrics import table1_row
+    from wmr_cosim.components.metrics import table1_row
 
     return table1_row(res["time"], res["plant.x"], res["plant.y"], res["plant.phi"],
                       res["trajectory.x_r"], res["trajectory.y_r"], res["trajectory.phi_r"])
 
 
-def run_table1(out: Path, stop: float) -> tuple[dict, dict, dict]:
-    """The six Table 1 runs through the master (systems/*_circle.toml over build/fmus/, which must
-    be built); returns (metrics, results, timings)."""
-    from master import load_system
+def run_table1(out: Path, stop: float, fmus: Path) -> tuple[dict, dict, dict]:
+    """The six Table 1 runs through the master: the shipped systems/*_circle.toml over the FMUs
+    in ``fmus`` (which must be built); returns (metrics, results, timings)."""
+    from wmr_cosim.master import load_system
+    from wmr_cosim.master.examples import shipped_system
 
     metrics, results, timings = {}, {}, {}
     for ctrl, sysname in SYSTEM_OF.items():
         for cond in ("without", "with"):
             values = {} if cond == "with" else dict(NO_DISTURBANCE)
-            system = load_system(ROOT / "systems" / f"{sysname}.toml", values=values)
+            system = load_system(shipped_system(sysname), values=values, fmu_dirs=[fmus])
             csv_path = out / "runs" / f"{sysname}_{cond}.csv"
             t0 = time.perf_counter()
             res = system.run(stop_time=stop, out=csv_path, progress=False)
@@ -69,7 +69,7 @@ def figures(out: Path, results: dict) -> list[Path]:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from components.metrics import wrap
+    from wmr_cosim.components.metrics import wrap
 
     paths = []
     fig, axes = plt.subplots(1, 2, figsize=(11, 5))
@@ -113,11 +113,11 @@ def figures(out: Path, results: dict) -> list[Path]:
 
 def ablation(stop: float) -> list[dict]:
     """IAFC against AFC (fixed IN) under non-ideal conditions, with the paper's disturbance."""
-    from components.closed_loop import plant_params_on_reference, simulate, table1_metrics
-    from components.controllers import AfcController, AfcParams, IafcController, IafcParams
-    from components.disturbances import paper_disturbance
-    from components.plant import WmrPlant
-    from components.trajectories import TrajectoryParams
+    from wmr_cosim.components.closed_loop import plant_params_on_reference, simulate, table1_metrics
+    from wmr_cosim.components.controllers import AfcController, AfcParams, IafcController, IafcParams
+    from wmr_cosim.components.disturbances import paper_disturbance
+    from wmr_cosim.components.plant import WmrPlant
+    from wmr_cosim.components.trajectories import TrajectoryParams
 
     traj = TrajectoryParams().build()
     cases = [
@@ -150,7 +150,7 @@ def ablation(stop: float) -> list[dict]:
 
 def _avg_or_inf(traj, ctrl, plant, disturbance, stop) -> float:
     """Average % deviation of one in-process run; inf when the loop diverges."""
-    from components.closed_loop import simulate, table1_metrics
+    from wmr_cosim.components.closed_loop import simulate, table1_metrics
 
     try:
         res = simulate(traj, ctrl, plant, disturbance, h=1e-3, stop_time=stop)
@@ -168,11 +168,11 @@ def in_against_delay(stop: float) -> list[dict]:
 
     With the reading n samples late, the loop tau_k = IN a_k + tau_k-1 - IN ddtheta_k-1-n is
     stable only for IN well below 2 J, and the bound shrinks as n grows."""
-    from components.closed_loop import plant_params_on_reference
-    from components.controllers import AfcController, AfcParams, IafcController
-    from components.disturbances import paper_disturbance
-    from components.plant import WmrPlant
-    from components.trajectories import TrajectoryParams
+    from wmr_cosim.components.closed_loop import plant_params_on_reference
+    from wmr_cosim.components.controllers import AfcController, AfcParams, IafcController
+    from wmr_cosim.components.disturbances import paper_disturbance
+    from wmr_cosim.components.plant import WmrPlant
+    from wmr_cosim.components.trajectories import TrajectoryParams
 
     traj = TrajectoryParams().build()
     rows = []
@@ -199,11 +199,11 @@ BEYOND = [  # (label, plant changes, disturbance changes, trajectory changes)
 
 def beyond_paper(stop: float) -> tuple[list[str], list[dict]]:
     """Every controller under the loading and operating conditions the paper's conclusion asks for."""
-    from components.closed_loop import plant_params_on_reference, simulate, table1_metrics
-    from components.controllers import CONTROLLERS
-    from components.disturbances import paper_disturbance_params
-    from components.plant import WmrPlant
-    from components.trajectories import TrajectoryParams
+    from wmr_cosim.components.closed_loop import plant_params_on_reference, simulate, table1_metrics
+    from wmr_cosim.components.controllers import CONTROLLERS
+    from wmr_cosim.components.disturbances import paper_disturbance_params
+    from wmr_cosim.components.plant import WmrPlant
+    from wmr_cosim.components.trajectories import TrajectoryParams
 
     rows = []
     for label, plant_changes, dist_changes, traj_changes in BEYOND:
@@ -242,7 +242,7 @@ def beyond_figure(out: Path, names: list[str], rows: list[dict]) -> Path:
 
 
 def plant_params_default(**changes):
-    from components.plant import WmrParams
+    from wmr_cosim.components.plant import WmrParams
 
     return WmrParams(**changes)
 
@@ -376,16 +376,18 @@ def main_paper(out: Path, quick: bool = False) -> list[Path]:
 
 
 def run_paper(out: Path, quick: bool = False) -> tuple[list[Path], dict[str, float]]:
-    """Write the report folder; returns (files written, seconds per part)."""
-    from fmus.build import build_all
+    """Write the report folder (the FMUs it runs are built into ``out/fmus``); returns (files
+    written, seconds per part)."""
+    from wmr_cosim.fmus.build import build_all
 
     out.mkdir(parents=True, exist_ok=True)
     timings = {}
     t0 = time.perf_counter()
-    build_all(ROOT / "build" / "fmus")
+    fmus = out / "fmus"
+    build_all(fmus)
     timings["build FMUs"] = time.perf_counter() - t0
     stop = 8.0 if quick else 20.0
-    metrics, results, run_times = run_table1(out, stop)
+    metrics, results, run_times = run_table1(out, stop, fmus)
     timings.update(run_times)
     t0 = time.perf_counter()
     rows = ablation(stop)

@@ -9,7 +9,7 @@ Study file schema
 =================
 
 Paths are relative to the study file.  Every table and key is checked; an unknown key,
-parameter, distribution or an empty range is a :class:`master.errors.UserError` naming
+parameter, distribution or an empty range is a :class:`wmr_cosim.master.errors.UserError` naming
 the study file and the entry, raised before any run.
 
 .. code-block:: toml
@@ -58,8 +58,8 @@ same disturbances), and the draws depend only on ``seed`` and the parameter orde
 Metrics (per run)
 =================
 ``x_pct``, ``y_pct``, ``phi_pct``, ``avg_pct``: Table 1's percentage deviations
-(:func:`components.metrics.table1_row`) over ``t >= metrics_from``;
-``max_position_error`` [m] (:func:`components.metrics.max_position_error`, same window);
+(:func:`wmr_cosim.components.metrics.table1_row`) over ``t >= metrics_from``;
+``max_position_error`` [m] (:func:`wmr_cosim.components.metrics.max_position_error`, same window);
 ``rms_torque`` [N m]: RMS of both wheels' motor commands over the same window;
 ``time_saturated`` [s]: the controller's ``time_saturated`` output at the end.
 
@@ -76,7 +76,7 @@ that fails (an FMU error, a NaN) is a row with status "error": it is not retried
 
 Execution
 =========
-Each Dask worker keeps one :class:`master.engine.Session`: it loads each FMU once and
+Each Dask worker keeps one :class:`wmr_cosim.master.engine.Session`: it loads each FMU once and
 resets and re-initializes its instances for the next run instead of unpacking and
 instantiating them again.  A worker that dies takes only its running task with it;
 Dask reruns that task elsewhere.  ``workers=0`` runs everything in this process, one
@@ -166,6 +166,7 @@ class Study:
     metrics: list[str]
     roles: dict[str, str]
     runs: list[dict] = field(default_factory=list)
+    fmu_dirs: list[Path] = field(default_factory=list)
 
     @property
     def random(self) -> bool:
@@ -184,8 +185,10 @@ class Study:
 # Loading and checking
 
 
-def load_study(path: str | Path) -> Study:
-    """Read a study file, expand it into runs and check every run (nothing runs)."""
+def load_study(path: str | Path, fmu_dirs=()) -> Study:
+    """Read a study file, expand it into runs and check every run (nothing runs).
+
+    ``fmu_dirs`` (``--fmus DIR``) are looked in first for the systems' FMUs, by file name."""
     path = Path(path)
     if not path.is_file():
         raise UserError(f"{path}: study file not found; check the path")
@@ -270,7 +273,8 @@ def load_study(path: str | Path) -> Study:
 
     study = Study(path=path, name=name, systems=systems, parameters=parameters, stop=stop,
                   step=step, metrics_from=metrics_from, samples=samples or 1, seed=seed,
-                  output=output, figure=figure, metrics=list(metrics), roles=roles)
+                  output=output, figure=figure, metrics=list(metrics), roles=roles,
+                  fmu_dirs=[Path(d).resolve() for d in fmu_dirs])
     study.runs = _expand(study)
     return study
 
@@ -395,7 +399,7 @@ def _expand(study: Study) -> list[dict]:
         try:
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore", SystemWarning)
-                base = load_system(sys_path)
+                base = load_system(sys_path, fmu_dirs=study.fmu_dirs)
         except UserError as e:
             raise UserError(f"{study.path}: [systems] {label}: {e}") from None
         if study.stop is not None or study.step is not None:
@@ -419,7 +423,7 @@ def _expand(study: Study) -> list[dict]:
                                   for p in study.parameters},
                        "values": values, "fmus": fmus, "stop": study.stop, "step": study.step,
                        "metrics_from": study.metrics_from, "metrics": study.metrics,
-                       "roles": study.roles}
+                       "roles": study.roles, "fmu_dirs": [str(d) for d in study.fmu_dirs]}
                 _check_run(study, base, run, loaded, checked)
                 run["run_id"] = _run_id(run)
                 if run["run_id"] not in seen:
@@ -494,7 +498,7 @@ def with_fmus(system, fmus: dict[str, str]):
         old = system.instances[name]
         spec = {"fmu": str(Path(fmu).resolve()), "decimation": old.decimation,
                 "parameters": dict(old.parameters)}
-        new.instances[name] = _build_instance(system.path, name, spec, md_cache)
+        new.instances[name] = _build_instance(system.path, name, spec, md_cache, [])
         inst = new.instances[name]
         for c in system.connections:
             for i, v, caus in ((c.src_instance, c.src_variable, "output"),
@@ -579,7 +583,7 @@ def _exit_without_finalization() -> None:
 def execute_run(run: dict, reuse: bool = True, state: dict | None = None) -> dict:
     """Simulate one run of a study and return its table row (the function Dask calls).
 
-    With ``reuse`` the :class:`master.engine.Session` and loaded systems of ``state``
+    With ``reuse`` the :class:`wmr_cosim.master.engine.Session` and loaded systems of ``state``
     (default: this worker process's, kept for its lifetime) are reused; without, every
     instance is made and freed as in ``wmr-cosim run``.
     """
@@ -598,7 +602,8 @@ def execute_run(run: dict, reuse: bool = True, state: dict | None = None) -> dic
             if system is None:
                 with warnings.catch_warnings():
                     warnings.simplefilter("ignore", SystemWarning)
-                    system = with_fmus(load_system(run["system_file"]), run["fmus"])
+                    system = with_fmus(load_system(run["system_file"], fmu_dirs=run.get("fmu_dirs", ())),
+                                       run["fmus"])
                 if reuse:
                     state["systems"][key] = system
             res = system.run(stop_time=run["stop"], step=run["step"], values=run["values"],
@@ -620,7 +625,7 @@ def execute_run(run: dict, reuse: bool = True, state: dict | None = None) -> dic
 
 def compute_metrics(res, metrics, roles, t_start: float) -> dict[str, float]:
     """The study metrics of one run's results (see the module docstring)."""
-    from components.metrics import max_position_error, table1_row
+    from wmr_cosim.components.metrics import max_position_error, table1_row
 
     p, tr, c = roles["plant"], roles["trajectory"], roles["controller"]
     t = res["time"]

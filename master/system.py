@@ -3,13 +3,14 @@
 :func:`load_system` reads a TOML system file (stdlib :mod:`tomllib`), resolves each FMU
 against its ``modelDescription.xml`` (read with :func:`fmpy.read_model_description`) and
 checks the whole system before anything runs.  The result is a :class:`System`, whose
-:meth:`System.run` drives the FMUs (see :mod:`master.engine`).
+:meth:`System.run` drives the FMUs (see :mod:`wmr_cosim.master.engine`).
 
 System file schema
 ==================
 
 Paths are relative to the folder holding the system file.  Times are in seconds.
-Every table and key is checked: an unknown key is an error, so a typo never goes
+An FMU is found by :func:`resolve_fmu`: ``--fmus DIR`` first (by file name), then the
+path in the file, then ``$WMR_COSIM_FMU_PATH`` (by file name).  Every table and key is checked: an unknown key is an error, so a typo never goes
 unnoticed.
 
 .. code-block:: toml
@@ -49,14 +50,14 @@ unnoticed.
 Validation
 ==========
 
-Every check raises :class:`master.errors.UserError` with a one-line message that names
+Every check raises :class:`wmr_cosim.master.errors.UserError` with a one-line message that names
 the system file, the instance and the variable and says what to do: a missing FMU
 file, a file that is not an FMU, an FMI version other than 2.0 or an FMU without
 co-simulation, an unknown instance or variable, a wrong causality (a connection must
 go from an output to an input; values may be set on parameters and unconnected
 inputs), a type or unit mismatch, an input fed twice, and an algebraic loop.
 
-An input nobody feeds is not an error: a :class:`master.errors.SystemWarning` is issued
+An input nobody feeds is not an error: a :class:`wmr_cosim.master.errors.SystemWarning` is issued
 and kept in :attr:`System.warnings`, and the input keeps its start value.
 
 Algebraic loops come from the FMUs' ``ModelStructure``: an output depends at the same
@@ -70,6 +71,7 @@ from __future__ import annotations
 
 import copy
 import math
+import os
 import re
 import tomllib
 import warnings
@@ -85,6 +87,8 @@ from .errors import SystemWarning, UserError
 TRANSFER_TYPES = ("Real", "Integer", "Boolean", "Enumeration")
 ALGORITHMS = ("gauss-seidel", "jacobi")
 
+#: Folders (os.pathsep-separated) in which an FMU missing at its path is looked up by file name.
+FMU_PATH_ENV = "WMR_COSIM_FMU_PATH"
 _SYSTEM_KEYS = {"name", "start", "stop", "step", "algorithm", "order", "output"}
 _INSTANCE_KEYS = {"fmu", "decimation", "record", "parameters"}
 _TOP_KEYS = {"system", "instances", "connections"}
@@ -189,7 +193,7 @@ class System:
     order: list[str] | None
     output: Path
     warnings: list[str] = field(default_factory=list)
-    #: Statistics of the last :meth:`run` (a :class:`master.engine.RunStats`), or None.
+    #: Statistics of the last :meth:`run` (a :class:`wmr_cosim.master.engine.RunStats`), or None.
     stats: Any = field(default=None, repr=False, compare=False)
 
     # -- queries ---------------------------------------------------------------------
@@ -251,7 +255,7 @@ class System:
         return new
 
     def run(self, **kwargs):
-        """Simulate; see :func:`master.engine.run` for the arguments.  Returns the
+        """Simulate; see :func:`wmr_cosim.master.engine.run` for the arguments.  Returns the
         results as a numpy structured array and writes them to the CSV file."""
         from .engine import run
         return run(self, **kwargs)
@@ -265,7 +269,8 @@ class System:
 # Loading
 
 
-def load_system(path: str | Path, *, values: dict[str, Any] | None = None) -> System:
+def load_system(path: str | Path, *, values: dict[str, Any] | None = None,
+                fmu_dirs: Iterable[str | Path] = ()) -> System:
     """Read, resolve and validate a TOML system file.
 
     Parameters
@@ -274,10 +279,12 @@ def load_system(path: str | Path, *, values: dict[str, Any] | None = None) -> Sy
         The system file.
     values : dict, optional
         Extra ``{"instance.variable": value}`` settings, as with ``--set``.
+    fmu_dirs : folders, optional
+        Looked in first for each FMU, by its file name (``--fmus DIR``); see :func:`resolve_fmu`.
 
     Raises
     ------
-    master.errors.UserError
+    wmr_cosim.master.errors.UserError
         On any problem, with a one-line message (see the module docstring).
     """
     path = Path(path)
@@ -290,13 +297,13 @@ def load_system(path: str | Path, *, values: dict[str, Any] | None = None) -> Sy
         raise UserError(f"{path}: not valid TOML ({e}); fix the syntax") from None
     except OSError as e:
         raise UserError(f"{path}: cannot read the system file ({e.strerror})") from None
-    system = _build(path, doc)
+    system = _build(path, doc, [Path(d) for d in fmu_dirs])
     if values:
         system = system.with_values(values)
     return system
 
 
-def _build(path: Path, doc: dict) -> System:
+def _build(path: Path, doc: dict, fmu_dirs: list[Path]) -> System:
     _unknown_keys(path, "the top level", doc, _TOP_KEYS)
     sysdoc = doc.get("system", {})
     if not isinstance(sysdoc, dict):
@@ -332,7 +339,7 @@ def _build(path: Path, doc: dict) -> System:
     md_cache: dict[Path, Any] = {}
     instances: dict[str, Instance] = {}
     for inst_name, spec in instdoc.items():
-        instances[inst_name] = _build_instance(path, inst_name, spec, md_cache)
+        instances[inst_name] = _build_instance(path, inst_name, spec, md_cache, fmu_dirs)
 
     order = sysdoc.get("order")
     if order is not None:
@@ -355,7 +362,7 @@ def _build(path: Path, doc: dict) -> System:
     return system
 
 
-def _build_instance(path: Path, name: str, spec: Any, md_cache: dict) -> Instance:
+def _build_instance(path: Path, name: str, spec: Any, md_cache: dict, fmu_dirs: list[Path]) -> Instance:
     where = f"{path}: instance '{name}'"
     if not _NAME_RE.match(name):
         raise UserError(f"{where}: the name must be an identifier (letters, digits, _), "
@@ -365,7 +372,7 @@ def _build_instance(path: Path, name: str, spec: Any, md_cache: dict) -> Instanc
     _unknown_keys(path, f"[instances.{name}]", spec, _INSTANCE_KEYS)
     if "fmu" not in spec or not isinstance(spec["fmu"], str):
         raise UserError(f"{where}: needs fmu = \"path/to/model.fmu\" (relative to the system file)")
-    fmu = (path.parent / spec["fmu"]).resolve()
+    fmu = resolve_fmu(path.parent, spec["fmu"], fmu_dirs, where)
     if fmu not in md_cache:
         md_cache[fmu] = read_fmu_description(fmu, where)
     md = md_cache[fmu]
@@ -400,6 +407,33 @@ def _build_instance(path: Path, name: str, spec: Any, md_cache: dict) -> Instanc
                                 f"record Real, Integer, Boolean or Enumeration variables")
         inst.record = list(dict.fromkeys(record))
     return inst
+
+
+def fmu_search_path(fmu_dirs: Iterable[str | Path] = ()) -> tuple[list[Path], list[Path]]:
+    """(folders looked in before the system file's path, folders looked in after it)."""
+    env = [Path(d) for d in os.environ.get(FMU_PATH_ENV, "").split(os.pathsep) if d]
+    return [Path(d) for d in fmu_dirs], env
+
+
+def resolve_fmu(base: Path, ref: str, fmu_dirs: Iterable[str | Path] = (), where: str = "") -> Path:
+    """The FMU file an ``fmu = "..."`` entry means, as an absolute path.
+
+    Looked up in this order: by file name in each of ``fmu_dirs`` (``--fmus DIR``: use these
+    FMUs whatever the system file says); at ``ref`` relative to ``base`` (the system file's
+    folder); by file name in each folder of ``$WMR_COSIM_FMU_PATH`` (os.pathsep-separated: a
+    fallback for system files moved away from their FMUs).  Raises :class:`UserError` naming
+    every place looked in when there is no such file.
+    """
+    first, last = fmu_search_path(fmu_dirs)
+    name = Path(ref).name
+    candidates = [d / name for d in first] + [base / ref] + [d / name for d in last]
+    for c in candidates:
+        if c.is_file():
+            return c.resolve()
+    tried = ", ".join(str(c) for c in candidates)
+    raise UserError(f"{where or base}: FMU file {ref} not found (looked in {tried}); build the FMUs "
+                    f"(`wmr-cosim build --out DIR`) and pass --fmus DIR (or set {FMU_PATH_ENV}), "
+                    f"or fix the fmu path, which is relative to the system file")
 
 
 def read_fmu_description(fmu: Path, where: str):
@@ -812,11 +846,11 @@ def variable_unit(sv) -> str | None:
 
 
 # ---------------------------------------------------------------------------------------
-# Conversion to and from the engine-neutral dict (used by master.ssp) and TOML writing
+# Conversion to and from the engine-neutral dict (used by wmr_cosim.master.ssp) and TOML writing
 
 
 def system_to_dict(system: System) -> dict:
-    """The engine-neutral dict of :mod:`master.ssp`: instances (fmu, parameters,
+    """The engine-neutral dict of :mod:`wmr_cosim.master.ssp`: instances (fmu, parameters,
     decimation), connections as ``("a.x", "b.x")`` pairs, start, stop, step."""
     return {
         "instances": {
@@ -857,8 +891,6 @@ def write_system_toml(spec: dict, path: str | Path, *, name: str | None = None,
     FMU paths are written relative to the file's folder when they lie below it, so
     the folder can be moved as a whole.  The result loads with :func:`load_system`.
     """
-    import os
-
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     base = path.parent.resolve()

@@ -4,15 +4,15 @@ import math
 import numpy as np
 import pytest
 
-from components.closed_loop import plant_params_on_reference, simulate, table1_metrics
-from components.controllers import (
+from wmr_cosim.components.closed_loop import plant_params_on_reference, simulate, table1_metrics
+from wmr_cosim.components.controllers import (
     CONTROLLERS, AfcController, AfcLoop, AfcParams, DobController, FlController, IafcController,
     IafcParams, RacController, RacParams, rac_wheel_accelerations,
 )
-from components.disturbances import paper_disturbance
-from components.metrics import max_position_error
-from components.plant import PlantOutputs, WmrParams, WmrPlant
-from components.trajectories import Circle, TrajectoryParams
+from wmr_cosim.components.disturbances import paper_disturbance
+from wmr_cosim.components.metrics import max_position_error
+from wmr_cosim.components.plant import PlantOutputs, WmrParams, WmrPlant
+from wmr_cosim.components.trajectories import Circle, TrajectoryParams
 
 TRAJ = TrajectoryParams().build()   # the default circle, constraint heading
 

@@ -4,7 +4,7 @@ import math
 import numpy as np
 import pytest
 
-from components.disturbances import (
+from wmr_cosim.components.disturbances import (
     Bumps, Constant, DisturbanceParams, Harmonic, NoDisturbance, paper_disturbance, paper_disturbance_params,
 )
 

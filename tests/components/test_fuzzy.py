@@ -2,7 +2,7 @@
 import numpy as np
 import pytest
 
-from components.fuzzy import FuzzyInertia, FuzzyInertiaParams, evaluate_exact, reference_simulation
+from wmr_cosim.components.fuzzy import FuzzyInertia, FuzzyInertiaParams, evaluate_exact, reference_simulation
 
 
 @pytest.fixture(scope="module")
@@ -57,7 +57,7 @@ def test_band_and_scale_are_parameters():
 
 
 def test_shipped_table_is_used_and_equals_the_computed_one(tmp_path, monkeypatch):
-    import components.fuzzy as fz
+    import wmr_cosim.components.fuzzy as fz
 
     p = FuzzyInertiaParams(IN_max=0.5, table_nodes=101)   # a set no other test caches
     path = fz.save_table(p, tmp_path)
@@ -83,7 +83,7 @@ def test_shipped_table_is_used_and_equals_the_computed_one(tmp_path, monkeypatch
 
 
 def test_table_key_depends_on_the_table_fields_only():
-    from components.fuzzy import table_key
+    from wmr_cosim.components.fuzzy import table_key
 
     base = FuzzyInertiaParams()
     assert table_key(base) == table_key(FuzzyInertiaParams(input_scale=2.0))

@@ -4,10 +4,10 @@ import math
 import numpy as np
 import pytest
 
-from components.kinematics import (
+from wmr_cosim.components.kinematics import (
     body_to_wheel, forward_motion, global_to_local, wheel_acceleration_command, wheel_to_body, wrap_angle,
 )
-from components.plant import WmrParams, null_space
+from wmr_cosim.components.plant import WmrParams, null_space
 
 P = WmrParams()
 

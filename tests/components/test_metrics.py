@@ -4,7 +4,7 @@ import math
 import numpy as np
 import pytest
 
-from components.metrics import max_position_error, percentage_deviation, table1_row, wrap
+from wmr_cosim.components.metrics import max_position_error, percentage_deviation, table1_row, wrap
 
 
 def test_constant_error_over_unit_reference():

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 from hypothesis import given, settings, strategies as st
 
-from components.plant import (
+from wmr_cosim.components.plant import (
     WmrParams, WmrPlant, constraint_matrix, coriolis, full_coriolis, full_mass_matrix,
     kinetic_energy, mass_matrix, null_space, null_space_dot, yaw_inertia,
 )

@@ -4,8 +4,8 @@ import math
 import numpy as np
 import pytest
 
-from components.kinematics import wrap_angle
-from components.trajectories import (
+from wmr_cosim.components.kinematics import wrap_angle
+from wmr_cosim.components.trajectories import (
     Circle, FigureEight, Line, TrajectoryParams, Waypoints, parse_waypoints,
 )
 

@@ -10,7 +10,7 @@ from fmpy import calloc, extract, free, read_model_description
 from fmpy.fmi2 import (FMU2Slave, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE,
                        fmi2CallbackFunctions, fmi2CallbackLoggerTYPE)
 
-from fmus.build import REGISTRY, build_all
+from wmr_cosim.fmus.build import REGISTRY, build_all
 
 
 @pytest.fixture(scope="session")

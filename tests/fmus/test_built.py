@@ -10,10 +10,10 @@ import pytest
 from fmpy.fmi1 import FMICallException
 from fmpy.validation import validate_fmu
 
-from components.disturbances import DisturbanceParams
-from components.plant import PLANT_OUTPUTS, WmrParams, WmrPlant
-from components.trajectories import REFERENCE_OUTPUTS, TrajectoryParams
-from fmus.build import build_all
+from wmr_cosim.components.disturbances import DisturbanceParams
+from wmr_cosim.components.plant import PLANT_OUTPUTS, WmrParams, WmrPlant
+from wmr_cosim.components.trajectories import REFERENCE_OUTPUTS, TrajectoryParams
+from wmr_cosim.fmus.build import build_all
 
 H = 1e-3
 # A plant configuration that exercises every hidden state: noise (RNG), payload switch, friction.

@@ -7,11 +7,11 @@ import numpy as np
 import pytest
 from fmpy.validation import validate_fmu
 
-from components.closed_loop import plant_params_on_reference, simulate
-from components.controllers import CONTROL_OUTPUTS, CONTROLLERS
-from components.disturbances import paper_disturbance, paper_disturbance_params
-from components.plant import PLANT_OUTPUTS, WmrPlant
-from components.trajectories import REFERENCE_OUTPUTS, TrajectoryParams
+from wmr_cosim.components.closed_loop import plant_params_on_reference, simulate
+from wmr_cosim.components.controllers import CONTROL_OUTPUTS, CONTROLLERS
+from wmr_cosim.components.disturbances import paper_disturbance, paper_disturbance_params
+from wmr_cosim.components.plant import PLANT_OUTPUTS, WmrPlant
+from wmr_cosim.components.trajectories import REFERENCE_OUTPUTS, TrajectoryParams
 
 H = 1e-3
 CONTROLLER_FMUS = {"IAFC": "IafcController", "AFC": "AfcController", "F&L": "FlController",
@@ -35,7 +35,7 @@ def test_controller_interface_is_exchangeable(unpacked, name):
 
 def fmu_loop(run, controller_names, n, disturbance=True, controller_params=None):
     """trajectory -> controller block(s) -> plant <- disturbance over FMUs, Gauss-Seidel in the
-    order of components.closed_loop.simulate; returns the plant outputs after each step."""
+    order of wmr_cosim.components.closed_loop.simulate; returns the plant outputs after each step."""
     traj_p = TrajectoryParams()
     plant_p = plant_params_on_reference(traj_p.build())
     traj = run("Trajectory", instance="trajectory")
@@ -123,8 +123,8 @@ def test_controller_bad_parameter_names_it(run):
 @pytest.mark.parametrize("name", list(CONTROLLER_FMUS))
 def test_controller_fmu_equals_component_open_loop(run, name):
     """The same input sequence into the FMU and into the component: outputs equal to 1e-12."""
-    from components.plant import PlantOutputs
-    from components.trajectories import Reference
+    from wmr_cosim.components.plant import PlantOutputs
+    from wmr_cosim.components.trajectories import Reference
 
     fmu = run(CONTROLLER_FMUS[name], instance="c")
     comp = CONTROLLERS[name]()
@@ -173,7 +173,7 @@ def test_fuzzy_fmus_start_from_the_shipped_table(built, name):
     import subprocess
     import sys
 
-    from components.fuzzy import FuzzyInertia
+    from wmr_cosim.components.fuzzy import FuzzyInertia
 
     out = subprocess.run([sys.executable, "-c", START_WITHOUT_SKFUZZY, str(built["paths"][name])],
                          capture_output=True, text=True, timeout=120, check=True).stdout.split()

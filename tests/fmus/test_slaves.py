@@ -8,14 +8,14 @@ import numpy as np
 import pytest
 from pythonfmu.enums import Fmi2Causality, Fmi2Status, Fmi2Variability
 
-from components.disturbances import DisturbanceParams
-from components.plant import PLANT_INPUTS, PLANT_OUTPUTS, WmrParams, WmrPlant as PlantComponent
-from components.trajectories import REFERENCE_OUTPUTS, TrajectoryParams
-from fmus.base import ComponentSlave, base_unit_exponents, state_from_bytes, state_to_bytes
-from fmus.build import REGISTRY
-from fmus.disturbance_fmu import Disturbance
-from fmus.plant_fmu import WmrPlant
-from fmus.trajectory_fmu import Trajectory
+from wmr_cosim.components.disturbances import DisturbanceParams
+from wmr_cosim.components.plant import PLANT_INPUTS, PLANT_OUTPUTS, WmrParams, WmrPlant as PlantComponent
+from wmr_cosim.components.trajectories import REFERENCE_OUTPUTS, TrajectoryParams
+from wmr_cosim.fmus.base import ComponentSlave, base_unit_exponents, state_from_bytes, state_to_bytes
+from wmr_cosim.fmus.build import REGISTRY
+from wmr_cosim.fmus.disturbance_fmu import Disturbance
+from wmr_cosim.fmus.plant_fmu import WmrPlant
+from wmr_cosim.fmus.trajectory_fmu import Trajectory
 
 SLAVES = {"WmrPlant": (WmrPlant, WmrParams), "Trajectory": (Trajectory, TrajectoryParams),
           "Disturbance": (Disturbance, DisturbanceParams)}
@@ -49,7 +49,7 @@ def errors(s):
 def test_registry_names_the_slave_classes():
     import importlib
     for name, module in REGISTRY.items():
-        cls = getattr(importlib.import_module(f"fmus.{module}"), name)
+        cls = getattr(importlib.import_module(f"wmr_cosim.fmus.{module}"), name)
         assert issubclass(cls, ComponentSlave)
 
 

@@ -13,7 +13,7 @@ from pathlib import Path
 
 import pytest
 
-from master.hardware import HardwareEmulator
+from wmr_cosim.master.hardware import HardwareEmulator
 
 ROOT = Path(__file__).resolve().parents[2]
 HIL_FMUS = ["Trajectory", "Disturbance", "IafcController", "WmrPlant", "RemotePlant"]
@@ -21,7 +21,7 @@ HIL_FMUS = ["Trajectory", "Disturbance", "IafcController", "WmrPlant", "RemotePl
 
 @pytest.fixture(scope="session")
 def hil_fmus(tmp_path_factory) -> Path:
-    from fmus.build import build_all
+    from wmr_cosim.fmus.build import build_all
 
     out = tmp_path_factory.mktemp("hil_fmus")
     build_all(out, HIL_FMUS)
@@ -49,7 +49,7 @@ def system_file(tmp_path: Path, fmus: Path, source: str, *, out: str = "out.csv"
 
 
 def _write_toml(doc: dict, path: Path) -> None:
-    from master.system import _toml_key, _toml_value
+    from wmr_cosim.master.system import _toml_key, _toml_value
 
     lines = [f"connections = {_toml_value(doc['connections'])}", "[system]"]
     lines += [f"{_toml_key(k)} = {_toml_value(v)}" for k, v in doc["system"].items()]
@@ -86,7 +86,7 @@ def emulator_process():
     procs = []
 
     def spawn(*args: str, duration: float = 60.0):
-        cmd = [sys.executable, "-m", "master.cli", "emulate-hardware", "--port", "0",
+        cmd = [sys.executable, "-m", "wmr_cosim.master.cli", "emulate-hardware", "--port", "0",
                "--duration", str(duration), *args]
         proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                                 env={**os.environ, "PYTHONPATH": str(ROOT)})

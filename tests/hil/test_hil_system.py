@@ -8,10 +8,10 @@ import tomllib
 import numpy as np
 import pytest
 
-from components import hil
-from components.plant import PLANT_INPUTS, PLANT_OUTPUTS
-from master.errors import SimulationError
-from master.system import load_system
+from wmr_cosim.components import hil
+from wmr_cosim.components.plant import PLANT_INPUTS, PLANT_OUTPUTS
+from wmr_cosim.master.errors import SimulationError
+from wmr_cosim.master.system import load_system
 from tests.hil.conftest import ROOT, system_file
 
 COUNTERS = [f"hil_{c}" for c in hil.COUNTERS]
@@ -51,7 +51,7 @@ def _run(path, **kw):
 
 
 def test_lockstep_against_the_emulator_equals_the_all_fmu_run(hil_fmus, tmp_path, emulator):
-    from master.hardware import make_params
+    from wmr_cosim.master.hardware import make_params
 
     emu = emulator(params=make_params(_plant_params()), lockstep=True)
     stop = 5.0
@@ -102,7 +102,7 @@ def test_realtime_with_10_percent_loss_still_tracks_the_circle(hil_fmus, tmp_pat
 
 
 def test_disconnection_mid_run_stops_cleanly_with_partial_results(hil_fmus, tmp_path, emulator):
-    from master.hardware import make_params
+    from wmr_cosim.master.hardware import make_params
 
     emu = emulator(params=make_params(_plant_params()), lockstep=True, disconnect_at=0.5)
     path = system_file(tmp_path, hil_fmus, "iafc_circle_hil.toml", out="cut.csv", stop=3.0,
@@ -173,7 +173,7 @@ def test_no_hardware_makes_the_first_step_fail_with_a_clear_message(hil_fmus, tm
 
 
 def test_cli_rejects_bad_fault_values(capsys):
-    from master.cli import main
+    from wmr_cosim.master.cli import main
 
     assert main(["emulate-hardware", "--port", "0", "--loss", "150"]) == 2
     assert "loss must be a percentage" in capsys.readouterr().err

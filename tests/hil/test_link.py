@@ -1,4 +1,4 @@
-"""The host side of the link (components.hil.HilLink) against the emulator and a fake robot."""
+"""The host side of the link (wmr_cosim.components.hil.HilLink) against the emulator and a fake robot."""
 from __future__ import annotations
 
 import socket
@@ -6,8 +6,8 @@ import time
 
 import pytest
 
-from components import hil
-from components.plant import WmrParams, WmrPlant
+from wmr_cosim.components import hil
+from wmr_cosim.components.plant import WmrParams, WmrPlant
 
 H = 1e-3
 INIT = tuple(WmrPlant().outputs())

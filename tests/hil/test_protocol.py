@@ -8,8 +8,8 @@ import struct
 
 import pytest
 
-from components import hil
-from components.plant import PLANT_INPUTS, PLANT_OUTPUTS
+from wmr_cosim.components import hil
+from wmr_cosim.components.plant import PLANT_INPUTS, PLANT_OUTPUTS
 
 
 def test_sizes_and_value_orders():
@@ -89,7 +89,7 @@ def test_parameters_are_checked(kw, words):
 def test_docs_parameter_table_is_current():
     from pathlib import Path
 
-    from components.parameters import markdown_table
+    from wmr_cosim.components.parameters import markdown_table
 
     doc = (Path(__file__).resolve().parents[2] / "docs" / "hil.md").read_text()
     assert markdown_table(hil.HilParams) in doc, "docs/hil.md: update the RemotePlant parameter table"

@@ -13,11 +13,11 @@ import zipfile
 import numpy as np
 import pytest
 
-from master.external_hosts import run_fmu, run_ssp
-from master.ssp import export_ssp, read_model_variables
+from wmr_cosim.master.external_hosts import run_fmu, run_ssp
+from wmr_cosim.master.ssp import export_ssp, read_model_variables
 from tests.interop.fmpy_reference import run_jacobi
 
-build = pytest.importorskip("fmus.build")
+build = pytest.importorskip("wmr_cosim.fmus.build")
 
 TOL = 1e-9
 STEP = 1e-3
@@ -28,9 +28,9 @@ def project_fmus(tmp_path_factory) -> dict:
     # Built in a subprocess: this process has loaded FMUs, whose bundled pythonfmu copies
     # must not be what the builder uses (see conftest.py).
     out = tmp_path_factory.mktemp("project_fmus")
-    proc = subprocess.run([sys.executable, "-m", "fmus.build", "--out", str(out)],
+    proc = subprocess.run([sys.executable, "-m", "wmr_cosim.fmus.build", "--out", str(out)],
                           capture_output=True, text=True, timeout=600)
-    assert proc.returncode == 0, f"fmus.build failed:\n{proc.stdout}\n{proc.stderr}"
+    assert proc.returncode == 0, f"wmr_cosim.fmus.build failed:\n{proc.stdout}\n{proc.stderr}"
     fmus = {name: out / f"{name}.fmu" for name in build.REGISTRY}
     for name, fmu in fmus.items():
         with zipfile.ZipFile(fmu) as z:
@@ -96,9 +96,9 @@ def test_shipped_system_as_ssp_equals_our_master(host, project_fmus, tmp_path):
     SSP, by the host: every recorded output equal within 1e-9; the SSP imports back equal."""
     from pathlib import Path
 
-    from master import load_system
-    from master.ssp import import_ssp
-    from master.system import system_to_dict
+    from wmr_cosim.master import load_system
+    from wmr_cosim.master.ssp import import_ssp
+    from wmr_cosim.master.system import system_to_dict
 
     root = Path(__file__).resolve().parents[2]
     text = (root / "systems" / "iafc_circle.toml").read_text()

@@ -8,8 +8,8 @@ import zipfile
 import numpy as np
 import pytest
 
-from master.external_hosts import run_ssp
-from master.ssp import NS, SspError, export_ssp, import_ssp
+from wmr_cosim.master.external_hosts import run_ssp
+from wmr_cosim.master.ssp import NS, SspError, export_ssp, import_ssp
 from tests.interop.fmpy_reference import run_jacobi
 
 TOL = 1e-9

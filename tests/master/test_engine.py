@@ -7,7 +7,7 @@ import threading
 import numpy as np
 import pytest
 
-from master import SimulationError, UserError, load_system, read_results
+from wmr_cosim.master import SimulationError, UserError, load_system, read_results
 
 M, C, X0 = 2.0, 8.0, 0.5      # kg, N/m, m
 W = np.sqrt(C / M)            # rad/s
@@ -215,7 +215,7 @@ def test_stats_account_for_fmu_time(mass_spring):
 def test_sampled_fmu_time_covers_decimated_instances(make_system):
     # The time inside FMU calls is sampled on one call in TIMING_STRIDE per instance and
     # scaled to its calls: an instance stepping every 8th base step is sampled too.
-    from master.engine import TIMING_STRIDE
+    from wmr_cosim.master.engine import TIMING_STRIDE
 
     p = make_system("""
         connections = ["fast.x -> slow.u"]

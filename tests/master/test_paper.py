@@ -6,7 +6,7 @@ from pathlib import Path
 
 import pytest
 
-from master.cli import main
+from wmr_cosim.master.cli import main
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -88,11 +88,11 @@ def test_full_reference_table_is_consistent_with_the_claims():
 
 @pytest.mark.slow
 def test_full_table1_reproduces_committed_reference(tmp_path):
-    from fmus.build import build_all
-    from master.paper import run_table1, write_table1
+    from wmr_cosim.fmus.build import build_all
+    from wmr_cosim.master.paper import run_table1, write_table1
 
-    build_all(ROOT / "build" / "fmus")  # what the shipped system files point at
-    metrics, _, _ = run_table1(tmp_path, 20.0)
+    build_all(tmp_path / "fmus")
+    metrics, _, _ = run_table1(tmp_path, 20.0, tmp_path / "fmus")
     got = read_table(write_table1(tmp_path, metrics))
     want = read_table(ROOT / "tests" / "data" / "table1_reference.csv")
     for key in want:

@@ -7,13 +7,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from components.closed_loop import plant_params_on_reference, simulate
-from components.controllers import CONTROLLERS
-from components.disturbances import paper_disturbance
-from components.plant import PLANT_OUTPUTS, WmrPlant
-from components.trajectories import TrajectoryParams
-from fmus.build import build_all
-from master import load_system
+from wmr_cosim.components.closed_loop import plant_params_on_reference, simulate
+from wmr_cosim.components.controllers import CONTROLLERS
+from wmr_cosim.components.disturbances import paper_disturbance
+from wmr_cosim.components.plant import PLANT_OUTPUTS, WmrPlant
+from wmr_cosim.components.trajectories import TrajectoryParams
+from wmr_cosim.fmus.build import build_all
+from wmr_cosim.master import load_system
 
 ROOT = Path(__file__).resolve().parents[2]
 SYSTEMS = {"IAFC": "iafc_circle", "AFC": "afc_circle", "F&L": "fl_circle", "RAC": "rac_circle", "DOB": "dob_circle"}

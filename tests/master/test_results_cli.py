@@ -4,9 +4,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from master import load_system, read_results, read_units
-from master.cli import main
-from master.results import CsvRecorder, parse_header, column_header
+from wmr_cosim.master import load_system, read_results, read_units
+from wmr_cosim.master.cli import main
+from wmr_cosim.master.results import CsvRecorder, parse_header, column_header
 
 
 def test_csv_round_trip_is_exact_with_units(mass_spring, tmp_path):
@@ -156,7 +156,7 @@ def test_cli_plot_without_known_columns(mass_spring, tmp_path, capsys):
 
 
 def test_cli_export_and_import_ssp(mass_spring, tmp_path, capsys):
-    pytest.importorskip("master.ssp")
+    pytest.importorskip("wmr_cosim.master.ssp")
     p = mass_spring(stop=0.2, step=0.01)
     ssp = tmp_path / "ms.ssp"
     assert main(["export-ssp", str(p), str(ssp)]) == 0
@@ -171,7 +171,7 @@ def test_cli_export_and_import_ssp(mass_spring, tmp_path, capsys):
 def test_large_runs_keep_their_rows_in_an_unlinked_memory_map(mass_spring, tmp_path, monkeypatch):
     # Above ROWS_IN_MEMORY_MAX the rows live in a memory-mapped scratch file (a long HIL
     # run must not grow the process by its results); nothing else changes.
-    import master.results as results
+    import wmr_cosim.master.results as results
 
     s = load_system(mass_spring(stop=1.0, step=0.001))
     small = s.run(out=tmp_path / "small.csv")
@@ -188,7 +188,7 @@ def test_large_runs_keep_their_rows_in_an_unlinked_memory_map(mass_spring, tmp_p
 
 
 def test_results_share_the_recorded_rows():
-    from master.results import structured_view
+    from wmr_cosim.master.results import structured_view
 
     data = np.arange(12.0).reshape(4, 3)
     view = structured_view(data[:3], ["time", "a", "b"])
@@ -201,8 +201,8 @@ def test_no_disk_space_for_the_rows_is_a_user_error_before_the_run(tmp_path, mon
     import errno
     import os
 
-    import master.results as results
-    from master import UserError
+    import wmr_cosim.master.results as results
+    from wmr_cosim.master import UserError
 
     def full(fd, offset, length):
         raise OSError(errno.ENOSPC, "No space left on device")

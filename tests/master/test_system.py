@@ -5,8 +5,8 @@ import re
 
 import pytest
 
-from master import SystemWarning, UserError, load_system
-from master.system import derived_order, Connection, system_to_dict, write_system_toml
+from wmr_cosim.master import SystemWarning, UserError, load_system
+from wmr_cosim.master.system import derived_order, Connection, system_to_dict, write_system_toml
 
 BASE = """
     [system]
@@ -62,9 +62,35 @@ def test_explicit_order_overrides(make_system):
     assert s.order == ["d2", "d1"] and s.execution_order() == ["d2", "d1"]
 
 
-def test_missing_fmu_file(make_system):
+def test_missing_fmu_file(make_system, monkeypatch):
+    monkeypatch.delenv("WMR_COSIM_FMU_PATH", raising=False)
     p = make_system(BASE + '[instances.a]\nfmu = "nowhere/Missing.fmu"\n')
-    _error(p, r"instance 'a': FMU file .*Missing\.fmu not found; build it")
+    msg = _error(p, r"instance 'a': FMU file nowhere/Missing\.fmu not found \(looked in .*nowhere/Missing\.fmu\); "
+                    r"build the FMUs .* --fmus DIR")
+    assert str(p.parent / "nowhere" / "Missing.fmu") in msg
+
+
+def test_fmu_dirs_come_first_then_the_path_then_the_environment(make_system, fmu_dir, tmp_path, monkeypatch):
+    import shutil
+
+    monkeypatch.delenv("WMR_COSIM_FMU_PATH", raising=False)
+    text = BASE + '[instances.a]\nfmu = "build/MsTestDahlquist.fmu"\nparameters = { u = 0.0 }\n'
+    p = make_system(text)
+    local = tmp_path / "build"
+    local.mkdir()
+    other = tmp_path / "other"
+    other.mkdir()
+    shutil.copy(fmu_dir / "MsTestDahlquist.fmu", local)
+    shutil.copy(fmu_dir / "MsTestDahlquist.fmu", other)
+    assert load_system(p).instances["a"].fmu == (local / "MsTestDahlquist.fmu").resolve()
+    # --fmus DIR wins over the system file's path, by file name.
+    assert load_system(p, fmu_dirs=[other]).instances["a"].fmu == (other / "MsTestDahlquist.fmu").resolve()
+    # The environment is a fallback only: the file's own path still wins ...
+    monkeypatch.setenv("WMR_COSIM_FMU_PATH", f"{tmp_path / 'nothing'}:{other}")
+    assert load_system(p).instances["a"].fmu == (local / "MsTestDahlquist.fmu").resolve()
+    # ... and is used when the system file was moved away from its FMUs.
+    (local / "MsTestDahlquist.fmu").unlink()
+    assert load_system(p).instances["a"].fmu == (other / "MsTestDahlquist.fmu").resolve()
 
 
 @pytest.mark.parametrize("fmu, fragment", [

@@ -15,7 +15,7 @@ SYSTEMS = ["iafc_circle", "afc_circle", "fl_circle"]
 @pytest.fixture(scope="session")
 def sweep_dirs(tmp_path_factory) -> tuple[Path, Path]:
     """(FMU folder, folder of the shipped circle systems pointing at those FMUs)."""
-    from fmus.build import build_all
+    from wmr_cosim.fmus.build import build_all
 
     base = tmp_path_factory.mktemp("sweep_env")
     fmus = base / "fmus"

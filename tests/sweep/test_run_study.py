@@ -12,7 +12,7 @@ import signal
 
 import pytest
 
-from master.sweep import METRIC_COLUMNS, read_table, run_study
+from wmr_cosim.master.sweep import METRIC_COLUMNS, read_table, run_study
 
 from .conftest import STUDY_20
 
@@ -128,7 +128,7 @@ def test_existing_scheduler(write_study, tmp_path):
     path = write_study(STUDY_20 % "remote.parquet")
     with LocalCluster(n_workers=1, threads_per_worker=1, processes=True,
                       dashboard_address=None) as cluster:
-        from master.sweep import load_study
+        from wmr_cosim.master.sweep import load_study
 
         study = load_study(path)
         study.runs = study.runs[:4]

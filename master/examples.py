@@ -1,0 +1,58 @@
+"""The shipped system and study files: where they are, and ``wmr-cosim examples DIR``.
+
+They are package data (``wmr_cosim.systems``, ``wmr_cosim.studies``), so they are found the
+same way in a checkout and in a wheel install. ``copy_examples`` puts editable copies into a
+folder of the user's with the checkout's layout: ``DIR/systems``, ``DIR/studies`` and the FMUs
+in ``DIR/build/fmus``, where the files' relative ``fmu = "../build/fmus/X.fmu"`` paths point,
+and results in ``DIR/results`` (the files' ``output``).
+"""
+from __future__ import annotations
+
+import importlib.resources
+import shutil
+from pathlib import Path
+
+from .errors import UserError
+
+KINDS = ("systems", "studies")
+
+
+def shipped_dir(kind: str) -> Path:
+    """The folder of the shipped ``systems`` or ``studies`` (a real folder: pip never installs zipped)."""
+    if kind not in KINDS:
+        raise ValueError(f"kind must be one of {KINDS}, not {kind!r}")
+    return Path(str(importlib.resources.files(f"wmr_cosim.{kind}")))
+
+
+def shipped_files(kind: str) -> list[Path]:
+    return sorted(shipped_dir(kind).glob("*.toml"))
+
+
+def shipped_system(name: str) -> Path:
+    """The shipped system file ``name`` (without ``.toml``), e.g. ``iafc_circle``."""
+    path = shipped_dir("systems") / f"{name}.toml"
+    if not path.is_file():
+        known = ", ".join(p.stem for p in shipped_files("systems"))
+        raise UserError(f"no shipped system named {name!r}; the shipped systems are {known}")
+    return path
+
+
+def copy_examples(dest: Path, *, force: bool = False, build: bool = True, log=None) -> list[Path]:
+    """Copy the shipped systems and studies into ``dest`` and (``build``) build the FMUs into
+    ``dest/build/fmus``; returns the files written. Existing files are kept unless ``force``."""
+    dest = Path(dest)
+    plan = [(src, dest / kind / src.name) for kind in KINDS for src in shipped_files(kind)]
+    clash = [str(d) for _, d in plan if d.exists()]
+    if clash and not force:
+        raise UserError(f"{clash[0]} exists ({len(clash)} file(s) would be replaced); "
+                        f"choose an empty folder or pass --force to overwrite")
+    written = []
+    for src, dst in plan:
+        dst.parent.mkdir(parents=True, exist_ok=True)
+        shutil.copyfile(src, dst)
+        written.append(dst)
+    if build:
+        from wmr_cosim.fmus.build import build_all
+
+        written += build_all(dest / "build" / "fmus", log=log)
+    return written
