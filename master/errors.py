@@ -47,3 +47,47 @@ class SimulationError(UserError):
 
 class SystemWarning(UserWarning):
     """A system-file problem that does not stop a run (e.g. an unconnected input)."""
+
+
+# ---------------------------------------------------------------------------------------
+# The messages of a failed run, in one place. ``ex`` is the run's execution: its system
+# file, its stats (how far the run got) and its recorder (where the results so far are).
+
+_STATUS = ["ok", "warning", "discard", "error", "fatal", "pending"]
+
+
+def _kept(ex) -> str:
+    return f"the run stopped, results up to t = {ex.stats.t_end:.9g} s are in {ex.recorder.path}"
+
+
+def nonfinite_output(ex, instance: str, variable: str, value: float, when: float) -> SimulationError:
+    return SimulationError(
+        f"{ex.system.path}: instance '{instance}', variable '{variable}': output is {value} at "
+        f"t = {when:.9g} s; {_kept(ex)}; check the block's parameters and inputs before that time",
+        instance=instance, time=when, variable=variable, results_path=ex.recorder.path)
+
+
+def fmu_call_failed(ex, instance: str, call: str, status: int, t: float, detail: str) -> SimulationError:
+    return SimulationError(
+        f"{ex.system.path}: instance '{instance}': {call.replace('Xxx', 'Real')} returned "
+        f"{_STATUS[min(status, 5)]} "
+        + (f"in the step from t = {t:.9g} s" if call.endswith("DoStep") else f"at t = {t:.9g} s")
+        + (f" ({detail[:300]})" if detail else "") + f"; {_kept(ex)}",
+        instance=instance, time=t, results_path=ex.recorder.path)
+
+
+def fmu_call_raised(ex, instance: str, call: str, error: Exception, t: float, detail: str) -> SimulationError:
+    return SimulationError(
+        f"{ex.system.path}: instance '{instance}': {call.replace('Xxx', 'Real')} failed in the "
+        f"master with {type(error).__name__}: {' '.join(str(error).split())} at t = {t:.9g} s: "
+        f"the FMU returned with a Python error set (a pythonfmu slave breaking pythonfmu's "
+        f"contract, e.g. get_real returning a tuple)" + (f" ({detail[:300]})" if detail else "")
+        + f"; {_kept(ex)}",
+        instance=instance, time=t, results_path=ex.recorder.path)
+
+
+def instantiate_failed(system_path, instance: str, fmu_name: str, error: Exception, detail: str,
+                       t0: float) -> SimulationError:
+    return SimulationError(f"{system_path}: instance '{instance}': {fmu_name} failed to "
+                           f"instantiate ({error}) {detail}".rstrip()
+                           + "; check the FMU with `fmpy validate`", instance=instance, time=t0)

@@ -303,3 +303,24 @@ def write_mat(path: str | Path, results: np.ndarray, units: dict[str, str | None
     path = Path(path)
     savemat(path, content, long_field_names=True)
     return path
+
+
+class MemoryRecorder:
+    """The recorder of a run without a CSV (``out=False``): rows stay in memory."""
+
+    path = None
+    background = False
+
+    def __init__(self, names, n_rows: int):
+        self.names = list(names)
+        self.data = row_store(n_rows, len(self.names))
+        self.rows = 0
+
+    def flush(self) -> None:
+        pass
+
+    def close(self) -> None:
+        pass
+
+    def structured(self):
+        return structured_view(self.data[:self.rows], self.names)

@@ -81,11 +81,11 @@ from pathlib import Path
 from typing import Any, Iterable
 from xml.etree import ElementTree
 
+from .algorithms import ALGORITHMS  # the names a system file may give
 from .errors import SystemWarning, UserError
 
 #: FMI types the master can pass through connections.
 TRANSFER_TYPES = ("Real", "Integer", "Boolean", "Enumeration")
-ALGORITHMS = ("gauss-seidel", "jacobi")
 
 #: Folders (os.pathsep-separated) in which an FMU missing at its path is looked up by file name.
 FMU_PATH_ENV = "WMR_COSIM_FMU_PATH"

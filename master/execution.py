@@ -1,0 +1,215 @@
+"""One run of a system: :class:`Execution` owns the instances, the loop and the observers.
+
+The parts it puts together, each in a module of its own:
+
+- :mod:`.layout`: where every exchanged and recorded value lives;
+- :mod:`.instance`: an adapter per FMU instance (instantiate or reuse, set-up, transfer calls);
+- :mod:`.algorithms`: the macro step (Gauss-Seidel, Jacobi), chosen by the system file;
+- :mod:`.observers`: what runs around the steps (FMU-time sampling, NaN/inf watch, results
+  rows, progress bar, real-time pacing);
+- :mod:`.errors`: every message of a failed run.
+"""
+from __future__ import annotations
+
+import signal
+import threading
+import time
+from pathlib import Path
+
+from .algorithms import ALGORITHMS
+from .errors import fmu_call_failed, fmu_call_raised
+from .instance import Callbacks, FmuCallRaised, InstanceAdapter
+from .layout import ValueLayout
+from .observers import OBSERVERS, Observer
+from .results import CsvRecorder, MemoryRecorder
+
+
+class Execution:
+    """Set up, step and finish one run of ``system`` (use :func:`wmr_cosim.master.engine.run`).
+
+    Attributes the algorithms and observers use: ``system``, ``stats``, ``t0``, ``h``,
+    ``n_steps``, ``algorithm``, ``layout``, ``recorder``, ``adapters`` (by name), ``ordered``
+    (in stepping order, once set up), ``current`` ([instance, FMI call] in progress),
+    ``realtime``, ``progress``, ``block_steps``, ``timer`` and ``finiteness`` (observers).
+    """
+
+    def __init__(self, system, stats, out_path: Path | None, realtime, progress, debug, session):
+        self.system, self.stats, self.session = system, stats, session
+        self.t0, self.h, self.n_steps = system.start, system.step, system.n_steps
+        stats.n_steps, stats.step, stats.t_end = self.n_steps, self.h, self.t0
+        self.algorithm = ALGORITHMS[system.algorithm]()
+        self.order = self.algorithm.order(system)
+        self.layout = ValueLayout(system)
+        cols = self.layout.columns
+        self.recorder = (MemoryRecorder(cols, self.n_steps + 1) if out_path is None else
+                         CsvRecorder(out_path, cols, self.layout.units, self.n_steps + 1))
+        stats.results_path = self.recorder.path
+        if session is not None:
+            self.callbacks = session.callbacks
+            session.log_targets.clear()
+        else:
+            self.callbacks = Callbacks(debug)
+        self.adapters: dict[str, InstanceAdapter] = {}
+        self.ordered: list[InstanceAdapter] = []
+        self.current: list = [None, "set-up"]
+        self.realtime, self.progress = realtime, progress
+        self.block_steps = max(1, min(512, round(0.01 / self.h))) if realtime else 512
+        self.k = 0            # the macro step in progress (for messages)
+        self.wall0 = None     # wall clock at the first step
+        self.observers: list[Observer] = [o for o in (cls.create(self) for cls in OBSERVERS)
+                                          if o is not None]
+
+    # -- the run ------------------------------------------------------------------------
+
+    def run(self):
+        """Simulate; returns the results as a structured array (see :func:`engine.run`)."""
+        from fmpy.fmi1 import FMICallException
+
+        stats = self.stats
+        t_setup = time.perf_counter()
+        old_sigint = None
+        try:
+            self._open()
+            self._initialize()
+            stats.setup_time = time.perf_counter() - t_setup
+            self.ordered = [self.adapters[n] for n in self.order]
+            for o in self.observers:
+                o.started()
+            step = self.algorithm.prepare(self)
+            old_sigint = self._catch_sigint()
+            self._loop(step)
+        except FMICallException as e:
+            self._failed(e.status, self.current[1], None)
+        except FmuCallRaised as e:
+            self._failed(None, e.call, e.error)
+        except KeyboardInterrupt:
+            stats.stopped_by = "interrupt"
+            self.finiteness.explain_failure(self._t(), interrupted=True)   # a NaN first is the better report
+            raise
+        finally:
+            if old_sigint is not None:
+                signal.signal(signal.SIGINT, old_sigint)
+            self._finish()
+        return self.recorder.structured()
+
+    def _t(self) -> float:
+        return self.t0 + self.k * self.h
+
+    def _open(self) -> None:
+        """Instantiate (or reuse) and set up every instance, then build its transfer calls."""
+        system = self.system
+        t_stop = self.t0 + self.n_steps * self.h
+        for n, inst in system.instances.items():
+            self.adapters[n] = InstanceAdapter.open(inst, system.path, self.callbacks, self.session,
+                                                    self.current, self.t0, t_stop)
+        for n, inst in system.instances.items():
+            self.adapters[n].bind(inst, system.inputs_of(n), self.layout)
+
+    def _initialize(self) -> None:
+        """The initial exchange, exitInitializationMode, and the row at t0."""
+        current, adapters, order = self.current, self.adapters, self.order
+        # In execution order: each instance sees the outputs of the ones before it (start
+        # values of those after it).
+        for n in order:
+            current[:] = [n, "initial exchange"]
+            adapters[n].set_inputs()
+            adapters[n].get_outputs()
+        for n in adapters:
+            current[:] = [n, "fmi2ExitInitializationMode"]
+            adapters[n].slave.exitInitializationMode()
+        # Outputs may change when initialization ends (an FMU that computes them from its
+        # parameters then), so exchange once more: the row recorded at t0 and the inputs of
+        # the first step are then consistent.
+        for n in order:
+            current[:] = [n, "reading outputs after initialization"]
+            adapters[n].get_outputs()
+        for n in order:
+            current[:] = [n, "exchange after initialization"]
+            adapters[n].set_inputs()
+            adapters[n].get_outputs()
+            self.finiteness.check_instance(adapters[n], self.t0)
+        layout, rec = self.layout, self.recorder
+        row = rec.data[0]
+        row[0] = self.t0
+        row[layout.rec_cols] = layout.values["r"][layout.rec_take]
+        for col, kind, j in layout.rec_other:
+            row[col] = layout.values[kind][j]
+        rec.rows = 1
+        rec.flush()
+
+    def _catch_sigint(self):
+        """Ctrl-C would raise KeyboardInterrupt inside an FMU's Python code, which pythonfmu
+        turns into a fatal error. So the first Ctrl-C only sets a flag that stops the run
+        between two macro steps; a second one interrupts at once."""
+        self.stop_flag = stop_flag = [False]
+        if threading.current_thread() is not threading.main_thread():
+            return None
+
+        def on_sigint(signum, frame):
+            if stop_flag[0]:
+                raise KeyboardInterrupt
+            stop_flag[0] = True
+
+        return signal.signal(signal.SIGINT, on_sigint)
+
+    def _loop(self, step) -> None:
+        stats = self.stats
+        per_step = [o.on_step for o in self.observers if o.on_step is not None]
+        per_block = [o.block for o in self.observers if type(o).block is not Observer.block]
+        every = self.block_steps
+        stop_flag = getattr(self, "stop_flag", [False])
+        perf = time.perf_counter
+        t_rec = 0.0
+        k = 0
+        self.wall0 = wall0 = perf()
+        try:
+            for k in range(self.n_steps):
+                if stop_flag[0]:
+                    raise KeyboardInterrupt
+                step(k)
+                for hook in per_step:
+                    hook(k)
+                if (k + 1) % every == 0:
+                    tr = perf()
+                    for hook in per_block:
+                        hook(k + 2)
+                    t_rec += perf() - tr
+            stats.loop_time = perf() - wall0
+            for hook in per_block:
+                hook(self.recorder.rows, final=True)
+        finally:
+            self.k = k
+            stats.record_time = t_rec
+
+    def _failed(self, status: int | None, call: str, error: Exception | None) -> None:
+        """Report a failed FMI call (``status``) or a Python error out of one (``error``);
+        a NaN/inf output that explains it is reported instead."""
+        self.stats.stopped_by = "error"
+        t = self._t()
+        self.finiteness.explain_failure(t)
+        name = self.current[0]
+        adapter = self.adapters.get(name)
+        if adapter is not None and status is not None and status >= 4:
+            adapter.fatal = True
+        detail = adapter.last_log() if adapter is not None else ""
+        if error is None:
+            raise fmu_call_failed(self, name, call, status, t, detail) from None
+        raise fmu_call_raised(self, name, call, error, t, detail) from None
+
+    def _finish(self) -> None:
+        stats = self.stats
+        if self.wall0 is not None and stats.loop_time == 0.0:
+            stats.loop_time = time.perf_counter() - self.wall0
+        for o in self.observers:
+            o.finished()
+        t_fin = time.perf_counter()
+        try:
+            self.recorder.close()
+        finally:
+            if self.session is not None:
+                ok = stats.stopped_by is None and self.wall0 is not None and stats.steps == self.n_steps
+                self.session.give_back(self.adapters, ok=ok)
+            else:
+                for adapter in self.adapters.values():
+                    adapter.free()
+            stats.finish_time = time.perf_counter() - t_fin

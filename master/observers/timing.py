@@ -1,0 +1,41 @@
+"""The time spent inside FMU calls, sampled per instance (the master's own overhead follows)."""
+from __future__ import annotations
+
+from .base import Observer
+
+#: The time inside FMU calls is measured on one macro step in this many (a power of two).
+TIMING_STRIDE = 8
+
+
+class FmuTimer(Observer):
+    """Per instance in stepping order: ``spent`` (seconds in timed calls) and ``calls`` (timed
+    calls), which the algorithms fill in.
+
+    Time inside the FMU calls is measured on one call in :data:`TIMING_STRIDE` of each
+    instance (the last of each group, so not the first call, which warms caches up) and
+    scaled to all its calls: a clock read around every call would add about 0.5 us per
+    step to the loop it measures. Short runs are timed on every call.
+    """
+
+    def __init__(self, ex):
+        super().__init__(ex)
+        ex.timer = self
+        self.stride_mask = TIMING_STRIDE - 1 if ex.n_steps >= 64 * TIMING_STRIDE else 0
+        self.spent: list[float] = []
+        self.calls: list[int] = []
+
+    def started(self) -> None:
+        n = len(self.ex.ordered)
+        self.spent[:] = [0.0] * n
+        self.calls[:] = [0] * n
+
+    def finished(self) -> None:
+        ex, stats = self.ex, self.ex.stats
+        if not ex.ordered:
+            return
+        fmu_time = {}
+        for a, dt, n_timed in zip(ex.ordered, self.spent, self.calls):
+            calls = -(-stats.steps // a.decimation)   # the sampled time, scaled to all calls
+            fmu_time[a.name] = dt * calls / n_timed if n_timed else 0.0
+        stats.fmu_time_by_instance = fmu_time
+        stats.fmu_time = sum(fmu_time.values())
