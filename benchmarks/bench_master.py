@@ -50,9 +50,9 @@ fmu = "{fmus}/Disturbance.fmu"
 
 
 def toml_table(d: dict) -> str:
-    from wmr_cosim.master.system import _toml_key, _toml_value
+    import tomli_w
 
-    return "\n".join(f"{_toml_key(k)} = {_toml_value(v)}" for k, v in d.items())
+    return tomli_w.dumps(d)
 
 
 def run_child(path: Path) -> None:

@@ -8,7 +8,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from wmr_cosim.master.paper import run_paper  # noqa: E402
+from wmr_cosim.paper import run_paper  # noqa: E402
 
 
 def main():

@@ -189,7 +189,7 @@ def _cmd_examples(args) -> int:
 
 
 def _cmd_host_env(args) -> int:
-    from .hostenv import host_env_lines
+    from wmr_cosim.hosts.env import host_env_lines
 
     for line in host_env_lines():
         print(line)
@@ -216,7 +216,7 @@ def _cmd_import_ssp(args) -> int:
 
 
 def _cmd_paper(args) -> int:
-    from .paper import main_paper
+    from wmr_cosim.paper import main_paper
 
     for p in main_paper(args.out, quick=args.quick):
         print(p)
@@ -244,7 +244,7 @@ def _cmd_sweep(args) -> int:
 
 
 def _cmd_emulate_hardware(args) -> int:
-    from .hardware import HardwareEmulator, make_params, plant_params_from
+    from wmr_cosim.hil.emulator import HardwareEmulator, make_params, plant_params_from
 
     values = plant_params_from(args.params_from) if args.params_from else {}
     for item in args.set:

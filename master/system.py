@@ -602,19 +602,26 @@ def find_algebraic_loop(system: System) -> list[str]:
 
     Nodes are instance variables; edges run along every connection (output -> input) and,
     inside an FMU, from each input to each output that depends on it (ModelStructure
-    ``dependencies``; a missing attribute means every input, per FMI 2.0).
+    ``dependencies``; a missing attribute means every input, per FMI 2.0).  Of the loops,
+    the one through the variable named first is reported, as a shortest cycle through it.
     """
-    graph: dict[str, list[str]] = {}
+    import networkx as nx
+
+    g = nx.DiGraph()
     for c in system.connections:
-        graph.setdefault(f"{c.src_instance}.{c.src_variable}", []).append(
-            f"{c.dst_instance}.{c.dst_variable}")
+        g.add_edge(f"{c.src_instance}.{c.src_variable}", f"{c.dst_instance}.{c.dst_variable}")
     for inst in system.instances.values():
         for inp, outs in feedthrough(inst.model_description).items():
-            graph.setdefault(f"{inst.name}.{inp}", []).extend(f"{inst.name}.{o}" for o in outs)
-    for comp in strongly_connected_components(graph):
-        if len(comp) > 1:
-            return _cycle_in(graph, comp)
-    return []
+            g.add_node(f"{inst.name}.{inp}")
+            g.add_edges_from((f"{inst.name}.{inp}", f"{inst.name}.{o}") for o in outs)
+    rank = {n: i for i, n in enumerate(g)}
+    loops = [c for c in nx.strongly_connected_components(g) if len(c) > 1]
+    if not loops:
+        return []
+    start = min((min(c, key=rank.__getitem__) for c in loops), key=rank.__getitem__)
+    comp = g.subgraph(next(c for c in loops if start in c))
+    back = [nx.shortest_path(comp, nxt, start) for nxt in comp.successors(start)]
+    return [start] + min(back, key=len)[:-1]
 
 
 def feedthrough(md) -> dict[str, list[str]]:
@@ -640,116 +647,21 @@ def _undeclared_in_loop(system: System, loop: list[str]) -> list[str]:
     return out
 
 
-def strongly_connected_components(graph: dict[str, list[str]]) -> list[list[str]]:
-    """Tarjan's algorithm, iterative; components come out in reverse topological order
-    and each keeps the insertion order of ``graph``'s nodes."""
-    nodes = list(graph)
-    for targets in graph.values():
-        for t in targets:
-            if t not in graph:
-                nodes.append(t)
-    nodes = list(dict.fromkeys(nodes))
-    rank = {n: i for i, n in enumerate(nodes)}
-    index: dict[str, int] = {}
-    low: dict[str, int] = {}
-    on_stack: set[str] = set()
-    stack: list[str] = []
-    comps: list[list[str]] = []
-    counter = 0
-    for root in nodes:
-        if root in index:
-            continue
-        work = [(root, iter(graph.get(root, ())))]
-        index[root] = low[root] = counter
-        counter += 1
-        stack.append(root)
-        on_stack.add(root)
-        while work:
-            node, it = work[-1]
-            advanced = False
-            for nxt in it:
-                if nxt not in index:
-                    index[nxt] = low[nxt] = counter
-                    counter += 1
-                    stack.append(nxt)
-                    on_stack.add(nxt)
-                    work.append((nxt, iter(graph.get(nxt, ()))))
-                    advanced = True
-                    break
-                if nxt in on_stack:
-                    low[node] = min(low[node], index[nxt])
-            if advanced:
-                continue
-            work.pop()
-            if work:
-                parent = work[-1][0]
-                low[parent] = min(low[parent], low[node])
-            if low[node] == index[node]:
-                comp = []
-                while True:
-                    w = stack.pop()
-                    on_stack.discard(w)
-                    comp.append(w)
-                    if w == node:
-                        break
-                comps.append(sorted(comp, key=rank.__getitem__))
-    return comps
-
-
-def _cycle_in(graph: dict[str, list[str]], comp: list[str]) -> list[str]:
-    """A simple cycle through ``comp[0]`` staying inside the component (breadth-first,
-    so the reported loop is a shortest one through that node)."""
-    members = set(comp)
-    start = comp[0]
-    prev: dict[str, str] = {}
-    frontier = [start]
-    while frontier:
-        nxt_frontier = []
-        for node in frontier:
-            for nxt in graph.get(node, ()):
-                if nxt not in members:
-                    continue
-                if nxt == start:
-                    path = [node]
-                    while path[-1] != start:
-                        path.append(prev[path[-1]])
-                    return path[::-1]
-                if nxt not in prev:
-                    prev[nxt] = node
-                    nxt_frontier.append(nxt)
-        frontier = nxt_frontier
-    return list(comp)  # unreachable for a genuine component; kept total for safety
-
-
 def derived_order(names: list[str], connections: Iterable[Connection]) -> list[str]:
     """Producers before consumers on the condensation of the instance graph; ties and
     the inside of feedback loops by declaration order (see System.execution_order)."""
-    graph = {n: [] for n in names}
-    for c in connections:
-        if c.src_instance != c.dst_instance and c.dst_instance not in graph[c.src_instance]:
-            graph[c.src_instance].append(c.dst_instance)
+    import networkx as nx
+
+    g = nx.DiGraph()
+    g.add_nodes_from(names)
+    g.add_edges_from((c.src_instance, c.dst_instance) for c in connections
+                     if c.src_instance != c.dst_instance)
     rank = {n: i for i, n in enumerate(names)}
-    comps = strongly_connected_components(graph)
-    comp_of = {n: i for i, comp in enumerate(comps) for n in comp}
-    succ: dict[int, set[int]] = {i: set() for i in range(len(comps))}
-    indeg = {i: 0 for i in range(len(comps))}
-    for a, targets in graph.items():
-        for b in targets:
-            ca, cb = comp_of[a], comp_of[b]
-            if ca != cb and cb not in succ[ca]:
-                succ[ca].add(cb)
-                indeg[cb] += 1
-    # Kahn's algorithm choosing, among ready components, the one declared first.
-    ready = [i for i in indeg if indeg[i] == 0]
+    cond = nx.condensation(g)
+    first = {c: min(rank[n] for n in cond.nodes[c]["members"]) for c in cond}
     order: list[str] = []
-    while ready:
-        ready.sort(key=lambda i: rank[comps[i][0]])
-        i = ready.pop(0)
-        order.extend(comps[i])
-        for j in succ[i]:
-            indeg[j] -= 1
-            if indeg[j] == 0:
-                ready.append(j)
+    for c in nx.lexicographical_topological_sort(cond, key=first.__getitem__):
+        order.extend(sorted(cond.nodes[c]["members"], key=rank.__getitem__))
     return order
 
 
@@ -864,26 +776,6 @@ def system_to_dict(system: System) -> dict:
     }
 
 
-def _toml_value(v: Any) -> str:
-    import json
-
-    if isinstance(v, bool):
-        return "true" if v else "false"
-    if isinstance(v, int):
-        return str(v)
-    if isinstance(v, float):
-        return repr(v)
-    if isinstance(v, str):
-        return json.dumps(v, ensure_ascii=False)  # a JSON string is a TOML basic string
-    if isinstance(v, (list, tuple)):
-        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
-    raise TypeError(f"cannot write {v!r} to TOML")
-
-
-def _toml_key(k: str) -> str:
-    return k if re.fullmatch(r"[A-Za-z0-9_-]+", k) else _toml_value(k)
-
-
 def write_system_toml(spec: dict, path: str | Path, *, name: str | None = None,
                       algorithm: str | None = None) -> Path:
     """Write an engine-neutral system dict (see :func:`system_to_dict`) as a system file.
@@ -891,34 +783,32 @@ def write_system_toml(spec: dict, path: str | Path, *, name: str | None = None,
     FMU paths are written relative to the file's folder when they lie below it, so
     the folder can be moved as a whole.  The result loads with :func:`load_system`.
     """
+    import tomli_w
+
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     base = path.parent.resolve()
-    lines = ["# Co-simulation system file (schema: master/system.py).", ""]
-    conns = [f"{a} -> {b}" for a, b in spec.get("connections", [])]
-    lines.append("connections = [")
-    lines.extend(f"    {_toml_value(c)}," for c in conns)
-    lines += ["]", "", "[system]"]
+    system: dict[str, Any] = {}
     if name:
-        lines.append(f"name = {_toml_value(name)}")
-    lines.append(f"start = {_toml_value(float(spec.get('start', 0.0)))}")
-    lines.append(f"stop = {_toml_value(float(spec['stop']))}")
-    lines.append(f"step = {_toml_value(float(spec['step']))}")
+        system["name"] = name
+    system.update(start=float(spec.get("start", 0.0)), stop=float(spec["stop"]), step=float(spec["step"]))
     if algorithm:
-        lines.append(f"algorithm = {_toml_value(algorithm)}")
+        system["algorithm"] = algorithm
+    instances: dict[str, Any] = {}
     for inst, ispec in spec["instances"].items():
         fmu = Path(ispec["fmu"]).resolve()
         try:
             rel = os.path.relpath(fmu, base)
         except ValueError:  # another drive on Windows
             rel = str(fmu)
-        fmu_text = Path(rel).as_posix() if not rel.startswith("..") else str(fmu)
-        lines += ["", f"[instances.{inst}]", f"fmu = {_toml_value(fmu_text)}"]
+        entry: dict[str, Any] = {"fmu": Path(rel).as_posix() if not rel.startswith("..") else str(fmu)}
         if ispec.get("decimation", 1) != 1:
-            lines.append(f"decimation = {int(ispec['decimation'])}")
-        params = ispec.get("parameters") or {}
-        if params:
-            lines.append(f"[instances.{inst}.parameters]")
-            lines.extend(f"{_toml_key(k)} = {_toml_value(v)}" for k, v in params.items())
-    path.write_text("\n".join(lines) + "\n")
+            entry["decimation"] = int(ispec["decimation"])
+        if ispec.get("parameters"):
+            entry["parameters"] = dict(ispec["parameters"])
+        instances[inst] = entry
+    doc = {"connections": [f"{a} -> {b}" for a, b in spec.get("connections", [])],
+           "system": system, "instances": instances}
+    path.write_text("# Co-simulation system file (schema: wmr_cosim.master.system).\n\n"
+                    + tomli_w.dumps(doc, multiline_strings=False))
     return path

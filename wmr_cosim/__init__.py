@@ -6,6 +6,8 @@ top-level folders are mapped into it by ``pyproject.toml`` (``[tool.setuptools] 
 - ``wmr_cosim.components`` (``components/``): the maths of every block, pure numpy;
 - ``wmr_cosim.fmus`` (``fmus/``): the pythonfmu slaves and the FMU build;
 - ``wmr_cosim.master`` (``master/``): the co-simulation master over fmpy and the CLI;
+- ``wmr_cosim.paper``, ``wmr_cosim.hil``, ``wmr_cosim.hosts`` (here, ``wmr_cosim/``): the paper
+  reproduction, the hardware emulator, the drivers for other FMI hosts;
 - ``wmr_cosim.systems``, ``wmr_cosim.studies`` (``systems/``, ``studies/``): the shipped
   system and study files, as package data.
 """

@@ -13,7 +13,7 @@ from pathlib import Path
 
 import pytest
 
-from wmr_cosim.master.hardware import HardwareEmulator
+from wmr_cosim.hil.emulator import HardwareEmulator
 
 ROOT = Path(__file__).resolve().parents[2]
 HIL_FMUS = ["Trajectory", "Disturbance", "IafcController", "WmrPlant", "RemotePlant"]
@@ -49,17 +49,9 @@ def system_file(tmp_path: Path, fmus: Path, source: str, *, out: str = "out.csv"
 
 
 def _write_toml(doc: dict, path: Path) -> None:
-    from wmr_cosim.master.system import _toml_key, _toml_value
+    import tomli_w
 
-    lines = [f"connections = {_toml_value(doc['connections'])}", "[system]"]
-    lines += [f"{_toml_key(k)} = {_toml_value(v)}" for k, v in doc["system"].items()]
-    for name, inst in doc["instances"].items():
-        lines.append(f"[instances.{name}]")
-        lines += [f"{_toml_key(k)} = {_toml_value(v)}" for k, v in inst.items() if k != "parameters"]
-        if inst.get("parameters"):
-            lines.append(f"[instances.{name}.parameters]")
-            lines += [f"{_toml_key(k)} = {_toml_value(v)}" for k, v in inst["parameters"].items()]
-    path.write_text("\n".join(lines) + "\n")
+    path.write_text(tomli_w.dumps(doc))
 
 
 @pytest.fixture

@@ -51,7 +51,7 @@ def _run(path, **kw):
 
 
 def test_lockstep_against_the_emulator_equals_the_all_fmu_run(hil_fmus, tmp_path, emulator):
-    from wmr_cosim.master.hardware import make_params
+    from wmr_cosim.hil.emulator import make_params
 
     emu = emulator(params=make_params(_plant_params()), lockstep=True)
     stop = 5.0
@@ -102,7 +102,7 @@ def test_realtime_with_10_percent_loss_still_tracks_the_circle(hil_fmus, tmp_pat
 
 
 def test_disconnection_mid_run_stops_cleanly_with_partial_results(hil_fmus, tmp_path, emulator):
-    from wmr_cosim.master.hardware import make_params
+    from wmr_cosim.hil.emulator import make_params
 
     emu = emulator(params=make_params(_plant_params()), lockstep=True, disconnect_at=0.5)
     path = system_file(tmp_path, hil_fmus, "iafc_circle_hil.toml", out="cut.csv", stop=3.0,

@@ -18,7 +18,7 @@ import pytest
 # FMUs without binaries/.
 import pythonfmu  # noqa: F401
 
-from wmr_cosim.master.external_hosts import HOSTS, HostUnavailable, require_host
+from wmr_cosim.hosts.drivers import HOSTS, HostUnavailable, require_host
 
 FMUS_SRC = Path(__file__).parent / "fmus_src"
 IN_CI = os.environ.get("CI", "").lower() == "true"

@@ -4,7 +4,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from wmr_cosim.master.external_hosts import HostError, HostUnavailable, require_host, run_fmu
+from wmr_cosim.hosts.drivers import HostError, HostUnavailable, require_host, run_fmu
 from tests.interop.fmpy_reference import run_jacobi
 
 TOL = 1e-9
@@ -77,7 +77,7 @@ def test_bad_requests(interop_fmus):
 
 
 def test_missing_host_is_reported(monkeypatch):
-    import wmr_cosim.master.external_hosts as eh
+    import wmr_cosim.hosts.drivers as eh
     monkeypatch.setattr(eh, "host_version", lambda host: None)
     with pytest.raises(HostUnavailable, match="pip install ecospy") as info:
         eh.require_host("ecospy")

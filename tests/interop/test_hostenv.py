@@ -16,8 +16,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from wmr_cosim.master.external_hosts import ecos_executable
-from wmr_cosim.master.hostenv import host_env, host_env_lines, libpython_path, site_packages
+from wmr_cosim.hosts.drivers import ecos_executable
+from wmr_cosim.hosts.env import host_env, host_env_lines, libpython_path, site_packages
 from wmr_cosim.master.ssp import export_ssp
 from tests.interop.fmpy_reference import run_jacobi
 

@@ -13,7 +13,7 @@ import zipfile
 import numpy as np
 import pytest
 
-from wmr_cosim.master.external_hosts import run_fmu, run_ssp
+from wmr_cosim.hosts.drivers import run_fmu, run_ssp
 from wmr_cosim.master.ssp import export_ssp, read_model_variables
 from tests.interop.fmpy_reference import run_jacobi
 

@@ -8,7 +8,7 @@ import zipfile
 import numpy as np
 import pytest
 
-from wmr_cosim.master.external_hosts import run_ssp
+from wmr_cosim.hosts.drivers import run_ssp
 from wmr_cosim.master.ssp import NS, SspError, export_ssp, import_ssp
 from tests.interop.fmpy_reference import run_jacobi
 

@@ -208,8 +208,10 @@ def test_stats_account_for_fmu_time(mass_spring):
     s.run()
     st = s.stats
     assert st.steps == 2000 and set(st.fmu_time_by_instance) == {"mass", "spring"}
-    assert 0 < st.fmu_time < st.loop_time
-    assert st.overhead_per_step_us > 0
+    # FMU time is sampled (one call in TIMING_STRIDE, scaled), so on a loaded machine it may
+    # overshoot the loop time a little; a gross error in the accounting would not.
+    assert 0 < st.fmu_time < 1.25 * st.loop_time
+    assert st.overhead_per_step_us > 0 or st.fmu_time > st.loop_time
 
 
 def test_sampled_fmu_time_covers_decimated_instances(make_system):

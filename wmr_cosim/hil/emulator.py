@@ -323,7 +323,7 @@ def plant_params_from(system_file, instance: str = "plant") -> dict:
     import tomllib
     from pathlib import Path
 
-    from .errors import UserError
+    from wmr_cosim.master.errors import UserError
 
     path = Path(system_file)
     try:
@@ -339,7 +339,7 @@ def plant_params_from(system_file, instance: str = "plant") -> dict:
 
 def make_params(values: dict) -> WmrParams:
     """WmrParams from ``{name: value}`` (strings converted), with one-line errors."""
-    from .errors import UserError
+    from wmr_cosim.master.errors import UserError
 
     fields = {s.name: s.kind for s in WmrParams.specs()}
     kw = {}

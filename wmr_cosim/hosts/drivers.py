@@ -3,7 +3,7 @@
 Both are C++ co-simulation libraries with ctypes wrappers from PyPI. They load our
 pythonfmu FMUs fine inside a Python process (libpython is already loaded globally). By
 default each run still happens in a **subprocess** (``isolated=True``), with the
-environment of :func:`wmr_cosim.master.hostenv.host_env`, because:
+environment of :func:`wmr_cosim.hosts.env.host_env`, because:
 
 * a crash inside a native host (pythonfmu segfaults when a slave's import fails) must not
   take the caller (e.g. pytest) down with it;
@@ -120,8 +120,7 @@ def require_host(host: str) -> str:
     version = host_version(host)
     if version is None:
         raise HostUnavailable(f"{host} is not installed in {sys.prefix}; {_INSTALL_HINT[host]}", host)
-    code = (f"import sys; sys.path.insert(0, {str(Path(__file__).parent)!r}); "
-            f"import external_hosts as e; e._import_host({host!r})")
+    code = f"import wmr_cosim.hosts.drivers as e; e._import_host({host!r})"
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     if proc.returncode != 0:
         last = (proc.stderr.strip().splitlines() or ["(no message)"])[-1]
@@ -248,7 +247,7 @@ def run_fmu(host: str, fmu: str | os.PathLike, *, step: float, stop: float, star
     outputs : iterable of str, optional
         ``"instance.variable"`` names to record; default every Real/Integer output.
     isolated : bool
-        Run the host in a subprocess with :func:`wmr_cosim.master.hostenv.host_env` (default).
+        Run the host in a subprocess with :func:`wmr_cosim.hosts.env.host_env` (default).
     proxy : bool
         ecospy only: run the FMU out of process in ecos' native ``proxyfmu`` worker (needs
         ``isolated=True``, which provides the libpython environment).
@@ -267,7 +266,7 @@ def run_fmu(host: str, fmu: str | os.PathLike, *, step: float, stop: float, star
     HostError
         The run failed; the message carries the host's own error.
     """
-    from .ssp import read_model_variables
+    from wmr_cosim.master.ssp import read_model_variables
 
     fmu = Path(fmu).resolve()
     variables = read_model_variables(fmu)
@@ -313,7 +312,7 @@ def run_ssp(host: str, ssp_path: str | os.PathLike, *, step: float | None = None
     The parameter set applied is ``initialValues`` when the archive has one (ecos applies
     a set only by name; libcosim applies each component's first set).
     """
-    from .ssp import PARAMETER_SET_NAME, import_ssp, read_model_variables
+    from wmr_cosim.master.ssp import PARAMETER_SET_NAME, import_ssp, read_model_variables
 
     ssp_path = Path(ssp_path).resolve()
     with tempfile.TemporaryDirectory(prefix="wmr_ssp_") as tmp:
@@ -338,7 +337,7 @@ def run_ssp(host: str, ssp_path: str | os.PathLike, *, step: float | None = None
 def _dispatch(req: dict, isolated: bool, timeout: float) -> dict[str, np.ndarray]:
     if not isolated:
         return _run_request(req)
-    from .hostenv import host_env
+    from .env import host_env
 
     with tempfile.TemporaryDirectory(prefix="wmr_host_") as tmp:
         req_file = Path(tmp) / "request.json"

@@ -158,7 +158,7 @@ def host_env_lines() -> list[str]:
     ]
 
 
-if __name__ == "__main__":  # pragma: no cover - convenience: python -m wmr_cosim.master.hostenv
+if __name__ == "__main__":  # pragma: no cover - convenience: python -m wmr_cosim.hosts.env
     try:
         print("\n".join(host_env_lines()))
     except HostEnvError as exc:

@@ -57,7 +57,9 @@ def test_report_folder_has_every_file(quick_report):
             assert ylabel.endswith(units), (name, ylabel)
             assert xlabel == "" or xlabel.endswith(units), (name, xlabel)
     assert "![fig5_trajectory.png](fig5_trajectory.png)" in (quick_report / "report.md").read_text()
-    assert "<img src='fig5_trajectory.png'" in (quick_report / "report.html").read_text()
+    page = (quick_report / "report.html").read_text()
+    assert '<img alt="fig5_trajectory.png" src="fig5_trajectory.png">' in page
+    assert page.count("<table>") >= 3 and "<th>controller</th>" in page
 
 
 @pytest.mark.slow
@@ -89,7 +91,7 @@ def test_full_reference_table_is_consistent_with_the_claims():
 @pytest.mark.slow
 def test_full_table1_reproduces_committed_reference(tmp_path):
     from wmr_cosim.fmus.build import build_all
-    from wmr_cosim.master.paper import run_table1, write_table1
+    from wmr_cosim.paper import run_table1, write_table1
 
     build_all(tmp_path / "fmus")
     metrics, _, _ = run_table1(tmp_path, 20.0, tmp_path / "fmus")

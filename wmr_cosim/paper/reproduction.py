@@ -9,7 +9,6 @@ master's run of the same system to 1e-9.
 from __future__ import annotations
 
 import csv
-import html
 import math
 import time
 from pathlib import Path
@@ -321,53 +320,21 @@ def write_report(out: Path, metrics: dict, ablation_rows: list[dict], timings: d
     return md_path, html_path
 
 
+_HTML_PAGE = """<!DOCTYPE html>
+<html><head><meta charset="utf-8"><title>wmr-cosim paper reproduction</title>
+<style>body{{font-family:sans-serif;max-width:60em;margin:auto}}table{{border-collapse:collapse}}
+td,th{{border:1px solid #999;padding:2px 6px}}img{{max-width:100%}}</style></head>
+<body>
+{body}
+</body></html>
+"""
+
+
 def _markdown_to_html(md: str) -> str:
-    """The small Markdown subset of report.md as standalone HTML (headings, lists, tables, images)."""
-    out = ["<!DOCTYPE html><html><head><meta charset='utf-8'><title>wmr-cosim paper reproduction</title>"
-           "<style>body{font-family:sans-serif;max-width:60em;margin:auto}table{border-collapse:collapse}"
-           "td,th{border:1px solid #999;padding:2px 6px}img{max-width:100%}</style></head><body>"]
-    in_table = in_list = False
-    for line in md.splitlines():
-        if line.startswith("|"):
-            cells = [c.strip() for c in line.strip("|").split("|")]
-            if set("".join(cells)) <= set("-"):
-                continue
-            if not in_table:
-                out.append("<table>")
-                in_table = True
-            out.append("<tr>" + "".join(f"<td>{_inline(c)}</td>" for c in cells) + "</tr>")
-            continue
-        if in_table:
-            out.append("</table>")
-            in_table = False
-        if line.startswith("- "):
-            if not in_list:
-                out.append("<ul>")
-                in_list = True
-            out.append(f"<li>{_inline(line[2:])}</li>")
-            continue
-        if in_list:
-            out.append("</ul>")
-            in_list = False
-        if line.startswith("#"):
-            level = len(line) - len(line.lstrip("#"))
-            out.append(f"<h{level}>{_inline(line[level:].strip())}</h{level}>")
-        elif line.startswith("!["):
-            src = line[line.index("(") + 1:-1]
-            out.append(f"<p><img src='{html.escape(src)}' alt='{html.escape(src)}'></p>")
-        elif line.strip():
-            out.append(f"<p>{_inline(line)}</p>")
-    if in_table:
-        out.append("</table>")
-    if in_list:
-        out.append("</ul>")
-    out.append("</body></html>")
-    return "\n".join(out)
+    """report.md as a standalone HTML page (Python-Markdown with its tables extension)."""
+    import markdown
 
-
-def _inline(text: str) -> str:
-    parts = html.escape(text).split("**")
-    return "".join(f"<b>{p}</b>" if i % 2 else p for i, p in enumerate(parts))
+    return _HTML_PAGE.format(body=markdown.markdown(md, extensions=["tables"], output_format="html"))
 
 
 def main_paper(out: Path, quick: bool = False) -> list[Path]:
