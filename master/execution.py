@@ -20,7 +20,8 @@ from .algorithms import ALGORITHMS
 from .errors import fmu_call_failed, fmu_call_raised
 from .instance import Callbacks, FmuCallRaised, InstanceAdapter
 from .layout import ValueLayout
-from .observers import OBSERVERS, Observer
+from . import observers
+from .observers import Observer
 from .results import CsvRecorder, MemoryRecorder
 
 
@@ -56,7 +57,7 @@ class Execution:
         self.block_steps = max(1, min(512, round(0.01 / self.h))) if realtime else 512
         self.k = 0            # the macro step in progress (for messages)
         self.wall0 = None     # wall clock at the first step
-        self.observers: list[Observer] = [o for o in (cls.create(self) for cls in OBSERVERS)
+        self.observers: list[Observer] = [o for o in (cls.create(self) for cls in observers.OBSERVERS)
                                           if o is not None]
 
     # -- the run ------------------------------------------------------------------------
