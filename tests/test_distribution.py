@@ -122,5 +122,16 @@ def test_every_command_works_from_the_wheel_in_any_folder(venv, user_dir):
     _run([bin_ / "wmr-cosim", "run", moved, "--stop-time", "0.1", "--quiet", "--out", "moved.csv"],
          user_dir, env={**env, "WMR_COSIM_FMU_PATH": str(user_dir / "fm")})
 
+    # The other subcommands, from the same folder.
+    figs = _run([bin_ / "wmr-cosim", "plot", "moved.csv", "--out", "figs"], user_dir, env=env).stdout.split()
+    assert figs and all(Path(user_dir, f).stat().st_size > 10_000 for f in figs)
+    _run([bin_ / "wmr-cosim", "export-ssp", system, "iafc.ssp"], user_dir, env=env)
+    _run([bin_ / "wmr-cosim", "import-ssp", "iafc.ssp", "imported/iafc.toml"], user_dir, env=env)
+    _run([bin_ / "wmr-cosim", "validate", "imported/iafc.toml"], user_dir, env=env)
+    assert "LD_PRELOAD" in _run([bin_ / "wmr-cosim", "host-env"], user_dir, env=env).stdout
+    emu = _run([bin_ / "wmr-cosim", "emulate-hardware", "--port", "0", "--lockstep", "--duration", "0.3",
+                "--params-from", system], user_dir, env=env)
+    assert "emulator stopped" in emu.stdout
+
     # Nothing was written into site-packages.
     assert _site_files(venv) == before
