@@ -25,8 +25,17 @@ outputs); :class:`ComponentSlave` does the FMI side once for all of them:
   is reported when initialisation ends (logged with fmi2Error status; pythonfmu cannot make
   fmi2ExitInitializationMode itself fail without an exception) and then every ``do_step``
   fails with the same message, and the outputs are NaN.
+- the Python modules a block imports at run time are declared once (``requires``, with the
+  requirement lines of ``REQUIREMENTS``): ``fmus/build.py`` writes them into the FMU's
+  ``resources/requirements.txt`` for ``pythonfmu deploy``, and every instantiation first checks
+  that each of them can be found (``importlib.util.find_spec``: nothing is imported). A missing
+  one makes the instantiation fail, the only failure pythonfmu 0.7.0 reports cleanly
+  (fmi2Instantiate returns NULL), with one line naming the module, the Python that lacks it and
+  the fix; it goes to the host's logger (pythonfmu forwards it only with logging on) and to
+  stderr. So a block never runs into a missing module later, when a parameter needs it (the
+  fuzzy FMUs import scikit-fuzzy only to compute the IN table of non-default parameters).
 
-Inside an FMU this module lives in a content-addressed package ``wmrfmu_<hash>`` next to a
+Inside an FMU this module lives in a content-addressed package ``wmrfmu_<Name>_<hash>`` next to a
 copy of ``components/`` (see ``fmus/build.py``), so FMUs built from different sources never
 share modules in one interpreter. In the repository it is ``wmr_cosim.fmus.base`` and the components
 come from ``wmr_cosim.components``.
@@ -35,9 +44,11 @@ from __future__ import annotations
 
 import copy
 import importlib
+import importlib.util
 import json
 import math
 import re
+import sys
 from pathlib import Path
 from typing import Any, ClassVar, Sequence
 from xml.etree.ElementTree import Element, SubElement
@@ -58,6 +69,84 @@ def component_module(name: str):
     if BUNDLED:
         return importlib.import_module(f"{__package__}.components.{name}")
     return importlib.import_module(f"wmr_cosim.components.{name}")
+
+
+# ---------------------------------------------------------------------------------------------
+# Run-time requirements: every module outside the standard library and the FMU's own resources
+# that a block may import, measured (tests/fmus/test_requirements.py), with the lower bounds the
+# project tests (pyproject.toml). A slave class lists the ones it needs in ``requires``.
+# ---------------------------------------------------------------------------------------------
+
+#: import name -> the requirement (pip syntax) that provides it
+REQUIREMENTS: dict[str, str] = {
+    "numpy": "numpy>=1.26",
+    "skfuzzy": "scikit-fuzzy>=0.5.0",
+    # scikit-fuzzy 0.5.0 imports these two without declaring them as dependencies.
+    "scipy": "scipy>=1.11",
+    "packaging": "packaging>=22.0",
+}
+
+#: why a module is needed, for requirements.txt and the error message (default: nothing said)
+REQUIREMENT_NOTES: dict[str, str] = {
+    "scipy": "imported by scikit-fuzzy 0.5.0, which does not declare it",
+    "packaging": "imported by scikit-fuzzy 0.5.0, which does not declare it",
+}
+
+_FOUND: set[str] = set()  # modules found once stay found: the check costs nothing after that
+
+
+class MissingRequirementError(ImportError):
+    """A module of the FMU's ``resources/requirements.txt`` is not installed in the Python
+    running the FMU."""
+
+
+def missing_modules(names) -> list[str]:
+    """The modules of ``names`` that the running Python cannot import (none is imported)."""
+    missing = []
+    for name in names:
+        if name in _FOUND:
+            continue
+        try:
+            found = importlib.util.find_spec(name) is not None
+        except (ImportError, ValueError):  # a broken parent or a None entry in sys.modules
+            found = False
+        if found:
+            _FOUND.add(name)
+        else:
+            missing.append(name)
+    return missing
+
+
+def missing_requirements_message(fmu: str, instance: str | None, missing, requires) -> str:
+    """One line: which modules of FMU ``fmu`` are missing, in which Python, and the fix."""
+    exe = sys.executable or "python"
+    what = ", ".join(f"{m} ({REQUIREMENTS.get(m, m)})" for m in missing)
+    specs = " ".join(f'"{REQUIREMENTS.get(m, m)}"' for m in missing)
+    where = f"{fmu} FMU" + (f" (instance {instance!r})" if instance is not None else "")
+    verb = "are" if len(missing) > 1 else "is"
+    return (f"{where}: cannot instantiate: {what} {verb} not installed in the Python running this FMU, "
+            f"{exe} (Python {sys.version.split()[0]}, sys.prefix {sys.prefix}); the FMU imports "
+            f"{', '.join(requires)}. Fix: {exe} -m pip install {specs}, or run `pythonfmu deploy -f "
+            f"{fmu}.fmu` with that Python (installs the FMU's resources/requirements.txt)")
+
+
+def _to_stderr(message: str) -> None:
+    # pythonfmu 0.7.0 hands an instantiation error to the host's logger only when the host
+    # enabled logging; `fmpy simulate` would then just say "Failed to instantiate model".
+    try:
+        print(message, file=sys.stderr, flush=True)
+    except Exception:  # noqa: BLE001 - no usable stderr in this host: the logger has it
+        pass
+
+
+def check_requirements(fmu: str, instance: str | None, requires) -> None:
+    """Raise MissingRequirementError (after printing its one-line message to stderr) if a
+    module of ``requires`` cannot be imported."""
+    missing = missing_modules(requires)
+    if missing:
+        message = missing_requirements_message(fmu, instance, missing, requires)
+        _to_stderr(message)
+        raise MissingRequirementError(message)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -186,10 +275,16 @@ class ComponentSlave(Fmi2Slave):
     output_units: ClassVar[dict[str, str]] = {}
     #: variable descriptions for inputs and outputs (parameters carry their own)
     variable_descriptions: ClassVar[dict[str, str]] = {}
+    #: the modules (keys of ``REQUIREMENTS``) this block may import at run time, with any
+    #: parameters; checked at every instantiation, written to resources/requirements.txt
+    requires: ClassVar[tuple[str, ...]] = ("numpy",)
     author = "wmr-cosim"
     license = "MIT"
 
     def __init__(self, **kwargs):
+        # First: an exception here is the one failure pythonfmu 0.7.0 turns into a clean
+        # fmi2Instantiate = NULL (with the message, when logging is on); see check_requirements.
+        check_requirements(type(self).__name__, kwargs.get("instance_name"), self.requires)
         super().__init__(**kwargs)
         self._specs = list(self.params_class.specs()) if self.params_class is not None else []
         self._kinds = {s.name: s.kind for s in self._specs}
@@ -355,6 +450,9 @@ class ComponentSlave(Fmi2Slave):
             self.component = self.make_component(self._make_params())
             self._refresh_outputs()
             self._failed = None
+        except ImportError as e:  # found at instantiation but broken (e.g. a binary mismatch)
+            self._fail(f"a module this FMU needs failed to import: {type(e).__name__}: {e} (Python "
+                       f"{sys.executable or 'python'}); reinstall its resources/requirements.txt there")
         except Exception as e:  # noqa: BLE001 - see the module docstring: never raise into pythonfmu
             self._fail(f"bad parameter: {e}. Set it in range before initialisation")
 
@@ -556,3 +654,10 @@ class TimeFunctionSlave(ComponentSlave):
 
     def step_outputs(self, t, h, inputs):
         return list(self.component(t + h))
+
+
+if BUNDLED:
+    # Inside an FMU this module is imported before the slave module imports the components
+    # (and with them numpy): a missing numpy gets the same one-line message, here at import
+    # (pythonfmu 0.7.0 then returns NULL from fmi2Instantiate as well).
+    check_requirements(__package__[len("wmrfmu_"):].rsplit("_", 1)[0], None, ComponentSlave.requires)

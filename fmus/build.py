@@ -14,11 +14,29 @@ that name; adding an FMU is one entry there. Every FMU bundles, under ``resource
   parameters computed at build time (``controller_fmu.PRECOMPUTED``): without it each start
   imports scikit-fuzzy and computes the table, about 0.5 s;
 - ``wmrfmu_<Name>_<hash>_fmu.py``: the generated slave script that pythonfmu loads;
-- ``requirements.txt`` so ``pythonfmu deploy`` can install numpy, scikit-fuzzy and networkx;
+- ``requirements.txt``: the Python packages this FMU imports at run time, for ``pythonfmu
+  deploy -f <Name>.fmu`` (which pip-installs them into the Python running ``pythonfmu``). Written
+  from the slave class's ``requires`` and ``base.REQUIREMENTS`` (the lower bounds the project
+  tests), so it lists what the FMU really imports, measured by ``tests/fmus/test_requirements.py``:
+  ``numpy`` for every FMU; the fuzzy ones (IafcController, InertiaEstimator) add
+  ``scikit-fuzzy``, ``scipy`` and ``packaging``, which they import only to compute the IN table
+  of non-default IN_min/IN_max (scikit-fuzzy 0.5.0 imports scipy and packaging without
+  declaring them). No FMU imports networkx (only scikit-fuzzy's control API, the project's
+  reference, does). Every instantiation checks that each of them can be found (nothing is
+  imported) and otherwise fails (fmi2Instantiate returns NULL) with one line naming the module,
+  the Python lacking it and the fix, on stderr and to the host's logger (``base.check_requirements``);
 - ``__pycache__/*.<tag>.pyc`` beside every Python file: its bytecode for the building
   interpreter (``<tag>`` such as ``cpython-311``), validated against the source's hash (PEP 552
   checked-hash pycs). A host running that Python version imports without compiling (about
   0.04 s of a run's start for the four FMUs of the paper's loop); other versions ignore them.
+
+Taking an FMU to another Python (one with only fmpy, say): numpy-only FMUs run as they are
+(fmpy itself depends on numpy); for the fuzzy ones, or to be sure, run ``pythonfmu deploy -f
+<Name>.fmu`` with the Python that will host the FMU (``<python> -m pip install pythonfmu``
+first: deploy installs into the Python that runs it, ``sys.executable``). A missing module then
+stops the FMU at instantiation with the command to run instead of NaN outputs later.
+``tests/fmus/fmpy_only_check.py FMU_DIR`` checks exactly that in a fresh venv holding only fmpy and
+pythonfmu, and that every FMU there gives the project's results to 1e-12.
 
 The build is idempotent: beside each ``<Name>.fmu`` a ``<Name>.fmu.stamp`` records the source
 digest and the FMU's own digest; an FMU whose stamp matches is not rebuilt.
@@ -39,7 +57,6 @@ from pathlib import Path
 HERE = Path(__file__).resolve().parent
 # Where wmr_cosim.components lives: components/ in a checkout, wmr_cosim/components in a wheel.
 COMPONENTS = Path(importlib.util.find_spec("wmr_cosim.components").origin).parent
-REQUIREMENTS = HERE / "requirements.txt"
 DEFAULT_OUT = Path("build") / "fmus"
 
 #: FMU name -> module of fmus/ defining the slave class of the same name.
@@ -91,12 +108,31 @@ def _source_files() -> list[tuple[str, Path]]:
         for p in sorted(base.rglob("*.py")):
             if "__pycache__" not in p.parts:
                 files.append((prefix + p.relative_to(base).as_posix(), p))
-    files.append(("requirements.txt", REQUIREMENTS))
     return files
 
 
+def fmu_requires(name: str) -> tuple[str, ...]:
+    """The modules FMU ``name`` imports at run time: its slave class's ``requires``."""
+    module = importlib.import_module(f"wmr_cosim.fmus.{REGISTRY[name]}")
+    return tuple(getattr(module, name).requires)
+
+
+def requirements_txt(name: str) -> str:
+    """The resources/requirements.txt of FMU ``name`` (pip syntax; comments say why)."""
+    from wmr_cosim.fmus.base import REQUIREMENT_NOTES, REQUIREMENTS
+
+    lines = [f"# The Python packages the {name} FMU imports at run time (wmr-cosim fmus/build.py).",
+             f"# Install them into the Python that runs the FMU: pythonfmu deploy -f {name}.fmu",
+             "# (or pip install -r this file). The FMU checks them at every instantiation."]
+    for module in fmu_requires(name):
+        note = REQUIREMENT_NOTES.get(module)
+        lines.append(REQUIREMENTS[module] + (f"  # {note}" if note else ""))
+    return "\n".join(lines) + "\n"
+
+
 def source_digest() -> str:
-    """Digest of everything an FMU is built from: sources, requirements, pythonfmu, options."""
+    """Digest of everything an FMU is built from: sources (the requirements are declared in
+    them), pythonfmu, options."""
     import pythonfmu
 
     h = hashlib.sha256()
@@ -144,11 +180,14 @@ def _build_one(name: str, out_dir: Path, stage: Path, digest: str) -> Path:
     script = stage / "scripts" / name / f"{package}_fmu.py"
     script.parent.mkdir(parents=True, exist_ok=True)
     script.write_text(SCRIPT_TEMPLATE.format(name=name, package=package, module=REGISTRY[name]))
+    requirements = stage / "requirements" / name / "requirements.txt"
+    requirements.parent.mkdir(parents=True, exist_ok=True)
+    requirements.write_text(requirements_txt(name))
     tmp_dest = out_dir / f".{name}.tmp{os.getpid()}.fmu"  # must end in .fmu: a file name
     # pythonfmu imports the script to find the class: the package must be importable.
     sys.path.insert(0, str(stage))
     try:
-        FmuBuilder.build_FMU(script, dest=tmp_dest, project_files=[stage / package, REQUIREMENTS],
+        FmuBuilder.build_FMU(script, dest=tmp_dest, project_files=[stage / package, requirements],
                              **BUILD_OPTIONS)
     finally:
         while str(stage) in sys.path:

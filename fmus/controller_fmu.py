@@ -38,6 +38,12 @@ def _write_default_tables(package_dir: Path) -> None:
 #: FMU name -> writes resources computed at build time into the FMU's bundled package.
 PRECOMPUTED = {"IafcController": _write_default_tables, "InertiaEstimator": _write_default_tables}
 
+#: What the fuzzy blocks import at run time: the shipped table of the default parameters needs
+#: numpy only, any other IN_min or IN_max makes ``fuzzy`` compute its table with scikit-fuzzy
+#: (and scikit-fuzzy imports scipy and packaging). Checked at every instantiation, so a Python
+#: without them fails there rather than at the first step of a run with other parameters.
+FUZZY_REQUIRES = ("numpy", "skfuzzy", "scipy", "packaging")
+
 _REF_N = len(trajectories.REFERENCE_OUTPUTS)
 _Reference, _PlantOutputs, _new = trajectories.Reference, plant.PlantOutputs, tuple.__new__
 
@@ -106,6 +112,7 @@ class IafcController(_ControllerSlave):
     description = "RAC + active force control with fuzzy-estimated IN (IAFC; wmr_cosim.components.controllers)"
     params_class = controllers.IafcParams
     block_class = controllers.IafcController
+    requires = FUZZY_REQUIRES
 
 
 class AfcController(_ControllerSlave):
@@ -162,6 +169,7 @@ class InertiaEstimator(_DiscreteBlock):
     variable_descriptions = {k: CONTROLLER_DESCRIPTIONS[k] for k in ("e_phi", "IN_r", "IN_l")}
 
     block_class = controllers.InertiaEstimatorBlock
+    requires = FUZZY_REQUIRES
 
     def compute(self, h, inputs):
         return self.component.step(inputs[0])
