@@ -9,7 +9,8 @@ that name; adding an FMU is one entry there. Every FMU bundles, under ``resource
   is unique per FMU *and* per source digest ``<hash>``: two different FMUs, or one FMU built
   from different sources, never share a module. (Sharing one package between FMUs breaks
   when the host deletes the first FMU's unpacked folder: the package's later submodule imports
-  look there.) Everything is imported when the script is, nothing lazily later. The IAFC
+  look there.) Everything in the package is imported when the script is, nothing lazily later
+  (scikit-fuzzy, outside it, only for a fuzzy table of non-default parameters). The IAFC
   and InertiaEstimator packages also hold ``fuzzy_tables/``, the fuzzy IN table of the default
   parameters computed at build time (``controller_fmu.PRECOMPUTED``): without it each start
   imports scikit-fuzzy and computes the table, about 0.5 s;
