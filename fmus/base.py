@@ -86,7 +86,7 @@ REQUIREMENTS: dict[str, str] = {
     "packaging": "packaging>=22.0",
 }
 
-#: why a module is needed, for requirements.txt and the error message (default: nothing said)
+#: why a module is needed, written beside it in requirements.txt (default: nothing said)
 REQUIREMENT_NOTES: dict[str, str] = {
     "scipy": "imported by scikit-fuzzy 0.5.0, which does not declare it",
     "packaging": "imported by scikit-fuzzy 0.5.0, which does not declare it",
@@ -119,14 +119,16 @@ def missing_modules(names) -> list[str]:
 
 def missing_requirements_message(fmu: str, instance: str | None, missing, requires) -> str:
     """One line: which modules of FMU ``fmu`` are missing, in which Python, and the fix."""
-    exe = sys.executable or "python"
+    exe = sys.executable or "(no sys.executable)"
+    # In a native host embedding Python, sys.executable is the host program, not a Python.
+    python = exe if Path(exe).name.lower().startswith("python") else f"<the python of {sys.prefix}>"
     what = ", ".join(f"{m} ({REQUIREMENTS.get(m, m)})" for m in missing)
     specs = " ".join(f'"{REQUIREMENTS.get(m, m)}"' for m in missing)
     where = f"{fmu} FMU" + (f" (instance {instance!r})" if instance is not None else "")
     verb = "are" if len(missing) > 1 else "is"
     return (f"{where}: cannot instantiate: {what} {verb} not installed in the Python running this FMU, "
             f"{exe} (Python {sys.version.split()[0]}, sys.prefix {sys.prefix}); the FMU imports "
-            f"{', '.join(requires)}. Fix: {exe} -m pip install {specs}, or run `pythonfmu deploy -f "
+            f"{', '.join(requires)}. Fix: {python} -m pip install {specs}, or run `pythonfmu deploy -f "
             f"{fmu}.fmu` with that Python (installs the FMU's resources/requirements.txt)")
 
 

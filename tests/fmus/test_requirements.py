@@ -178,3 +178,12 @@ def test_fmpy_simulate_fails_rather_than_writing_nan_rows(built, tmp_path):
                        capture_output=True, text=True, timeout=120)
     assert p.returncode != 0 and not csv.exists()
     assert "IafcController FMU (instance 'IafcController'): cannot instantiate: skfuzzy" in p.stderr
+
+
+def test_in_a_native_host_the_fix_names_the_python_of_the_prefix(monkeypatch):
+    """Python embedded in a C/C++ host has the host program as sys.executable."""
+    monkeypatch.setattr(sys, "executable", "/opt/ecos/bin/ecos")
+    message = base.missing_requirements_message("Foo", "i", ["skfuzzy"], ("numpy", "skfuzzy"))
+    assert "Foo FMU (instance 'i'): cannot instantiate: skfuzzy (scikit-fuzzy>=0.5.0) is not installed" in message
+    assert "/opt/ecos/bin/ecos (Python" in message
+    assert f'Fix: <the python of {sys.prefix}> -m pip install "scikit-fuzzy>=0.5.0"' in message
