@@ -17,7 +17,8 @@ without access to PyPI):
 4. runs every FMU in the venv with its default parameters and with the non-default ones of
    ``CASES`` (for the fuzzy blocks ones that make them compute their IN table with
    scikit-fuzzy), and the same runs with the project's Python; the outputs must be finite and
-   equal to ``TOLERANCE``.
+   equal to the project's to ``TOLERANCE``, and a case may import only what the FMU's
+   requirements.txt lists.
 
 Both runs drive the FMUs with fmpy's FMI 2.0 wrapper (``FMU2Slave``) and the same inputs (smooth
 deterministic signals), one process per Python. RemotePlant needs a hardware endpoint to step:
@@ -71,8 +72,8 @@ INSTANTIATE_ONLY = {"RemotePlant": "needs a hardware endpoint to initialise and 
 
 
 def inputs_at(k: int, n: int) -> list[float]:
-    """The n inputs before step k: smooth, distinct, deterministic (phi_r - phi spans about
-    +-1 rad, so the fuzzy blocks use most of their table)."""
+    """The n inputs before step k: smooth, distinct, deterministic (a controller's heading
+    error phi_r - phi reaches about 1 rad, so the fuzzy blocks use much of their table)."""
     t = k * H
     return [1.0 + 0.5 * math.sin((3.0 + 0.7 * j) * t + 0.9 * j) for j in range(n)]
 
