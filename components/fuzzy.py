@@ -12,9 +12,10 @@ reference definition. ``ControlSystemSimulation.compute()`` costs milliseconds p
 slow for a 1 kHz controller, so :class:`FuzzyInertia` evaluates the same rule base on a fast
 path: the same min-max-centroid algorithm as scikit-fuzzy (same universes, same cut points,
 same piecewise-linear centroid), vectorised with numpy and tabulated once at ``table_nodes``
-inputs; a call is then a clip and a linear interpolation in plain Python (about 1 us). An FMU
-ships the table of its default parameters (``save_table``, ``TABLE_DIRS``), so it starts without
-importing scikit-fuzzy.
+inputs; a call is then a clip and a linear interpolation in plain Python (about 1 us). The fast
+path needs numpy only (:func:`trimf` is scikit-fuzzy's arithmetic, bit for bit), so the FMUs do
+too; an FMU ships the table of its default parameters (``save_table``, ``TABLE_DIRS``), so it
+starts without computing it.
 """
 from __future__ import annotations
 
@@ -60,18 +61,34 @@ def _universes(p: FuzzyInertiaParams):
     return x, y
 
 
-def _even_triangles(u: np.ndarray) -> list[np.ndarray]:
-    """Five evenly spaced triangles over universe u, shoulders (half triangles) at the ends."""
-    import skfuzzy as fuzz
+def trimf(x: np.ndarray, abc) -> np.ndarray:
+    """Triangular membership function: the arithmetic of ``skfuzzy.trimf``, bit for bit (tested),
+    so the fast path and the FMUs need numpy only; scikit-fuzzy stays the reference."""
+    a, b, c = (float(v) for v in abc)
+    if not a <= b <= c:
+        raise ValueError(f"trimf needs a <= b <= c, got {a}, {b}, {c}")
+    y = np.zeros(len(x))
+    if a != b:
+        idx = np.nonzero(np.logical_and(a < x, x < b))[0]
+        y[idx] = (x[idx] - a) / float(b - a)
+    if b != c:
+        idx = np.nonzero(np.logical_and(b < x, x < c))[0]
+        y[idx] = (c - x[idx]) / float(c - b)
+    y[np.nonzero(x == b)] = 1
+    return y
 
+
+def _even_triangles(u: np.ndarray, mf=trimf) -> list[np.ndarray]:
+    """Five evenly spaced triangles over universe u, shoulders (half triangles) at the ends."""
     lo, hi = float(u[0]), float(u[-1])
     c = np.linspace(lo, hi, 5)
     w = c[1] - c[0]
-    return [fuzz.trimf(u, [max(lo, ck - w), ck, min(hi, ck + w)]) for ck in c]
+    return [mf(u, [max(lo, ck - w), ck, min(hi, ck + w)]) for ck in c]
 
 
 def reference_system(p: FuzzyInertiaParams | None = None):
     """The rule base as a scikit-fuzzy ControlSystem (the reference definition)."""
+    import skfuzzy
     from skfuzzy import control as ctrl
 
     p = p or FuzzyInertiaParams()
@@ -79,10 +96,10 @@ def reference_system(p: FuzzyInertiaParams | None = None):
     e = ctrl.Antecedent(x, "sin_phi_error")
     in_r = ctrl.Consequent(y, "IN_R", defuzzify_method="centroid")
     in_l = ctrl.Consequent(y, "IN_L", defuzzify_method="centroid")
-    for name, mf in zip(INPUT_TERMS, _even_triangles(x)):
+    for name, mf in zip(INPUT_TERMS, _even_triangles(x, skfuzzy.trimf)):
         e[name] = mf
     for var in (in_r, in_l):
-        for name, mf in zip(OUTPUT_TERMS, _even_triangles(y)):
+        for name, mf in zip(OUTPUT_TERMS, _even_triangles(y, skfuzzy.trimf)):
             var[name] = mf
     rules = [ctrl.Rule(e[INPUT_TERMS[k]], (in_r[OUTPUT_TERMS[k]], in_l[OUTPUT_TERMS[4 - k]])) for k in range(5)]
     return ctrl.ControlSystem(rules)

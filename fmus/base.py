@@ -32,8 +32,7 @@ outputs); :class:`ComponentSlave` does the FMI side once for all of them:
   one makes the instantiation fail, the only failure pythonfmu 0.7.0 reports cleanly
   (fmi2Instantiate returns NULL), with one line naming the module, the Python that lacks it and
   the fix; it goes to the host's logger (pythonfmu forwards it only with logging on) and to
-  stderr. So a block never runs into a missing module later, when a parameter needs it (the
-  fuzzy FMUs import scikit-fuzzy only to compute the IN table of non-default parameters).
+  stderr. So a block never runs into a missing module later, when a parameter needs it.
 
 Inside an FMU this module lives in a content-addressed package ``wmrfmu_<Name>_<hash>`` next to a
 copy of ``components/`` (see ``fmus/build.py``), so FMUs built from different sources never

@@ -13,17 +13,14 @@ that name; adding an FMU is one entry there. Every FMU bundles, under ``resource
   (scikit-fuzzy, outside it, only for a fuzzy table of non-default parameters). The IAFC
   and InertiaEstimator packages also hold ``fuzzy_tables/``, the fuzzy IN table of the default
   parameters computed at build time (``controller_fmu.PRECOMPUTED``): without it each start
-  imports scikit-fuzzy and computes the table, about 0.5 s;
+  computes the table, about 0.15 s;
 - ``wmrfmu_<Name>_<hash>_fmu.py``: the generated slave script that pythonfmu loads;
 - ``requirements.txt``: the Python packages this FMU imports at run time, for ``pythonfmu
   deploy -f <Name>.fmu`` (which pip-installs them into the Python running ``pythonfmu``). Written
   from the slave class's ``requires`` and ``base.REQUIREMENTS`` (the lower bounds the project
   tests), so it lists what the FMU really imports, measured by ``tests/fmus/test_requirements.py``:
-  ``numpy`` for every FMU; the fuzzy ones (IafcController, InertiaEstimator) add
-  ``scikit-fuzzy``, ``scipy`` and ``packaging``, which they import only to compute the IN table
-  of non-default IN_min/IN_max (scikit-fuzzy 0.5.0 imports scipy and packaging without
-  declaring them). No FMU imports networkx (only scikit-fuzzy's control API, the project's
-  reference, does). Every instantiation checks that each of them can be found (nothing is
+  ``numpy``, for every FMU (the fuzzy ones compute the IN table of non-default IN_min/IN_max
+  with numpy alone; scikit-fuzzy is the project's reference, never an FMU's). Every instantiation checks that each of them can be found (nothing is
   imported) and otherwise fails (fmi2Instantiate returns NULL) with one line naming the module,
   the Python lacking it and the fix, on stderr and to the host's logger (``base.check_requirements``);
 - ``__pycache__/*.<tag>.pyc`` beside every Python file: its bytecode for the building

@@ -38,11 +38,10 @@ def _write_default_tables(package_dir: Path) -> None:
 #: FMU name -> writes resources computed at build time into the FMU's bundled package.
 PRECOMPUTED = {"IafcController": _write_default_tables, "InertiaEstimator": _write_default_tables}
 
-#: What the fuzzy blocks import at run time: the shipped table of the default parameters needs
-#: numpy only, any other IN_min or IN_max makes ``fuzzy`` compute its table with scikit-fuzzy
-#: (and scikit-fuzzy imports scipy and packaging). Checked at every instantiation, so a Python
-#: without them fails there rather than at the first step of a run with other parameters.
-FUZZY_REQUIRES = ("numpy", "skfuzzy", "scipy", "packaging")
+#: What the fuzzy blocks import at run time: numpy only. The shipped table of the default
+#: parameters is loaded, any other IN_min or IN_max makes ``fuzzy`` compute its table with its
+#: own numpy Mamdani path (scikit-fuzzy is only the tests' reference).
+FUZZY_REQUIRES = ("numpy",)
 
 _REF_N = len(trajectories.REFERENCE_OUTPUTS)
 _Reference, _PlantOutputs, _new = trajectories.Reference, plant.PlantOutputs, tuple.__new__

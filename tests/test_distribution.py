@@ -77,7 +77,7 @@ def test_wheel_holds_one_namespace_and_the_run_time_data(wheel):
         names = z.namelist()
     top = {n.split("/")[0] for n in names if not n.split("/")[0].endswith((".dist-info", ".data"))}
     assert top == {"wmr_cosim"}
-    for needed in ("wmr_cosim/fmus/requirements.txt", "wmr_cosim/systems/iafc_circle.toml",
+    for needed in ("wmr_cosim/fmus/build.py", "wmr_cosim/systems/iafc_circle.toml",
                    "wmr_cosim/studies/disturbance_sweep.toml", "wmr_cosim/components/plant.py",
                    "wmr_cosim/master/cli.py"):
         assert needed in names, needed

@@ -89,3 +89,28 @@ def test_table_key_depends_on_the_table_fields_only():
     assert table_key(base) == table_key(FuzzyInertiaParams(input_scale=2.0))
     assert table_key(base) != table_key(FuzzyInertiaParams(IN_max=0.4))
     assert table_key(base) != table_key(FuzzyInertiaParams(table_nodes=2001))
+
+
+def test_trimf_is_scikit_fuzzys_bit_for_bit():
+    import skfuzzy
+
+    from wmr_cosim.components.fuzzy import FuzzyInertiaParams, _even_triangles, _universes
+
+    for p in (FuzzyInertiaParams(), FuzzyInertiaParams(IN_min=0.05, IN_max=0.9),
+              FuzzyInertiaParams(input_points=1001, output_points=333)):
+        for u in _universes(p):
+            for ours, theirs in zip(_even_triangles(u), _even_triangles(u, skfuzzy.trimf)):
+                assert np.array_equal(ours, theirs)
+
+
+def test_a_table_of_other_parameters_needs_no_scikit_fuzzy():
+    import subprocess
+    import sys
+
+    code = ("import sys; sys.modules['skfuzzy'] = None\n"
+            "from wmr_cosim.components.fuzzy import FuzzyInertia, FuzzyInertiaParams\n"
+            "print(FuzzyInertia(FuzzyInertiaParams(IN_max=0.5)).estimate(0.0))")
+    p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert p.returncode == 0, p.stderr
+    r, l = eval(p.stdout)
+    assert r == pytest.approx(0.31, abs=1e-3) and l == pytest.approx(0.31, abs=1e-3)

@@ -24,13 +24,14 @@ def fmpy_only_venv(tmp_path_factory):
 
 @pytest.mark.slow
 def test_fmus_work_in_a_python_with_only_fmpy_after_pythonfmu_deploy(built, fmpy_only_venv):
-    """A missing requirement fails at instantiation with its message (and `fmpy simulate` exits
-    non-zero without a result file); after `pythonfmu deploy -f` every FMU runs there, with
-    default and non-default parameters, equal to the project's run to 1e-12."""
+    """In a Python with only fmpy and pythonfmu, before and after `pythonfmu deploy -f`, every FMU
+    runs with default and non-default parameters, equal to the project's run to 1e-12."""
     p = subprocess.run([sys.executable, str(CHECK), str(built["dir"]), "--venv", str(fmpy_only_venv)],
                        capture_output=True, text=True, timeout=1800, cwd=fmpy_only_venv.parent)
     print(p.stdout, p.stderr)
     if p.returncode == 3 and not IN_CI:
         pytest.skip(p.stdout.strip().splitlines()[-1])
     assert p.returncode == 0, p.stdout[-6000:] + p.stderr[-3000:]
-    assert "instantiation refused" in p.stdout and "no result file" in p.stdout
+    # Every FMU needs numpy only, which fmpy brings: all run before the deploy too (the refusal of
+    # an FMU whose module is missing is tested in test_requirements.py).
+    assert "instantiation refused" not in p.stdout and "runs without deploy" in p.stdout

@@ -57,9 +57,10 @@ def test_requirements_txt_is_what_the_fmu_imports(built, unpacked, tmp_path, nam
     assert imported == set(fmu_requires(name))
     assert set(measured["load"]) == {"numpy"}  # nothing else at start
     if name in FUZZY:
-        # the shipped table of the default parameters: no scikit-fuzzy; other bounds need it
-        assert by_case["default"] == []
-        assert set(by_case[TABLE_CASES[name][0]]) == {"skfuzzy", "scipy", "packaging"}
+        # the shipped table of the default parameters, or a table computed for other bounds:
+        # numpy only either way (scikit-fuzzy is the tests' reference, never the FMU's)
+        assert by_case["default"] == [] and TABLE_CASES[name]
+        assert all(by_case[label] == [] for label in TABLE_CASES[name])
 
 
 def test_requirement_bounds_are_the_tested_ones():
@@ -142,7 +143,7 @@ import os; sys.stdout.flush(); os._exit(0)
 """
 
 
-@pytest.mark.parametrize("name, module", [("IafcController", "skfuzzy"), ("InertiaEstimator", "packaging"),
+@pytest.mark.parametrize("name, module", [("IafcController", "numpy"), ("InertiaEstimator", "numpy"),
                                           ("WmrPlant", "numpy")])
 def test_a_missing_module_fails_fmi2instantiate_with_its_message(built, name, module):
     p = subprocess.run([sys.executable, "-c", MISSING, str(built["paths"][name]), module,
@@ -169,21 +170,27 @@ sys.exit(fmpy.cli.main())
 """
 
 
-def test_fmpy_simulate_fails_rather_than_writing_nan_rows(built, tmp_path):
+def test_fmpy_simulate_with_another_in_band_needs_no_scikit_fuzzy(built, tmp_path):
     """The issue's case: `fmpy simulate IafcController.fmu --start-values IN_max 0.5` in a Python
-    without scikit-fuzzy exited 0 with rows of NaN. Now it fails at instantiation and says why."""
+    without scikit-fuzzy exited 0 with rows of NaN. Now the table of any band is computed with
+    numpy alone: finite rows, and IN where the new band puts it."""
+    import numpy as np
+
     csv = tmp_path / "out.csv"
     p = subprocess.run([sys.executable, "-c", SIMULATE, str(built["paths"]["IafcController"]), "--start-values",
                         "IN_max", "0.5", "--stop-time", "0.01", "--output-file", str(csv)],
                        capture_output=True, text=True, timeout=120)
-    assert p.returncode != 0 and not csv.exists()
-    assert "IafcController FMU (instance 'IafcController'): cannot instantiate: skfuzzy" in p.stderr
+    assert p.returncode == 0, p.stderr
+    rows = np.genfromtxt(csv, delimiter=",", names=True)
+    assert len(rows) >= 10 and all(np.isfinite(rows[c]).all() for c in rows.dtype.names)
+    # zero heading error: the middle of the band [0.12, 0.5]
+    assert rows["IN_r"][-1] == pytest.approx(0.31, abs=1e-3)
 
 
 def test_in_a_native_host_the_fix_names_the_python_of_the_prefix(monkeypatch):
     """Python embedded in a C/C++ host has the host program as sys.executable."""
     monkeypatch.setattr(sys, "executable", "/opt/ecos/bin/ecos")
-    message = base.missing_requirements_message("Foo", "i", ["skfuzzy"], ("numpy", "skfuzzy"))
+    message = base.missing_requirements_message("Foo", "i", ["skfuzzy"], ("numpy", "skfuzzy"))  # any module
     assert "Foo FMU (instance 'i'): cannot instantiate: skfuzzy (scikit-fuzzy>=0.5.0) is not installed" in message
     assert "/opt/ecos/bin/ecos (Python" in message
     assert f'Fix: <the python of {sys.prefix}> -m pip install "scikit-fuzzy>=0.5.0"' in message
