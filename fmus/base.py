@@ -185,17 +185,41 @@ def base_unit_exponents(unit: str) -> dict[str, int]:
     return {k: v for k, v in exps.items() if v}
 
 
-class UnitReal(Real):
-    """A pythonfmu Real with a ``unit`` attribute on its <Real> element."""
+def _set_range(node: Element, tag: str, low, high) -> None:
+    """FMI's min/max attributes (inclusive) on the type element of a variable."""
+    element = node.find(tag)
+    if low is not None:
+        element.set("min", repr(low) if isinstance(low, float) else str(low))
+    if high is not None:
+        element.set("max", repr(high) if isinstance(high, float) else str(high))
 
-    def __init__(self, name: str, unit: str = "", **kwargs):
+
+class UnitReal(Real):
+    """A pythonfmu Real with ``unit`` and, for parameters, ``min``/``max`` on its <Real> element
+    (pythonfmu 0.7.0 writes none of them)."""
+
+    def __init__(self, name: str, unit: str = "", low=None, high=None, **kwargs):
         super().__init__(name, **kwargs)
-        self.unit = unit
+        self.unit, self.low, self.high = unit, low, high
 
     def to_xml(self) -> Element:
         node = super().to_xml()
         if self.unit:
             node.find("Real").set("unit", self.unit)
+        _set_range(node, "Real", self.low, self.high)
+        return node
+
+
+class RangedInteger(Integer):
+    """A pythonfmu Integer with ``min``/``max`` on its <Integer> element."""
+
+    def __init__(self, name: str, low=None, high=None, **kwargs):
+        super().__init__(name, **kwargs)
+        self.low, self.high = low, high
+
+    def to_xml(self) -> Element:
+        node = super().to_xml()
+        _set_range(node, "Integer", self.low, self.high)
         return node
 
 
@@ -255,7 +279,7 @@ def state_from_bytes(data: bytes) -> dict:
 # The base slave
 # ---------------------------------------------------------------------------------------------
 
-_VARIABLE_CLASS = {float: UnitReal, int: Integer, bool: Boolean, str: String}
+_VARIABLE_CLASS = {float: UnitReal, int: RangedInteger, bool: Boolean, str: String}
 _CONVERT = {float: float, int: int, bool: bool, str: str}
 
 
@@ -345,6 +369,11 @@ class ComponentSlave(Fmi2Slave):
             if cls is None:
                 raise TypeError(f"{type(self).__name__}: parameter {s.name} has unsupported kind {s.kind.__name__}")
             extra = {"unit": s.unit} if cls is UnitReal else {}
+            if cls in (UnitReal, RangedInteger):
+                # The range as FMI min/max, so every FMI tool can check a value before it is set
+                # (inclusive: a strict bound > 0 is min = 0, and the block refuses 0 itself).
+                extra.update(low=s.ge if s.ge is not None else s.gt,
+                             high=s.le if s.le is not None else s.lt)
             self.register_variable(cls(
                 s.name, causality=Fmi2Causality.parameter, variability=Fmi2Variability.fixed,
                 description=self._describe_param(s), getter=self._getter(s.name),

@@ -60,7 +60,14 @@ def _kept(ex) -> str:
     return f"the run stopped, results up to t = {ex.stats.t_end:.9g} s are in {ex.recorder.path}"
 
 
-def nonfinite_output(ex, instance: str, variable: str, value: float, when: float) -> SimulationError:
+def nonfinite_output(ex, instance: str, variable: str, value: float, when: float,
+                     cause: str = "") -> SimulationError:
+    """A NaN/inf output; ``cause``: what the FMU logged as an error before (then the real reason)."""
+    if cause:
+        return SimulationError(
+            f"{ex.system.path}: instance '{instance}': the FMU reported: {cause[:300]} (so its output "
+            f"'{variable}' is {value} at t = {when:.9g} s); {_kept(ex)}",
+            instance=instance, time=when, variable=variable, results_path=ex.recorder.path)
     return SimulationError(
         f"{ex.system.path}: instance '{instance}', variable '{variable}': output is {value} at "
         f"t = {when:.9g} s; {_kept(ex)}; check the block's parameters and inputs before that time",

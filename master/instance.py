@@ -202,6 +202,10 @@ class InstanceAdapter:
     def do_step_function(self):
         return raw(self.slave, "fmi2DoStep", self.hold_gil)
 
+    def last_error(self) -> str:
+        """The FMU's last logged message of status discard or worse, or ""."""
+        return next((msg for status, msg in reversed(self.log) if status >= 2), "")
+
     def last_log(self) -> str:
         for status, msg in reversed(self.log):
             if status >= 2:

@@ -557,8 +557,31 @@ def _check_connections(system: System) -> None:
 
 def _check_value(path: Path, inst: Instance, var: str, value: Any, connected: set,
                  *, from_text: bool) -> Any:
-    """Check that ``value`` may be set on ``inst.var`` and convert it to its type."""
+    """Check that ``value`` may be set on ``inst.var``, convert it to its type and check it
+    against the variable's FMI ``min``/``max`` (and that a Real is finite)."""
     sv = _get_variable(path, inst, var, "is given a value")
+    value = _converted_value(path, inst, var, sv, value, connected, from_text=from_text)
+    if sv.type in ("Real", "Integer") and not isinstance(value, bool):
+        _check_range(path, inst, sv, value)
+    return value
+
+
+def _check_range(path: Path, inst: Instance, sv, value) -> None:
+    where = f"{path}: instance '{inst.name}', variable '{sv.name}'"
+    if isinstance(value, float) and not math.isfinite(value):
+        raise UserError(f"{where}: value {value!r} is not finite; give a finite number")
+    low = float(sv.min) if sv.min is not None else -math.inf
+    high = float(sv.max) if sv.max is not None else math.inf
+    if not low <= value <= high:
+        unit = f" {inst.unit(sv.name)}" if sv.type == "Real" and inst.unit(sv.name) else ""
+        bounds = (f"[{sv.min}, {sv.max}]" if sv.min is not None and sv.max is not None else
+                  f">= {sv.min}" if sv.min is not None else f"<= {sv.max}")
+        raise UserError(f"{where}: value {value!r} is out of its range {bounds}{unit} "
+                        f"({inst.fmu.name}'s min/max); give a value in range")
+
+
+def _converted_value(path: Path, inst: Instance, var: str, sv, value: Any, connected: set,
+                     *, from_text: bool) -> Any:
     where = f"{path}: instance '{inst.name}', variable '{var}'"
     if sv.causality not in ("parameter", "input") or sv.variability == "constant":
         raise UserError(f"{where}: has causality {sv.causality} and variability "

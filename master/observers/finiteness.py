@@ -37,7 +37,8 @@ class FinitenessWatch(Observer):
             if bad:
                 self.ex.stats.stopped_by = "error"
                 raise nonfinite_output(self.ex, adapter.name, bad[0],
-                                       vals[a + adapter.real_names.index(bad[0])], when)
+                                       vals[a + adapter.real_names.index(bad[0])], when,
+                                       adapter.last_error())
 
     def started(self) -> None:
         if self.by_rows or self.ex.algorithm.checks_outputs_itself:

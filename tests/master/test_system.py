@@ -252,3 +252,28 @@ def test_toml_round_trip(mass_spring, tmp_path):
     out = write_system_toml(system_to_dict(s), tmp_path / "again" / "copy.toml")
     s2 = load_system(out)
     assert system_to_dict(s2) == system_to_dict(s)
+
+
+def test_parameter_ranges_are_fmi_min_max_and_checked_before_any_instance(tmp_path):
+    """Every parameter range of components/ is in the FMUs' modelDescription.xml as min/max; a value
+    outside it (or not finite) is refused at load time, naming instance, variable, value and range."""
+    import zipfile
+
+    from wmr_cosim.components.plant import WmrParams
+    from wmr_cosim.fmus.build import build_all
+
+    (plant,) = build_all(tmp_path / "fmus", names=["WmrPlant"])
+    xml = zipfile.ZipFile(plant).read("modelDescription.xml").decode()
+    for spec in WmrParams.specs():
+        low = spec.ge if spec.ge is not None else spec.gt
+        if low is not None and spec.kind is float:
+            assert re.search(rf'name="{spec.name}".*?\n.*?min="{re.escape(repr(low))}"', xml), spec.name
+    system = tmp_path / "s.toml"
+    system.write_text(f'[system]\nstop = 0.01\nstep = 0.001\n[instances.plant]\nfmu = "{plant.as_posix()}"\n'
+                      '[instances.plant.parameters]\ntau_r = 0.0\ntau_l = 0.0\ntau_d_r = 0.0\ntau_d_l = 0.0\n')
+    load_system(system)
+    for var, value, fragment in [("friction_viscous", -1.0, r"value -1\.0 is out of its range >= 0\.0 N\.m\.s/rad"),
+                                 ("substeps", 0, r"value 0 is out of its range >= 1"),
+                                 ("m", float("nan"), r"value nan is not finite")]:
+        with pytest.raises(UserError, match=rf"instance 'plant', variable '{var}': {fragment}"):
+            load_system(system, values={f"plant.{var}": value})

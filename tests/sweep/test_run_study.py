@@ -144,13 +144,15 @@ def test_a_failing_run_is_an_error_row_and_the_study_goes_on(write_study, tmp_pa
         output = "{out}/failing.csv"
         [systems]
         IAFC = "{systems}/iafc_circle.toml"
-        [parameters.substeps]
-        set = "plant.substeps"
-        values = [0, 1]
+        [parameters.in_min]
+        set = "controller.IN_min"
+        values = [0.5, 0.12]
     """)
+    # IN_min = 0.5 is inside its own FMI range but above IN_max = 0.36: the FMU refuses it
     res = run_study(path, workers=0, figure=False)
     bad, good = res.rows
-    assert bad["status"] == "error" and "plant" in bad["message"] and res.failed == 1
+    assert bad["status"] == "error" and res.failed == 1
+    assert "controller" in bad["message"] and "must exceed IN_min = 0.5" in bad["message"]
     assert good["status"] == "ok" and good["avg_pct"] > 0
     # an error row is finished too: a rerun does not retry it
     assert run_study(path, workers=0, figure=False).executed == 0

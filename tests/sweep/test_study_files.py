@@ -143,3 +143,18 @@ def test_csv_table_keeps_text_columns_that_look_like_numbers(tmp_path):
     path = tmp_path / "t.csv"
     write_table(path, rows, ["run_id", "system", "constant", "status", "message"])
     assert read_table(path) == rows
+
+
+def test_a_value_outside_the_fmus_range_is_refused_before_any_run(write_study):
+    path = write_study("""
+        [study]
+        stop = 1.0
+        metrics_from = 0.5
+        [systems]
+        IAFC = "{systems}/iafc_circle.toml"
+        [parameters.substeps]
+        set = "plant.substeps"
+        values = [0, 1]
+    """)
+    with pytest.raises(UserError, match=r"\[parameters.substeps\] sets plant.substeps = 0 .*out of its range >= 1"):
+        load_study(path)
