@@ -15,7 +15,7 @@ from pathlib import Path
 
 from wmr_cosim import __version__
 
-from .errors import SystemWarning, UserError
+from .errors import SystemWarning, UserError, os_error
 
 FMUS_HELP = ("folder of FMUs, used by file name before the system file's paths (repeatable; "
              "$WMR_COSIM_FMU_PATH is looked in after them)")
@@ -87,7 +87,7 @@ def _parser() -> argparse.ArgumentParser:
 
     sw = sub.add_parser("sweep", help="run a study (parameter sweep / Monte Carlo) on Dask")
     sw.add_argument("study", type=Path, metavar="STUDY.toml")
-    sw.add_argument("--workers", type=int, default=None, metavar="N",
+    sw.add_argument("--workers", type=_count, default=None, metavar="N",
                     help="LocalCluster worker processes (default: CPU count; 0: in this process)")
     sw.add_argument("--scheduler", metavar="tcp://HOST:PORT", help="use an existing Dask cluster")
     sw.add_argument("--fmus", action="append", default=[], type=Path, metavar="DIR", help=FMUS_HELP)
@@ -96,7 +96,7 @@ def _parser() -> argparse.ArgumentParser:
 
     eh = sub.add_parser("emulate-hardware", help="serve the plant behind the RemotePlant UDP protocol "
                         "(docs/hil.md), with fault injection")
-    eh.add_argument("--port", type=int, required=True, metavar="P", help="UDP port (0: any free port; printed)")
+    eh.add_argument("--port", type=_port, required=True, metavar="P", help="UDP port (0: any free port; printed)")
     eh.add_argument("--host", default="127.0.0.1", help="address to bind (default 127.0.0.1, loopback only)")
     eh.add_argument("--lockstep", action="store_true", help="step once per command (default: real time)")
     eh.add_argument("--period", type=float, default=1e-3, metavar="S", help="real-time plant step [s] (default 0.001)")
@@ -113,6 +113,28 @@ def _parser() -> argparse.ArgumentParser:
                     help="set a WmrPlant parameter (repeatable; after --params-from)")
     eh.add_argument("--debug", action="store_true", default=argparse.SUPPRESS)
     return p
+
+
+def _count(text: str) -> int:
+    """A number of workers for argparse: >= 0."""
+    try:
+        n = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a whole number") from None
+    if n < 0:
+        raise argparse.ArgumentTypeError(f"{n}: give 0 (in this process) or more workers")
+    return n
+
+
+def _port(text: str) -> int:
+    """A UDP port for argparse: 0-65535."""
+    try:
+        port = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a port number") from None
+    if not 0 <= port <= 65535:
+        raise argparse.ArgumentTypeError(f"{port} is not a UDP port; give 1-65535 (0: any free port)")
+    return port
 
 
 def _parse_sets(items: list[str]) -> dict[str, str]:
@@ -285,6 +307,16 @@ def main(argv: list[str] | None = None) -> int:
             raise
         print(f"wmr-cosim: error: {e}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:   # before or after a run's loop (the loop reports its own)
+        if args.debug:
+            raise
+        print("wmr-cosim: interrupted", file=sys.stderr)
+        return 130
+    except OSError as e:
+        if args.debug or e.filename is None:
+            raise
+        print(f"wmr-cosim: error: {os_error(e)}", file=sys.stderr)
+        return 2
     except Exception as e:
         # Errors of the optional modules (build, SSP, host-env) that describe a user
         # problem are ValueError/RuntimeError subclasses with one-line messages.
@@ -296,7 +328,7 @@ def main(argv: list[str] | None = None) -> int:
 
 def _is_user_problem(e: Exception) -> bool:
     names = {c.__name__ for c in type(e).__mro__}
-    return bool(names & {"SspError", "HostEnvError", "FileNotFoundError"}) or (
+    return bool(names & {"SspError", "HostEnvError"}) or (
         type(e) is ValueError and type(e).__module__ == "builtins")
 
 

@@ -7,6 +7,8 @@ without a traceback and exits with status 2.
 """
 from __future__ import annotations
 
+import errno as _errno
+
 
 class UserError(Exception):
     """A problem in the user's input or model, reported as a single line."""
@@ -98,3 +100,27 @@ def instantiate_failed(system_path, instance: str, fmu_name: str, error: Excepti
     return SimulationError(f"{system_path}: instance '{instance}': {fmu_name} failed to "
                            f"instantiate ({error}) {detail}".rstrip()
                            + "; check the FMU with `fmpy validate`", instance=instance, time=t0)
+
+
+# ---------------------------------------------------------------------------------------
+# OS errors on a path: one mapping for every command (outputs that cannot be written, inputs
+# that cannot be read), naming the path and saying what to do.
+
+_OS_HINT = {
+    _errno.ENOENT: "no such file or folder; check the path",
+    _errno.ENOTDIR: "a part of the path is a file, not a folder; choose another path",
+    _errno.EISDIR: "is a folder where a file is needed; give a file path",
+    _errno.EEXIST: "exists and is not a folder; choose another path",
+    _errno.EACCES: "permission denied; choose a path you may write to",
+    _errno.EPERM: "operation not permitted; choose another path",
+    _errno.ENOSPC: "no space left on the device; free space or choose another disk",
+    _errno.EROFS: "read-only file system; choose another path",
+    _errno.ENAMETOOLONG: "the name is too long; choose a shorter path",
+}
+
+
+def os_error(e: OSError) -> UserError:
+    """A UserError for an OSError raised on a path (``e.filename``)."""
+    where = e.filename if e.filename is not None else "(no path)"
+    hint = _OS_HINT.get(e.errno, f"{e.strerror or type(e).__name__}; check the path")
+    return UserError(f"{where}: {hint}")

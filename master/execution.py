@@ -16,6 +16,8 @@ import threading
 import time
 from pathlib import Path
 
+import numpy as np
+
 from .algorithms import ALGORITHMS
 from .errors import fmu_call_failed, fmu_call_raised
 from .instance import Callbacks, FmuCallRaised, InstanceAdapter
@@ -78,7 +80,11 @@ class Execution:
                 o.started()
             step = self.algorithm.prepare(self)
             old_sigint = self._catch_sigint()
-            self._loop(step)
+            # The finiteness tests square the outputs: a huge finite value (1e200) overflows
+            # there, which is not a fault (the per-value test then finds nothing) and must not
+            # print numpy's RuntimeWarning.
+            with np.errstate(over="ignore"):
+                self._loop(step)
         except FMICallException as e:
             self._failed(e.status, self.current[1], None)
         except FmuCallRaised as e:

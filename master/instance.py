@@ -42,9 +42,18 @@ def extract(fmu: Path) -> str:
     key = fmu_key(fmu)
     d = _EXTRACTED.get(key)
     if d is None:
+        import zipfile
+
         import fmpy
 
-        d = fmpy.extract(str(fmu), tempfile.mkdtemp(prefix=f"wmrcosim_{fmu.stem}_"))
+        from .errors import UserError
+
+        target = tempfile.mkdtemp(prefix=f"wmrcosim_{fmu.stem}_")
+        try:
+            d = fmpy.extract(str(fmu), target)
+        except (zipfile.BadZipFile, OSError) as e:   # the archive changed or broke since it was read
+            shutil.rmtree(target, ignore_errors=True)
+            raise UserError(f"{fmu}: cannot unpack the FMU ({e}); rebuild or download it again") from None
         _EXTRACTED[key] = str(d)
     return _EXTRACTED[key]
 

@@ -42,11 +42,17 @@ def plot_results(csv_path: str | Path, out_dir: str | Path | None = None) -> lis
     try:
         r = read_results(csv_path)
         units = read_units(csv_path)
-    except ValueError as e:
-        raise UserError(f"{csv_path}: not a results CSV ({e})") from None
+    except ValueError as e:   # UnicodeDecodeError included
+        raise UserError(f"{csv_path}: not a results CSV ({' '.join(str(e).split())[:200]}); plot a "
+                        f"CSV written by wmr-cosim run") from None
+    cols = set(r.dtype.names)
+    if "time" not in cols:
+        raise UserError(f"{csv_path}: not a results CSV (no 'time [s]' column; its columns are "
+                        f"{', '.join(sorted(cols)[:8])}); plot a CSV written by wmr-cosim run")
+    if len(r) == 0:
+        raise UserError(f"{csv_path}: the results hold no rows; run the system (longer) first")
     out_dir = Path(out_dir) if out_dir is not None else csv_path.parent
     out_dir.mkdir(parents=True, exist_ok=True)
-    cols = set(r.dtype.names)
     t = r["time"]
     stem = csv_path.stem
     figures: list[tuple[str, object]] = []

@@ -87,6 +87,8 @@ from .errors import SystemWarning, UserError
 #: FMI types the master can pass through connections.
 TRANSFER_TYPES = ("Real", "Integer", "Boolean", "Enumeration")
 
+#: The most base steps a run may have (its rows are reserved before the first step).
+MAX_STEPS = 10**9
 #: Folders (os.pathsep-separated) in which an FMU missing at its path is looked up by file name.
 FMU_PATH_ENV = "WMR_COSIM_FMU_PATH"
 _SYSTEM_KEYS = {"name", "start", "stop", "step", "algorithm", "order", "output"}
@@ -288,19 +290,29 @@ def load_system(path: str | Path, *, values: dict[str, Any] | None = None,
         On any problem, with a one-line message (see the module docstring).
     """
     path = Path(path)
-    if not path.is_file():
-        raise UserError(f"{path}: system file not found; check the path")
-    try:
-        with path.open("rb") as f:
-            doc = tomllib.load(f)
-    except tomllib.TOMLDecodeError as e:
-        raise UserError(f"{path}: not valid TOML ({e}); fix the syntax") from None
-    except OSError as e:
-        raise UserError(f"{path}: cannot read the system file ({e.strerror})") from None
+    doc = read_toml(path, "system file")
     system = _build(path, doc, [Path(d) for d in fmu_dirs])
     if values:
         system = system.with_values(values)
     return system
+
+
+def read_toml(path: Path, what: str) -> dict:
+    """A TOML file (system or study) as a dict; every way of failing is a one-line UserError."""
+    if path.is_dir():
+        raise UserError(f"{path}: is a folder, not a {what}; give the path of a .toml file")
+    if not path.is_file():
+        raise UserError(f"{path}: {what} not found; check the path")
+    try:
+        data = path.read_bytes()
+        return tomllib.loads(data.decode("utf-8"))
+    except UnicodeDecodeError as e:
+        raise UserError(f"{path}: the {what} is not UTF-8 text (byte 0x{data[e.start]:02x} at "
+                        f"offset {e.start}); save it as UTF-8") from None
+    except tomllib.TOMLDecodeError as e:
+        raise UserError(f"{path}: not valid TOML ({e}); fix the syntax") from None
+    except OSError as e:
+        raise UserError(f"{path}: cannot read the {what} ({e.strerror})") from None
 
 
 def _build(path: Path, doc: dict, fmu_dirs: list[Path]) -> System:
@@ -444,14 +456,19 @@ def read_fmu_description(fmu: Path, where: str):
     try:
         with zipfile.ZipFile(fmu) as z:
             xml = z.read("modelDescription.xml")
-    except zipfile.BadZipFile:
-        raise UserError(f"{where}: {fmu} is not an FMU (not a zip archive); "
-                        f"point fmu to a .fmu file") from None
+            damaged = z.testzip()   # every member's CRC: a damaged archive fails here, not mid-run
+    except zipfile.BadZipFile as e:
+        what = "damaged" if "CRC" in str(e) else "not a zip archive"
+        raise UserError(f"{where}: {fmu} is not an FMU ({what}); point fmu to a .fmu file "
+                        f"or rebuild it") from None
     except KeyError:
         raise UserError(f"{where}: {fmu} is not an FMU (no modelDescription.xml inside); "
                         f"point fmu to a .fmu file") from None
     except OSError as e:
         raise UserError(f"{where}: cannot read {fmu} ({e}); check the file") from None
+    if damaged is not None:
+        raise UserError(f"{where}: {fmu} is a damaged FMU archive (bad CRC of {damaged}); "
+                        f"rebuild or download it again")
     try:
         root = ElementTree.fromstring(xml)
     except ElementTree.ParseError as e:
@@ -494,6 +511,10 @@ def steps_between(start: float, stop: float, step: float, path: Path | None = No
     """The integer number of steps ``h`` from ``start`` to ``stop``; a UserError if that
     span is not a whole number of steps (to within 1e-9 of a step)."""
     n = round((stop - start) / step)
+    if n > MAX_STEPS:
+        raise UserError(f"{path}: (stop - start) / step = {n:.3g} steps, more than a run can hold "
+                        f"({MAX_STEPS:.0e}, {MAX_STEPS / 3.6e6 / 24:.0f} days at 1 kHz); "
+                        f"shorten the run or take a larger step")
     if abs((stop - start) - n * step) > 1e-9 * step or n < 1:
         raise UserError(f"{path}: stop - start = {stop - start} s is not a whole number of "
                         f"steps of {step} s; choose stop = start + n*step")

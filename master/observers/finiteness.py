@@ -90,6 +90,8 @@ class FinitenessWatch(Observer):
         if interrupted:
             return
         vreal = ex.layout.values["r"]
-        if not math.isfinite(float(vreal @ vreal)):
+        with np.errstate(over="ignore"):
+            energy = float(vreal @ vreal)
+        if not math.isfinite(energy):
             for adapter in ex.ordered:
                 self.check_instance(adapter, t + ex.h)
