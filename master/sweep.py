@@ -65,7 +65,10 @@ Metrics (per run)
 
 Results
 =======
-One table, a row per run: ``run_id`` (a hash of everything that defines the run),
+One table, a row per run: ``run_id`` (a hash of everything that defines the run: the
+system label, the system file's content without its ``fmu`` paths and ``output``, the
+content of every FMU it uses, the values, times and sample; so moving the files or
+editing a comment keeps it, changing an FMU or a parameter does not),
 ``system``, ``sample`` (-1 in grid studies), one column per parameter (an FMU swap
 shows the FMU's file name), the metrics, ``status`` ("ok" or "error"), ``message``,
 ``wall_time`` (the run on its worker, metrics included), ``setup_time`` and ``loop_time``
@@ -78,11 +81,28 @@ Execution
 =========
 Each Dask worker keeps one :class:`wmr_cosim.master.engine.Session`: it loads each FMU once and
 resets and re-initializes its instances for the next run instead of unpacking and
-instantiating them again.  A worker that dies takes only its running task with it;
-Dask reruns that task elsewhere.  ``workers=0`` runs everything in this process, one
-after another (the same session reuse; ``reuse=False`` instantiates per run as
-``wmr-cosim run`` does).  A remote cluster's workers must be able to import this
-package and read the FMU and system paths.
+instantiating them again.  ``workers=0`` runs everything in this process, one after
+another (the same session reuse; ``reuse=False`` instantiates per run as ``wmr-cosim
+run`` does).
+
+What a worker gets (nothing by hand but ``pip install wmr-cosim==<this version>``; see
+``docs/cluster.md``): the study's system files as text and its FMUs as bytes, read once on
+the client and keyed by their SHA-256; a worker plugin (:func:`_files_plugin`, also run on
+workers that join later) writes them under the worker's ``local_directory``
+(``wmr-cosim-files/<sha256>/<file name>``), and a run names its files by hash only, so no
+client path is used on a worker (:func:`wmr_cosim.master.system.load_system_text`).  The
+task function and the checks are pickled by value: the scheduler needs only dask and
+distributed, and a worker that lacks wmr_cosim (or one of its modules) or runs another
+wmr-cosim version fails the study at once with a one-line
+:class:`wmr_cosim.master.errors.UserError` naming it, instead of dying on the task and
+leaving the client waiting.  Every worker is checked before the first run
+(:func:`check_workers`); a worker that joins later is checked by its first task.
+
+A worker that dies takes only its running tasks with it; Dask reruns them elsewhere and
+the table gets each run once.  A run whose workers keep dying (Dask's
+``distributed.scheduler.allowed-failures``, default 3, then ``KilledWorker``) is an error row.  With no worker on the
+scheduler for :data:`NO_WORKERS_TIMEOUT` seconds the study stops with a message (what
+finished is in the table; rerun to resume).
 """
 from __future__ import annotations
 
@@ -96,6 +116,7 @@ import sys
 import threading
 import time
 import tomllib
+import uuid
 import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -167,6 +188,10 @@ class Study:
     roles: dict[str, str]
     runs: list[dict] = field(default_factory=list)
     fmu_dirs: list[Path] = field(default_factory=list)
+    #: What the workers get: {sha256: (file name, bytes)} of every system file and FMU
+    files: dict[str, tuple[str, bytes]] = field(default_factory=dict, repr=False)
+    #: {sha256: the client's path} of the same files (serial runs use them in place)
+    file_paths: dict[str, Path] = field(default_factory=dict, repr=False)
 
     @property
     def random(self) -> bool:
@@ -394,6 +419,7 @@ def _expand(study: Study) -> list[dict]:
     samples = range(study.samples) if rand else [-1]
     loaded: dict = {}
     checked: dict = {}
+    shas: dict[Path, str] = {}
     runs, seen = [], set()
     for label, sys_path in study.systems.items():
         try:
@@ -402,6 +428,9 @@ def _expand(study: Study) -> list[dict]:
                 base = load_system(sys_path, fmu_dirs=study.fmu_dirs)
         except UserError as e:
             raise UserError(f"{study.path}: [systems] {label}: {e}") from None
+        system_sha = _ship(study, sys_path, shas)
+        system_digest = _system_digest(study.files[system_sha][1])
+        instance_fmus = {n: _ship(study, i.fmu, shas) for n, i in base.instances.items()}
         if study.stop is not None or study.step is not None:
             try:
                 base = base.with_times(stop=study.stop, step=study.step)
@@ -418,13 +447,20 @@ def _expand(study: Study) -> list[dict]:
                             fmus[t[:-4]] = chosen[p.name]
                         else:
                             values[t] = chosen[p.name]
-                run = {"system": label, "system_file": str(sys_path), "sample": j,
+                run = {"system": label, "system_file": sys_path.name, "sample": j,
                        "params": {p.name: (Path(chosen[p.name]).name if p.is_fmu else chosen[p.name])
                                   for p in study.parameters},
                        "values": values, "fmus": fmus, "stop": study.stop, "step": study.step,
                        "metrics_from": study.metrics_from, "metrics": study.metrics,
-                       "roles": study.roles, "fmu_dirs": [str(d) for d in study.fmu_dirs]}
+                       "roles": study.roles}
                 _check_run(study, base, run, loaded, checked)
+                # From here on the run names its files by content hash only (what a worker
+                # gets); the client's paths stay in study.file_paths.
+                run["fmus"] = {n: _ship(study, Path(f), shas) for n, f in fmus.items()}
+                run.update(system_sha=system_sha, system_digest=system_digest,
+                           instance_fmus=instance_fmus)
+                run["files"] = {sha: study.files[sha][0] for sha in
+                                (system_sha, *instance_fmus.values(), *run["fmus"].values())}
                 run["run_id"] = _run_id(run)
                 if run["run_id"] not in seen:
                     seen.add(run["run_id"])
@@ -513,10 +549,38 @@ def with_fmus(system, fmus: dict[str, str]):
 
 
 def _run_id(run: dict) -> str:
-    ident = {k: run[k] for k in ("system", "system_file", "values", "fmus", "stop", "step",
-                                 "metrics_from", "sample")}
+    """16 hex digits over what defines the run: contents, never paths (so a study moved to
+    another folder or machine resumes; a rebuilt FMU with other bytes reruns)."""
+    ident = {k: run[k] for k in ("system", "system_digest", "instance_fmus", "fmus", "values",
+                                 "stop", "step", "metrics_from", "sample")}
     text = json.dumps(ident, sort_keys=True, default=str)
     return hashlib.sha1(text.encode()).hexdigest()[:16]
+
+
+def _ship(study: Study, path: Path, shas: dict[Path, str]) -> str:
+    """Read ``path`` once into ``study.files`` (keyed by its SHA-256, which is returned)."""
+    path = Path(path).resolve()
+    sha = shas.get(path)
+    if sha is None:
+        try:
+            data = path.read_bytes()
+        except OSError as e:
+            raise UserError(f"{study.path}: cannot read {path} ({e.strerror or e})") from None
+        sha = shas[path] = hashlib.sha256(data).hexdigest()
+        study.files.setdefault(sha, (path.name, data))
+        study.file_paths.setdefault(sha, path)
+    return sha
+
+
+def _system_digest(text: bytes) -> str:
+    """SHA-256 of a system file's content as parsed, without its ``fmu`` entries (their
+    contents are hashed instead) and ``output`` (a run of a study writes no CSV)."""
+    doc = tomllib.loads(text.decode("utf-8"))
+    doc.get("system", {}).pop("output", None)
+    for spec in doc.get("instances", {}).values():
+        if isinstance(spec, dict):
+            spec.pop("fmu", None)
+    return hashlib.sha256(json.dumps(doc, sort_keys=True, default=str).encode()).hexdigest()
 
 
 def _unknown(path: Path, where: str, table: dict, allowed: set) -> None:
@@ -542,6 +606,8 @@ def _opt_number(path: Path, table: dict, key: str, positive: bool = False):
 
 _WORKER: dict = {}
 _WORKER_LOCK = threading.Lock()
+#: Folder under a Dask worker's ``local_directory`` holding the shipped files
+SHIPPED_DIR = "wmr-cosim-files"
 
 
 def _worker_state(reuse: bool = True) -> dict:
@@ -551,11 +617,23 @@ def _worker_state(reuse: bool = True) -> dict:
         _WORKER["session"] = Session()
         _WORKER["systems"] = {}
         _WORKER["runs"] = 0
+        _WORKER["locate"] = _shipped_file
         if _in_dask_worker():
             import atexit
 
             atexit.register(_exit_without_finalization)
     return _WORKER
+
+
+def _shipped_file(sha: str, name: str) -> Path:
+    """Where the files plugin put a shipped file on this Dask worker."""
+    from distributed import get_worker
+
+    path = Path(get_worker().local_directory) / SHIPPED_DIR / sha / name
+    if not path.is_file():
+        raise RuntimeError(f"{name} (sha256 {sha[:12]}) was not shipped to this worker "
+                           f"({path} is missing)")
+    return path
 
 
 def _in_dask_worker() -> bool:
@@ -581,29 +659,38 @@ def _exit_without_finalization() -> None:
 
 
 def execute_run(run: dict, reuse: bool = True, state: dict | None = None) -> dict:
-    """Simulate one run of a study and return its table row (the function Dask calls).
+    """Simulate one run of a study and return its table row (what a Dask task runs).
 
-    With ``reuse`` the :class:`wmr_cosim.master.engine.Session` and loaded systems of ``state``
-    (default: this worker process's, kept for its lifetime) are reused; without, every
-    instance is made and freed as in ``wmr-cosim run``.
+    The run names its system file and FMUs by content hash (``run["files"]``);
+    ``state["locate"](sha, name)`` gives each one's path (on a Dask worker: the files the
+    plugin shipped; serially: the client's files).  With ``reuse`` the
+    :class:`wmr_cosim.master.engine.Session` and loaded systems of ``state`` (default: this
+    worker process's, kept for its lifetime) are reused; without, every instance is made
+    and freed as in ``wmr-cosim run``.
     """
     from .errors import UserError as _UE
-    from .system import load_system
+    from .system import load_system_text
 
     with _WORKER_LOCK:
         if state is None:
             state = _worker_state()
+        # A file that is not there is the cluster's problem, not the run's: raised, no row.
+        files = {sha: state["locate"](sha, name) for sha, name in run["files"].items()}
         t0 = time.perf_counter()
         row = {"run_id": run["run_id"], "system": run["system"], "sample": run["sample"],
                **run["params"]}
         try:
-            key = (run["system_file"], tuple(sorted(run["fmus"].items())))
+            key = (run["system_sha"], tuple(sorted(run["instance_fmus"].items())),
+                   tuple(sorted(run["fmus"].items())))
             system = state["systems"].get(key) if reuse else None
             if system is None:
+                text = files[run["system_sha"]].read_text(encoding="utf-8")
                 with warnings.catch_warnings():
                     warnings.simplefilter("ignore", SystemWarning)
-                    system = with_fmus(load_system(run["system_file"], fmu_dirs=run.get("fmu_dirs", ())),
-                                       run["fmus"])
+                    system = load_system_text(
+                        text, run["system_file"],
+                        {n: files[sha] for n, sha in run["instance_fmus"].items()})
+                system = with_fmus(system, {n: files[sha] for n, sha in run["fmus"].items()})
                 if reuse:
                     state["systems"][key] = system
             res = system.run(stop_time=run["stop"], step=run["step"], values=run["values"],
@@ -620,7 +707,134 @@ def execute_run(run: dict, reuse: bool = True, state: dict | None = None) -> dic
         row["wall_time"] = time.perf_counter() - t0
         row["worker"] = f"{os.uname().nodename}:{os.getpid()}"
         state["runs"] += 1
-        return row
+        # Plain Python values only (no numpy scalars): the row may pass through a scheduler
+        # that has nothing but dask installed.
+        return {k: (float(v) if isinstance(v, float) else v) for k, v in row.items()}
+
+
+# ---------------------------------------------------------------------------------------
+# What is shipped to the workers, and the checks of the workers
+
+#: What :func:`execute_run` imports on a worker; each is tried by :func:`check_workers`.
+WORKER_MODULES = ("wmr_cosim", "wmr_cosim.master.sweep", "wmr_cosim.master.engine",
+                  "wmr_cosim.master.system", "wmr_cosim.components.metrics", "fmpy", "pythonfmu")
+#: Seconds to wait for the first worker of a ``--scheduler`` cluster, and for the checks.
+WORKER_WAIT_TIMEOUT = 30.0
+#: Seconds a study waits with no worker on the scheduler before it stops.
+NO_WORKERS_TIMEOUT = 60.0
+
+
+def _worker_functions():
+    """(probe, task): the two functions a worker runs, made here as closures so that
+    cloudpickle pickles them *by value*.  The scheduler and the worker unpickle them without
+    importing wmr_cosim; the import happens inside, where a failure becomes an answer
+    (a pickled reference to ``wmr_cosim...execute_run`` that a worker cannot import kills
+    the worker's connection instead, and Dask waits for another worker forever)."""
+
+    def probe(modules):
+        import importlib
+        import os
+        import socket
+        import sys
+
+        info = {"host": socket.gethostname(), "pid": os.getpid(),
+                "python": sys.version.split()[0], "version": None, "module": None,
+                "missing": None, "error": None}
+        for m in modules:
+            try:
+                importlib.import_module(m)
+            except Exception as e:  # ImportError, or a module that fails as it imports
+                info.update(module=m, missing=getattr(e, "name", None) or m,
+                            error=f"{type(e).__name__}: {e}")
+                break
+        else:
+            info["version"] = getattr(sys.modules["wmr_cosim"], "__version__", None)
+        return info
+
+    def task(run, version, modules):
+        info = probe(modules)
+        if info["missing"] or info["version"] != version:
+            from distributed import get_worker
+
+            return {"__worker_problem__": (get_worker().address, info)}
+        from wmr_cosim.master.sweep import execute_run
+
+        return execute_run(run)
+
+    return probe, task
+
+
+def worker_problem(address: str, info: dict, version: str) -> str | None:
+    """One line on what is wrong with a worker, from its probe ``info``; None if nothing."""
+    where = (f"Dask worker {address} (host {info.get('host')}, pid {info.get('pid')}, "
+             f"Python {info.get('python')})")
+    if info.get("missing"):
+        return (f"{where} cannot import {info['module']} ({info['error']}); install "
+                f"wmr-cosim=={version} in the worker's environment "
+                f"(pip install wmr-cosim=={version}; see docs/cluster.md)")
+    if info.get("version") != version:
+        return (f"{where} runs wmr-cosim {info.get('version')} but this client runs "
+                f"wmr-cosim {version}; install wmr-cosim=={version} on every worker")
+    return None
+
+
+def check_workers(client, workers: list[str] | None = None) -> dict[str, dict]:
+    """Probe every worker (or ``workers``): raise a :class:`UserError` naming the first one
+    that cannot import :data:`WORKER_MODULES` or runs another wmr-cosim version.  Returns
+    the probe answers by worker address."""
+    from wmr_cosim import __version__
+
+    probe, _ = _worker_functions()
+    try:
+        answers = client.run(probe, list(WORKER_MODULES), workers=workers, on_error="return",
+                             callback_timeout=WORKER_WAIT_TIMEOUT)
+    except (OSError, TimeoutError) as e:
+        raise UserError(f"the Dask workers did not answer the wmr-cosim check within "
+                        f"{WORKER_WAIT_TIMEOUT:g} s ({type(e).__name__}: {e})") from None
+    problems = []
+    for addr, info in sorted(answers.items()):
+        if isinstance(info, BaseException):
+            problems.append(f"Dask worker {addr} could not run the wmr-cosim check "
+                            f"({type(info).__name__}: {info})")
+        else:
+            msg = worker_problem(addr, info, __version__)
+            if msg:
+                problems.append(msg)
+    if problems:
+        more = f" (and {len(problems) - 1} more workers)" if len(problems) > 1 else ""
+        raise UserError(" ".join(problems[0].split()) + more)
+    return answers
+
+
+def _files_plugin(files: dict[str, tuple[str, bytes]]):
+    """A worker plugin writing ``{sha256: (name, bytes)}`` to
+    ``<local_directory>/wmr-cosim-files/<sha256>/<name>`` on every worker, now and on each
+    one that joins later (a restarted one too).  Defined here, so pickled by value: it
+    unpickles on a worker without wmr_cosim (which then fails its check, not its start)."""
+    from distributed.diagnostics.plugin import WorkerPlugin
+
+    folder = SHIPPED_DIR
+
+    class WmrCosimFiles(WorkerPlugin):
+        def __init__(self, files):
+            self.files = files
+
+        def setup(self, worker):
+            import os
+            from pathlib import Path
+
+            root = Path(worker.local_directory) / folder
+            for sha, (name, data) in (self.files or {}).items():
+                target = root / sha / name
+                if target.is_file() and target.stat().st_size == len(data):
+                    continue   # content-addressed: already there (an earlier study)
+                target.parent.mkdir(parents=True, exist_ok=True)
+                tmp = target.with_name(f".{name}.{os.getpid()}.tmp")
+                tmp.write_bytes(data)
+                os.replace(tmp, target)
+            self.files = None   # the files are on disk; the scheduler keeps the bytes
+
+    return WmrCosimFiles(files)
 
 
 def compute_metrics(res, metrics, roles, t_start: float) -> dict[str, float]:
@@ -763,12 +977,16 @@ def run_study(study: Study | str | Path, *, workers: int | None = None,
     wanted = {r["run_id"] for r in study.runs}
     old = [r for r in read_table(study.output) if r.get("run_id") in wanted]
     done = {r["run_id"] for r in old}
+    skipped = len(done)
     todo = [r for r in study.runs if r["run_id"] not in done]
     rows = list(old)
     bar = _bar(len(study.runs), len(done), progress)
     state = {"n": 0, "failed": 0}
 
     def finished(row: dict, client) -> None:
+        if row["run_id"] in done:   # a run Dask ran twice (its worker died after it) is one row
+            return
+        done.add(row["run_id"])
         rows.append(row)
         state["n"] += 1
         state["failed"] += row.get("status") != "ok"
@@ -785,11 +1003,12 @@ def run_study(study: Study | str | Path, *, workers: int | None = None,
             from .engine import Session
 
             with Session() as session:
-                local = {"session": session, "systems": {}, "runs": 0}
+                local = {"session": session, "systems": {}, "runs": 0,
+                         "locate": lambda sha, name: study.file_paths[sha]}
                 for run in todo:
                     finished(execute_run(run, reuse=reuse, state=local), None)
         elif todo:
-            _run_dask(todo, workers, scheduler, finished)
+            _run_dask(study, todo, workers, scheduler, finished)
     finally:
         if bar is not None:
             bar.close()
@@ -799,7 +1018,7 @@ def run_study(study: Study | str | Path, *, workers: int | None = None,
     if figure:
         fig_path = summary_figure(study, rows)
     return StudyResult(table=study.output, rows=_ordered(rows, study), executed=state["n"],
-                       skipped=len(done), failed=state["failed"], figure=fig_path,
+                       skipped=skipped, failed=state["failed"], figure=fig_path,
                        wall_time=time.perf_counter() - t_start)
 
 
@@ -818,8 +1037,11 @@ def _bar(total: int, initial: int, progress: bool | None):
     return tqdm(total=total, initial=initial, unit="run", file=sys.stderr, desc="sweep")
 
 
-def _run_dask(todo: list[dict], workers: int | None, scheduler: str | None, finished) -> None:
-    from distributed import Client, LocalCluster, as_completed
+def _run_dask(study: Study, todo: list[dict], workers: int | None, scheduler: str | None,
+              finished) -> None:
+    from distributed import Client, LocalCluster
+
+    from wmr_cosim import __version__
 
     cluster = None
     if scheduler is None:
@@ -833,19 +1055,103 @@ def _run_dask(todo: list[dict], workers: int | None, scheduler: str | None, fini
         except (OSError, TimeoutError) as e:
             raise UserError(f"--scheduler {scheduler}: cannot connect ({e}); check the "
                             f"address (tcp://HOST:PORT) and that the scheduler runs") from None
-    futures = []
+    plugin = None
+    futures: list = []
     try:
-        futures = [client.submit(execute_run, run, key=f"wmr-run-{run['run_id']}", pure=False)
-                   for run in todo]
-        for fut in as_completed(futures):
-            finished(fut.result(), client)
+        if scheduler is not None:
+            try:
+                client.wait_for_workers(1, timeout=WORKER_WAIT_TIMEOUT)
+            except TimeoutError:
+                raise UserError(f"--scheduler {scheduler}: no Dask worker connected within "
+                                f"{WORKER_WAIT_TIMEOUT:g} s; start one with `dask worker "
+                                f"{scheduler}` (docs/cluster.md)") from None
+        check_workers(client)
+        files = {sha: study.files[sha] for run in todo for sha in run["files"]}
+        plugin = f"wmr-cosim-files-{uuid.uuid4().hex[:12]}"
+        try:
+            client.register_plugin(_files_plugin(files), name=plugin)
+        except Exception as e:
+            raise UserError(f"cannot ship the study's {len(files)} files to the Dask workers "
+                            f"({type(e).__name__}: {e})") from e
+        _, task = _worker_functions()
+        futures = client.map(task, todo, key=[f"wmr-run-{r['run_id']}" for r in todo],
+                             pure=False, version=__version__, modules=list(WORKER_MODULES))
+        _collect(client, futures, todo, finished)
     finally:
         for f in futures:
             if not f.done():
                 f.cancel()
+        if plugin is not None:
+            try:
+                client.unregister_worker_plugin(plugin)
+            except Exception:  # the scheduler may be gone; it forgets the plugin with it
+                pass
         client.close()
         if cluster is not None:
             cluster.close()
+
+
+def _collect(client, futures: list, todo: list[dict], finished) -> None:
+    """Hand each finished run's row to ``finished``; stop with a :class:`UserError` on a
+    worker that cannot run the study, or when the cluster has had no worker for
+    :data:`NO_WORKERS_TIMEOUT` seconds."""
+    from distributed import KilledWorker, as_completed
+
+    from wmr_cosim import __version__
+
+    run_of = {f.key: run for f, run in zip(futures, todo)}
+    pending = as_completed(futures)
+    last_check = time.monotonic()
+    no_workers_since = None
+    while not pending.is_empty():
+        batch = pending.next_batch(block=False)
+        if not batch:
+            time.sleep(0.02)
+            now = time.monotonic()
+            if now - last_check >= 1.0:
+                last_check = now
+                try:
+                    n_workers = len(client.nthreads())
+                except Exception as e:
+                    raise UserError(f"lost the Dask scheduler ({type(e).__name__}: {e}); the "
+                                    f"finished runs are in the table, rerun to resume") from None
+                if n_workers:
+                    no_workers_since = None
+                elif no_workers_since is None:
+                    no_workers_since = now
+                elif now - no_workers_since > NO_WORKERS_TIMEOUT:
+                    raise UserError(f"no Dask worker on the scheduler for {NO_WORKERS_TIMEOUT:g} s "
+                                    f"({pending.count()} runs not done); start workers and rerun: "
+                                    f"the finished runs are in the table")
+            continue
+        for fut in batch:
+            run = run_of.pop(fut.key)
+            if fut.status == "finished":
+                row = fut.result()
+            elif fut.status == "error":
+                exc = fut.exception()
+                if not isinstance(exc, KilledWorker):
+                    raise UserError(f"run {run['run_id']} ({run['system']}) failed on the "
+                                    f"cluster: {type(exc).__name__}: "
+                                    f"{' '.join(str(exc).split())[:300]}") from exc
+                row = _error_row(run, "KilledWorker: its worker died every time it ran it "
+                                      "(Dask's allowed-failures); a crash in an FMU?")
+            else:
+                raise UserError(f"run {run['run_id']} ({run['system']}) was {fut.status} by "
+                                f"the Dask scheduler; rerun to resume (finished runs are kept)")
+            fut.release()
+            if "__worker_problem__" in row:
+                addr, info = row["__worker_problem__"]
+                raise UserError(worker_problem(addr, info, __version__))
+            finished(row, client)
+
+
+def _error_row(run: dict, message: str) -> dict:
+    row = {"run_id": run["run_id"], "system": run["system"], "sample": run["sample"],
+           **run["params"], "status": "error", "message": message, "worker": ""}
+    row.update({c: math.nan for m in run["metrics"] for c in METRIC_COLUMNS[m]})
+    row.update(wall_time=math.nan, setup_time=math.nan, loop_time=math.nan)
+    return row
 
 
 # ---------------------------------------------------------------------------------------

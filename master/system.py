@@ -922,3 +922,29 @@ def write_system_toml(spec: dict, path: str | Path, *, name: str | None = None,
             lines.extend(f"{_toml_key(k)} = {_toml_value(v)}" for k, v in params.items())
     path.write_text("\n".join(lines) + "\n")
     return path
+
+
+# ---------------------------------------------------------------------------------------
+# Loading from text (wmr_cosim.master.sweep: a Dask worker gets a system file's text and
+# its FMUs as data, never the client's paths)
+
+
+def load_system_text(text: str, path: str | Path, fmus: dict[str, str | Path]) -> System:
+    """A system from the text of a system file whose FMUs are given, not looked up.
+
+    ``path`` names the file in messages (and is the base of any path the text still
+    resolves); ``fmus`` maps instance names to FMU files, used instead of the text's
+    ``fmu = "..."`` entries (an instance not in it resolves its entry as :func:`load_system`
+    does).  Checked exactly like :func:`load_system`.
+    """
+    path = Path(path)
+    try:
+        doc = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as e:
+        raise UserError(f"{path}: not valid TOML ({e}); fix the syntax") from None
+    instances = doc.get("instances")
+    if isinstance(instances, dict):
+        for name, spec in instances.items():
+            if isinstance(spec, dict) and name in fmus:
+                spec["fmu"] = str(Path(fmus[name]).resolve())
+    return _build(path, doc, [])
