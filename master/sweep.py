@@ -1125,20 +1125,24 @@ def _collect(client, futures: list, todo: list[dict], finished) -> None:
                                     f"the finished runs are in the table")
             continue
         for fut in batch:
-            run = run_of.pop(fut.key)
-            if fut.status == "finished":
+            run = run_of[fut.key]
+            if fut.status in ("lost", "pending"):
+                # Finished, but its result died with its worker before we fetched it: Dask
+                # runs it again, and it comes back here once more (still one row).
+                pending.add(fut)
+                continue
+            if fut.status == "cancelled":
+                raise UserError(f"run {run['run_id']} ({run['system']}) was cancelled by the "
+                                f"Dask scheduler; rerun to resume (finished runs are kept)")
+            try:
                 row = fut.result()
-            elif fut.status == "error":
-                exc = fut.exception()
-                if not isinstance(exc, KilledWorker):
-                    raise UserError(f"run {run['run_id']} ({run['system']}) failed on the "
-                                    f"cluster: {type(exc).__name__}: "
-                                    f"{' '.join(str(exc).split())[:300]}") from exc
+            except KilledWorker:
                 row = _error_row(run, "KilledWorker: its worker died every time it ran it "
                                       "(Dask's allowed-failures); a crash in an FMU?")
-            else:
-                raise UserError(f"run {run['run_id']} ({run['system']}) was {fut.status} by "
-                                f"the Dask scheduler; rerun to resume (finished runs are kept)")
+            except Exception as exc:
+                raise UserError(f"run {run['run_id']} ({run['system']}) failed on the cluster: "
+                                f"{type(exc).__name__}: {' '.join(str(exc).split())[:300]}") from exc
+            del run_of[fut.key]
             fut.release()
             if "__worker_problem__" in row:
                 addr, info = row["__worker_problem__"]

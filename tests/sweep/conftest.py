@@ -63,3 +63,61 @@ STUDY_20 = """
     set = "disturbance.harmonic_frequency"
     values = [0.5, 2.0]
 """
+
+
+def study_text(text: str, out: Path, systems: Path, fmus: Path | None = None) -> str:
+    text = textwrap.dedent(text).replace("{systems}", systems.as_posix()).replace("{out}", out.as_posix())
+    return text.replace("{fmus}", fmus.as_posix()) if fmus is not None else text
+
+
+@pytest.fixture(scope="session")
+def serial_reference(tmp_path_factory, sweep_dirs):
+    """STUDY_20 executed serially in this process, fresh instances per run: {run_id: row}.
+
+    Run ids hash contents, not paths: a copy of the same FMUs and system files elsewhere (on
+    a worker, or in another test's folder) gives the same ids."""
+    from wmr_cosim.master.sweep import run_study
+
+    fmus, systems = sweep_dirs
+    tmp = tmp_path_factory.mktemp("sweep_serial")
+    path = tmp / "study.toml"
+    path.write_text(study_text(STUDY_20 % "serial.parquet", tmp, systems))
+    res = run_study(path, workers=0, reuse=False, figure=False)
+    assert res.executed == 20 and res.failed == 0
+    return {r["run_id"]: r for r in res.rows}
+
+
+def same_rows(rows, reference):
+    """Every run of the reference exactly once, with equal metrics."""
+    from wmr_cosim.master.sweep import METRIC_COLUMNS
+
+    ids = [r["run_id"] for r in rows]
+    assert len(ids) == len(set(ids)), "a run is in the table twice"
+    assert set(ids) == set(reference)
+    for r in rows:
+        ref = reference[r["run_id"]]
+        assert r["status"] == "ok", r["message"]
+        for c in [c for cols in METRIC_COLUMNS.values() for c in cols] + ["system", "constant", "frequency"]:
+            assert r[c] == ref[c], (r["run_id"], c, r[c], ref[c])
+
+
+@pytest.fixture(scope="session")
+def cluster_venvs(tmp_path_factory):
+    """The wheel built from this checkout; a venv with only it (and its dependencies), and
+    one with only dask, distributed and numpy. Made once per test session (~25 s)."""
+    from .cluster import make_venvs
+
+    return make_venvs(tmp_path_factory.mktemp("cluster_venvs"))
+
+
+@pytest.fixture
+def dask_cluster(tmp_path):
+    """A :class:`tests.sweep.cluster.Cluster` under tmp_path; every process it started is
+    ended when the test ends, passed or not."""
+    from .cluster import Cluster
+
+    cluster = Cluster(tmp_path / "cluster")
+    try:
+        yield cluster
+    finally:
+        cluster.close()

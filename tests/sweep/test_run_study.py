@@ -12,46 +12,16 @@ import signal
 
 import pytest
 
-from wmr_cosim.master.sweep import METRIC_COLUMNS, read_table, run_study
+from wmr_cosim.master.sweep import read_table, run_study
 
-from .conftest import STUDY_20
-
-METRICS = [c for cols in METRIC_COLUMNS.values() for c in cols]
-
-
-@pytest.fixture(scope="module")
-def serial_reference(tmp_path_factory, sweep_dirs):
-    """The 20-run study executed serially in this process, fresh instances per run."""
-    fmus, systems = sweep_dirs
-    tmp = tmp_path_factory.mktemp("sweep_serial")
-    path = tmp / "study.toml"
-    path.write_text(_study_text(STUDY_20 % "serial.parquet", tmp, systems))
-    res = run_study(path, workers=0, reuse=False, figure=False)
-    assert res.executed == 20 and res.failed == 0
-    return {r["run_id"]: r for r in res.rows}
-
-
-def _study_text(text, out, systems):
-    import textwrap
-
-    return textwrap.dedent(text).replace("{systems}", systems.as_posix()).replace("{out}", out.as_posix())
-
-
-def _same(rows, reference):
-    assert {r["run_id"] for r in rows} == set(reference)
-    for r in rows:
-        ref = reference[r["run_id"]]
-        assert r["status"] == "ok", r["message"]
-        for c in METRICS + ["system", "constant", "frequency"]:
-            assert r[c] == ref[c], (r["run_id"], c, r[c], ref[c])
-
+from .conftest import STUDY_20, same_rows
 
 @pytest.mark.slow
 def test_local_cluster_equals_serial_runs(write_study, serial_reference, tmp_path):
     path = write_study(STUDY_20 % "cluster.parquet")
     res = run_study(path, workers=2, progress=False)
     assert res.executed == 20 and res.skipped == 0 and res.failed == 0
-    _same(read_table(tmp_path / "cluster.parquet"), serial_reference)
+    same_rows(read_table(tmp_path / "cluster.parquet"), serial_reference)
     assert len({r["worker"] for r in res.rows}) == 2
     assert res.figure is not None and res.figure.stat().st_size > 0
     # Finished: a rerun starts no cluster and runs nothing.
@@ -75,7 +45,7 @@ def test_killed_worker_loses_no_finished_run(write_study, serial_reference, tmp_
 
     res = run_study(path, workers=2, on_result=kill_one_worker, figure=False)
     assert killed and res.executed == 20 and res.failed == 0
-    _same(read_table(tmp_path / "killed.parquet"), serial_reference)
+    same_rows(read_table(tmp_path / "killed.parquet"), serial_reference)
 
 
 def test_interrupted_study_resumes(write_study, serial_reference, tmp_path):
@@ -92,7 +62,7 @@ def test_interrupted_study_resumes(write_study, serial_reference, tmp_path):
     assert res.executed == 14 and res.skipped == 6
     rows = read_table(tmp_path / "resumed.csv")
     # CSV round trip: floats written with repr, so values are exact.
-    _same(rows, serial_reference)
+    same_rows(rows, serial_reference)
 
 
 def test_random_study_runs_and_draws_a_box_plot(write_study, tmp_path):
