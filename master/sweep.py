@@ -724,44 +724,82 @@ WORKER_WAIT_TIMEOUT = 30.0
 NO_WORKERS_TIMEOUT = 60.0
 
 
-def _worker_functions():
-    """(probe, task): the two functions a worker runs, made here as closures so that
-    cloudpickle pickles them *by value*.  The scheduler and the worker unpickle them without
-    importing wmr_cosim; the import happens inside, where a failure becomes an answer
-    (a pickled reference to ``wmr_cosim...execute_run`` that a worker cannot import kills
-    the worker's connection instead, and Dask waits for another worker forever)."""
+#: The code a worker runs outside wmr_cosim: the probe, the task that calls
+#: :func:`execute_run`, and the worker plugin that writes the shipped files.  It is compiled
+#: from this text into a namespace of its own (:func:`_worker_code`), so cloudpickle pickles
+#: it *by value* and with no path of this machine in it: the scheduler and a worker unpickle
+#: it without importing wmr_cosim, and the import happens inside, where a failure becomes an
+#: answer.  (A pickled reference to ``wmr_cosim.master.sweep.execute_run`` that a worker
+#: cannot import breaks the worker's connection instead: the worker dies, the scheduler
+#: waits for another one, and the client waits forever.)
+_WORKER_SOURCE = """
+from distributed.diagnostics.plugin import WorkerPlugin
 
-    def probe(modules):
-        import importlib
+
+def probe(modules):
+    import importlib, os, socket, sys
+
+    info = {"host": socket.gethostname(), "pid": os.getpid(), "python": sys.version.split()[0],
+            "version": None, "module": None, "missing": None, "error": None}
+    for m in modules:
+        try:
+            importlib.import_module(m)
+        except Exception as e:   # ImportError, or a module that fails as it imports
+            info.update(module=m, missing=getattr(e, "name", None) or m,
+                        error=f"{type(e).__name__}: {e}")
+            break
+    else:
+        info["version"] = getattr(sys.modules["wmr_cosim"], "__version__", None)
+    return info
+
+
+def task(run, version, modules):
+    info = probe(modules)
+    if info["missing"] or info["version"] != version:
+        from distributed import get_worker
+
+        return {"__worker_problem__": (get_worker().address, info)}
+    from wmr_cosim.master.sweep import execute_run
+
+    return execute_run(run)
+
+
+class WmrCosimFiles(WorkerPlugin):
+    # Writes {sha256: (name, bytes)} to <local_directory>/<folder>/<sha256>/<name>.
+    def __init__(self, files, folder):
+        self.files, self.folder = files, folder
+
+    def setup(self, worker):
         import os
-        import socket
-        import sys
+        from pathlib import Path
 
-        info = {"host": socket.gethostname(), "pid": os.getpid(),
-                "python": sys.version.split()[0], "version": None, "module": None,
-                "missing": None, "error": None}
-        for m in modules:
-            try:
-                importlib.import_module(m)
-            except Exception as e:  # ImportError, or a module that fails as it imports
-                info.update(module=m, missing=getattr(e, "name", None) or m,
-                            error=f"{type(e).__name__}: {e}")
-                break
-        else:
-            info["version"] = getattr(sys.modules["wmr_cosim"], "__version__", None)
-        return info
+        root = Path(worker.local_directory) / self.folder
+        for sha, (name, data) in (self.files or {}).items():
+            target = root / sha / name
+            if target.is_file() and target.stat().st_size == len(data):
+                continue   # content-addressed: there already (an earlier study)
+            target.parent.mkdir(parents=True, exist_ok=True)
+            tmp = target.with_name(f".{name}.{os.getpid()}.tmp")
+            tmp.write_bytes(data)
+            os.replace(tmp, target)
+        self.files = None   # on disk now; the scheduler keeps the bytes for later workers
+"""
 
-    def task(run, version, modules):
-        info = probe(modules)
-        if info["missing"] or info["version"] != version:
-            from distributed import get_worker
 
-            return {"__worker_problem__": (get_worker().address, info)}
-        from wmr_cosim.master.sweep import execute_run
+def _worker_code() -> dict:
+    """The namespace of :data:`_WORKER_SOURCE` (compiled anew: nothing of it is importable)."""
+    ns: dict = {"__name__": "wmr_cosim_worker_code"}
+    exec(compile(_WORKER_SOURCE, "<wmr-cosim worker code>", "exec"), ns)
+    return ns
 
-        return execute_run(run)
 
-    return probe, task
+def _worker_functions():
+    """(probe, task) of :data:`_WORKER_SOURCE`: ``probe(modules)`` imports each module and
+    answers host, pid, Python, the wmr-cosim version or the first module that failed;
+    ``task(run, version, modules)`` probes, then returns :func:`execute_run`'s row, or
+    ``{"__worker_problem__": (worker address, probe answer)}``."""
+    ns = _worker_code()
+    return ns["probe"], ns["task"]
 
 
 def worker_problem(address: str, info: dict, version: str) -> str | None:
@@ -809,32 +847,10 @@ def check_workers(client, workers: list[str] | None = None) -> dict[str, dict]:
 def _files_plugin(files: dict[str, tuple[str, bytes]]):
     """A worker plugin writing ``{sha256: (name, bytes)}`` to
     ``<local_directory>/wmr-cosim-files/<sha256>/<name>`` on every worker, now and on each
-    one that joins later (a restarted one too).  Defined here, so pickled by value: it
-    unpickles on a worker without wmr_cosim (which then fails its check, not its start)."""
-    from distributed.diagnostics.plugin import WorkerPlugin
-
-    folder = SHIPPED_DIR
-
-    class WmrCosimFiles(WorkerPlugin):
-        def __init__(self, files):
-            self.files = files
-
-        def setup(self, worker):
-            import os
-            from pathlib import Path
-
-            root = Path(worker.local_directory) / folder
-            for sha, (name, data) in (self.files or {}).items():
-                target = root / sha / name
-                if target.is_file() and target.stat().st_size == len(data):
-                    continue   # content-addressed: already there (an earlier study)
-                target.parent.mkdir(parents=True, exist_ok=True)
-                tmp = target.with_name(f".{name}.{os.getpid()}.tmp")
-                tmp.write_bytes(data)
-                os.replace(tmp, target)
-            self.files = None   # the files are on disk; the scheduler keeps the bytes
-
-    return WmrCosimFiles(files)
+    one that joins later (a restarted one too).  Pickled by value (see
+    :data:`_WORKER_SOURCE`): it unpickles on a worker without wmr_cosim, which then fails
+    its check, not its start."""
+    return _worker_code()["WmrCosimFiles"](files, SHIPPED_DIR)
 
 
 def compute_metrics(res, metrics, roles, t_start: float) -> dict[str, float]:
