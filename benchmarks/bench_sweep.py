@@ -9,9 +9,13 @@ out cluster start-up and the workers' first FMU loads), and the scaling efficien
 rate(2) / (2 rate(1)).  The single-run reference: a ``wmr-cosim run`` subprocess of the
 same system, and a fresh in-process ``System.run`` (instantiate, run, free).  The per-run
 overhead of the sweep is its time per run with one worker minus the stepping loop of
-one run.  Asserts nothing.
+one run.  With ``--scheduler tcp://HOST:PORT`` the same study also runs on that cluster
+(e.g. ``dask worker`` processes from a venv holding only the wheel; docs/cluster.md), its
+total including the check of the workers and shipping the system files and FMUs to them.
+Asserts nothing.
 
 Usage: .venv/bin/python benchmarks/bench_sweep.py [--stop-time T] [--amplitudes N]
+           [--scheduler tcp://HOST:PORT]
 """
 from __future__ import annotations
 
@@ -46,6 +50,8 @@ def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--stop-time", type=float, default=2.0)
     ap.add_argument("--amplitudes", type=int, default=8)
+    ap.add_argument("--scheduler", default=None, metavar="tcp://HOST:PORT",
+                    help="also run the study on this existing Dask cluster")
     args = ap.parse_args()
 
     from wmr_cosim import master
@@ -82,15 +88,16 @@ def main() -> None:
 
         # -- the sweep with 1 and 2 workers --------------------------------------------
         rates, per_run, totals, loops, setups, n_runs = {}, {}, {}, {}, {}, 0
-        for workers in (1, 2):
+        for workers in (1, 2) + (("cluster",) if args.scheduler else ()):
             out = tmp / f"sweep_{workers}.parquet"
             study = load_study(_write(tmp / f"study_{workers}.toml", STUDY.format(
                 stop=args.stop_time, metrics_from=min(5.0, args.stop_time / 2),
                 out=out.as_posix(), systems=systems, n=args.amplitudes)))
             n_runs = len(study.runs)
             stamps = []
+            where = ({"scheduler": args.scheduler} if workers == "cluster" else {"workers": workers})
             t = time.perf_counter()
-            res = run_study(study, workers=workers, figure=False, progress=False,
+            res = run_study(study, figure=False, progress=False, **where,
                             on_result=lambda row, n, client: stamps.append(time.perf_counter()))
             totals[workers] = time.perf_counter() - t
             assert res.executed == n_runs and res.failed == 0
@@ -106,6 +113,10 @@ def main() -> None:
         print(f"  {w} worker{'s' if w > 1 else ' '}   total {totals[w]:6.2f} s (cluster start "
               f"included), steady rate {rates[w]:6.2f} runs/s, worker time per run "
               f"{1e3 * per_run[w]:6.1f} ms")
+    if args.scheduler:
+        print(f"  {args.scheduler}: total {totals['cluster']:6.2f} s (workers checked, files "
+              f"shipped), steady rate {rates['cluster']:6.2f} runs/s, worker time per run "
+              f"{1e3 * per_run['cluster']:6.1f} ms")
     print(f"  scaling efficiency rate(2) / (2 rate(1)) = {rates[2] / (2 * rates[1]):.2f}")
     print(f"  1 worker: mean stepping loop {1e3 * loops[1]:.1f} ms, set-up of a reused run "
           f"{1e3 * setups[1]:.1f} ms; time per run - loop = {1e3 * (1 / rates[1] - loops[1]):.1f} ms "

@@ -816,15 +816,18 @@ def worker_problem(address: str, info: dict, version: str) -> str | None:
     return None
 
 
-def check_workers(client, workers: list[str] | None = None) -> dict[str, dict]:
-    """Probe every worker (or ``workers``): raise a :class:`UserError` naming the first one
-    that cannot import :data:`WORKER_MODULES` or runs another wmr-cosim version.  Returns
-    the probe answers by worker address."""
+def check_workers(client) -> dict[str, dict]:
+    """Check the cluster before the first run: raise a :class:`UserError` naming the
+    scheduler or the first worker whose Python minor version differs from this client's
+    (the task code goes to them as bytecode), then the first worker that cannot import
+    :data:`WORKER_MODULES` or runs another wmr-cosim version.  Returns the workers' probe
+    answers by address."""
     from wmr_cosim import __version__
 
+    _check_pythons(client)
     probe, _ = _worker_functions()
     try:
-        answers = client.run(probe, list(WORKER_MODULES), workers=workers, on_error="return",
+        answers = client.run(probe, list(WORKER_MODULES), on_error="return",
                              callback_timeout=WORKER_WAIT_TIMEOUT)
     except (OSError, TimeoutError) as e:
         raise UserError(f"the Dask workers did not answer the wmr-cosim check within "
@@ -842,6 +845,22 @@ def check_workers(client, workers: list[str] | None = None) -> dict[str, dict]:
         more = f" (and {len(problems) - 1} more workers)" if len(problems) > 1 else ""
         raise UserError(" ".join(problems[0].split()) + more)
     return answers
+
+
+def _check_pythons(client) -> None:
+    """Raise a :class:`UserError` naming the scheduler or the first worker whose Python
+    minor version is not this client's (Dask's own version report, no code sent)."""
+    versions = client.get_versions(check=False)
+    here = sys.version.split()[0]
+    hosts = [("the Dask scheduler", versions["scheduler"])]
+    hosts += [(f"Dask worker {a}", v) for a, v in sorted(versions["workers"].items())]
+    for who, v in hosts:
+        py = str(v.get("host", {}).get("python", "?")).split(".final")[0]
+        if py.split(".")[:2] != here.split(".")[:2]:
+            raise UserError(f"{who} runs Python {py} but this client runs Python {here}; use "
+                            f"the same Python {'.'.join(here.split('.')[:2])} on the client, "
+                            f"the scheduler and every worker (the study's task code goes to "
+                            f"them as bytecode; see docs/cluster.md)")
 
 
 def _files_plugin(files: dict[str, tuple[str, bytes]]):
@@ -1119,26 +1138,32 @@ def _collect(client, futures: list, todo: list[dict], finished) -> None:
     pending = as_completed(futures)
     last_check = time.monotonic()
     no_workers_since = None
+    known = set(client.nthreads())
     while not pending.is_empty():
+        now = time.monotonic()
+        if now - last_check >= 1.0:   # the cluster, once a second
+            last_check = now
+            try:
+                workers = set(client.nthreads())
+                if workers - known:   # a worker joined: its Python, before its first task
+                    _check_pythons(client)
+                    known |= workers
+            except UserError:
+                raise
+            except Exception as e:
+                raise UserError(f"lost the Dask scheduler ({type(e).__name__}: {e}); the "
+                                f"finished runs are in the table, rerun to resume") from None
+            if workers:
+                no_workers_since = None
+            elif no_workers_since is None:
+                no_workers_since = now
+            elif now - no_workers_since > NO_WORKERS_TIMEOUT:
+                raise UserError(f"no Dask worker on the scheduler for {NO_WORKERS_TIMEOUT:g} s "
+                                f"({pending.count()} runs not done); start workers and rerun: "
+                                f"the finished runs are in the table")
         batch = pending.next_batch(block=False)
         if not batch:
             time.sleep(0.02)
-            now = time.monotonic()
-            if now - last_check >= 1.0:
-                last_check = now
-                try:
-                    n_workers = len(client.nthreads())
-                except Exception as e:
-                    raise UserError(f"lost the Dask scheduler ({type(e).__name__}: {e}); the "
-                                    f"finished runs are in the table, rerun to resume") from None
-                if n_workers:
-                    no_workers_since = None
-                elif no_workers_since is None:
-                    no_workers_since = now
-                elif now - no_workers_since > NO_WORKERS_TIMEOUT:
-                    raise UserError(f"no Dask worker on the scheduler for {NO_WORKERS_TIMEOUT:g} s "
-                                    f"({pending.count()} runs not done); start workers and rerun: "
-                                    f"the finished runs are in the table")
             continue
         for fut in batch:
             run = run_of[fut.key]

@@ -24,6 +24,9 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[2]
 PIP_TIMEOUT = 900
+#: Even with --no-dashboard a scheduler serves HTTP (health, metrics) on 0.0.0.0:8787:
+#: loopback and a free port instead.
+LOOPBACK_HTTP = ("--no-dashboard", "--dashboard-address", "127.0.0.1:0")
 
 
 def _copy_sources(dest: Path) -> Path:
@@ -108,7 +111,7 @@ class Cluster:
         return p
 
     def start_scheduler(self, venv: Path, timeout: float = 60.0) -> str:
-        p = self._spawn(venv, ["scheduler", "--host", "127.0.0.1", "--port", "0", "--no-dashboard",
+        p = self._spawn(venv, ["scheduler", "--host", "127.0.0.1", "--port", "0", *LOOPBACK_HTTP,
                                "--scheduler-file", str(self.scheduler_file)], "scheduler.log")
         deadline = time.monotonic() + timeout
         while time.monotonic() < deadline:
@@ -123,7 +126,7 @@ class Cluster:
 
     def start_worker(self, venv: Path, name: str, *extra: str) -> subprocess.Popen:
         p = self._spawn(venv, ["worker", self.address, "--host", "127.0.0.1", "--name", name,
-                               "--nworkers", "1", "--nthreads", "1", "--no-dashboard",
+                               "--nworkers", "1", "--nthreads", "1", *LOOPBACK_HTTP,
                                "--local-directory", str(self.base / f"local-{name}"), *extra],
                         f"worker-{name}.log")
         self.workers[name] = p
@@ -156,7 +159,7 @@ class Cluster:
                     continue
         for p in reversed(self.procs):
             try:
-                p.wait(timeout=10)
+                p.wait(timeout=5)
             except subprocess.TimeoutExpired:
                 try:
                     os.killpg(p.pid, signal.SIGKILL)

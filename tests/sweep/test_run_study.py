@@ -124,3 +124,25 @@ def test_a_failing_run_is_an_error_row_and_the_study_goes_on(write_study, tmp_pa
     assert good["status"] == "ok" and good["avg_pct"] > 0
     # an error row is finished too: a rerun does not retry it
     assert run_study(path, workers=0, figure=False).executed == 0
+
+
+@pytest.mark.slow
+def test_a_cluster_left_without_workers_stops_the_study_with_a_message(write_study, tmp_path, monkeypatch):
+    from distributed import LocalCluster
+
+    from wmr_cosim.master import sweep
+    from wmr_cosim.master.errors import UserError
+
+    monkeypatch.setattr(sweep, "NO_WORKERS_TIMEOUT", 1.0)
+    path = write_study(STUDY_20 % "orphan.csv")
+
+    def retire_all(row, n_done, client):
+        if n_done == 2:
+            client.retire_workers(list(client.nthreads()), close_workers=True, remove=True)
+
+    with LocalCluster(n_workers=1, threads_per_worker=1, processes=True,
+                      dashboard_address=None) as cluster:
+        with pytest.raises(UserError, match=r"^no Dask worker on the scheduler for 1 s \(\d+ runs "
+                                            r"not done\); start workers and rerun"):
+            run_study(path, scheduler=cluster.scheduler_address, on_result=retire_all, figure=False)
+    assert 2 <= len(read_table(tmp_path / "orphan.csv")) < 20

@@ -158,3 +158,42 @@ def test_a_scheduler_without_workers_fails_with_a_message(write_study, monkeypat
                                             "`dask worker tcp://"):
             run_study(path, scheduler=cluster.scheduler_address, figure=False)
         assert time.perf_counter() - t < 10
+
+
+class _FakeClient:
+    """What check_workers asks of a distributed.Client."""
+
+    def __init__(self, pythons: dict, answers: dict):
+        self.pythons, self.answers = pythons, answers
+
+    def get_versions(self, check=False):
+        host = {w: {"host": {"python": f"{v}.final.0"}} for w, v in self.pythons.items()}
+        return {"scheduler": host.pop("scheduler"), "workers": host, "client": {}}
+
+    def run(self, function, *args, **kwargs):
+        return self.answers
+
+
+def test_another_python_minor_version_fails_before_any_code_is_shipped():
+    import sys
+
+    from wmr_cosim.master.sweep import check_workers
+
+    here = sys.version.split()[0]
+    major, minor = sys.version_info[:2]
+    other = f"{major}.{minor + 1}.0"
+    probe, _ = _worker_functions()
+    good = probe(list(WORKER_MODULES))
+    same = f"{major}.{minor}.99"     # another micro version is fine
+    assert check_workers(_FakeClient({"scheduler": same, "tcp://w:1": here}, {"tcp://w:1": good}))
+    with pytest.raises(UserError, match=rf"^Dask worker tcp://w:2 runs Python {other} but this "
+                                        rf"client runs Python {here}; use the same Python {major}.{minor} "):
+        check_workers(_FakeClient({"scheduler": here, "tcp://w:1": here, "tcp://w:2": other}, {}))
+    with pytest.raises(UserError, match=rf"^the Dask scheduler runs Python {other}"):
+        check_workers(_FakeClient({"scheduler": other, "tcp://w:1": here}, {}))
+    bad = dict(good, version=None, module="wmr_cosim", missing="wmr_cosim",
+               error="ModuleNotFoundError: No module named 'wmr_cosim'")
+    with pytest.raises(UserError) as e:
+        check_workers(_FakeClient({"scheduler": here, "tcp://w:1": here, "tcp://w:2": here, "tcp://w:3": here},
+                                  {"tcp://w:1": good, "tcp://w:2": bad, "tcp://w:3": bad}))
+    assert str(e.value).startswith("Dask worker tcp://w:2 ") and str(e.value).endswith("(and 1 more workers)")
