@@ -50,10 +50,12 @@ def _pip_env() -> dict:
 
 
 def _venv(path: Path, packages: list[str]) -> tuple[Path, float]:
+    """A venv without pip of its own, filled by this environment's pip (``--python``) and
+    without compiling bytecode at install (about 3x faster; imports compile what they use)."""
     t = time.perf_counter()
-    _check([sys.executable, "-m", "venv", str(path)], f"python -m venv {path}")
-    _check([str(path / "bin" / "python"), "-m", "pip", "install", "--quiet", *packages],
-           f"pip install {' '.join(packages)} into {path}")
+    _check([sys.executable, "-m", "venv", "--without-pip", str(path)], f"python -m venv {path}")
+    _check([sys.executable, "-m", "pip", "--python", str(path / "bin" / "python"), "install",
+            "--quiet", "--no-compile", *packages], f"pip install {' '.join(packages)} into {path}")
     return path, time.perf_counter() - t
 
 
