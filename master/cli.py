@@ -91,7 +91,7 @@ def _parser() -> argparse.ArgumentParser:
                     help="LocalCluster worker processes (default: CPU count; 0: in this process)")
     sw.add_argument("--scheduler", metavar="tcp://HOST:PORT",
                     help=f"use an existing Dask cluster (its workers need only `pip install "
-                         f"wmr-cosim=={__version__}` on the same Python; docs/cluster.md)")
+                         f"wmr-cosim=={__version__}` on the same Python; README: Running on a cluster)")
     sw.add_argument("--fmus", action="append", default=[], type=Path, metavar="DIR", help=FMUS_HELP)
     sw.add_argument("--quiet", action="store_true", help="no progress bar, no summary")
     sw.add_argument("--debug", action="store_true", default=argparse.SUPPRESS)

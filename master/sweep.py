@@ -86,11 +86,12 @@ another (the same session reuse; ``reuse=False`` instantiates per run as ``wmr-c
 run`` does).
 
 What a worker gets (nothing by hand but ``pip install wmr-cosim==<this version>``; see
-``docs/cluster.md``): the study's system files as text and its FMUs as bytes, read once on
-the client and keyed by their SHA-256; a worker plugin (:func:`_files_plugin`, also run on
-workers that join later) writes them under the worker's ``local_directory``
-(``wmr-cosim-files/<sha256>/<file name>``), and a run names its files by hash only, so no
-client path is used on a worker (:func:`wmr_cosim.master.system.load_system_text`).  The
+the README, "Running on a cluster"): the study's system files as text and its FMUs as
+bytes, read once on the client and keyed by their SHA-256; a worker plugin
+(:func:`_files_plugin`, also run on workers that join later) writes them under the
+worker's ``local_directory`` (``wmr-cosim-files/<sha256>/<file name>``), and a run names
+its files by hash only, so no client path is used on a worker
+(:func:`wmr_cosim.master.system.load_system_text`).  The
 task function and the checks are pickled by value: the scheduler needs only dask and
 distributed, and a worker that lacks wmr_cosim (or one of its modules) or runs another
 wmr-cosim version fails the study at once with a one-line
@@ -100,9 +101,10 @@ leaving the client waiting.  Every worker is checked before the first run
 
 A worker that dies takes only its running tasks with it; Dask reruns them elsewhere and
 the table gets each run once.  A run whose workers keep dying (Dask's
-``distributed.scheduler.allowed-failures``, default 3, then ``KilledWorker``) is an error row.  With no worker on the
-scheduler for :data:`NO_WORKERS_TIMEOUT` seconds the study stops with a message (what
-finished is in the table; rerun to resume).
+``distributed.scheduler.allowed-failures``, default 3, then ``KilledWorker``) is an error
+row.  With no worker on the scheduler for :data:`NO_WORKERS_TIMEOUT` seconds the study
+stops with a message (what finished is in the table; rerun to resume).  Scheduler and
+workers must run this client's Python minor version (checked: the task code is bytecode).
 """
 from __future__ import annotations
 
@@ -809,7 +811,7 @@ def worker_problem(address: str, info: dict, version: str) -> str | None:
     if info.get("missing"):
         return (f"{where} cannot import {info['module']} ({info['error']}); install "
                 f"wmr-cosim=={version} in the worker's environment "
-                f"(pip install wmr-cosim=={version}; see docs/cluster.md)")
+                f"(pip install wmr-cosim=={version}; README: Running on a cluster)")
     if info.get("version") != version:
         return (f"{where} runs wmr-cosim {info.get('version')} but this client runs "
                 f"wmr-cosim {version}; install wmr-cosim=={version} on every worker")
@@ -860,7 +862,7 @@ def _check_pythons(client) -> None:
             raise UserError(f"{who} runs Python {py} but this client runs Python {here}; use "
                             f"the same Python {'.'.join(here.split('.')[:2])} on the client, "
                             f"the scheduler and every worker (the study's task code goes to "
-                            f"them as bytecode; see docs/cluster.md)")
+                            f"them as bytecode; README: Running on a cluster)")
 
 
 def _files_plugin(files: dict[str, tuple[str, bytes]]):
@@ -1099,7 +1101,7 @@ def _run_dask(study: Study, todo: list[dict], workers: int | None, scheduler: st
             except TimeoutError:
                 raise UserError(f"--scheduler {scheduler}: no Dask worker connected within "
                                 f"{WORKER_WAIT_TIMEOUT:g} s; start one with `dask worker "
-                                f"{scheduler}` (docs/cluster.md)") from None
+                                f"{scheduler}` (README: Running on a cluster)") from None
         check_workers(client)
         files = {sha: study.files[sha] for run in todo for sha in run["files"]}
         plugin = f"wmr-cosim-files-{uuid.uuid4().hex[:12]}"
@@ -1181,8 +1183,9 @@ def _collect(client, futures: list, todo: list[dict], finished) -> None:
                 row = _error_row(run, "KilledWorker: its worker died every time it ran it "
                                       "(Dask's allowed-failures); a crash in an FMU?")
             except Exception as exc:
+                text = " ".join(str(exc).split())[:300]
                 raise UserError(f"run {run['run_id']} ({run['system']}) failed on the cluster: "
-                                f"{type(exc).__name__}: {' '.join(str(exc).split())[:300]}") from exc
+                                f"{type(exc).__name__}: {text}") from exc
             del run_of[fut.key]
             fut.release()
             if "__worker_problem__" in row:
