@@ -80,6 +80,52 @@ import ctypes as _ctypes  # noqa: E402
 
 _ctypes.pythonapi.Py_IncRef(_ctypes.py_object(globals()))
 
+
+# pythonfmu 0.7.0's library destroys its static std::shared_ptr<PyState> at process exit and then
+# resets it again from its __attribute__((destructor)) function, releasing the freed control
+# block a second time: heap corruption, "free(): corrupted unsorted chunks" (docs/interop.md).
+# Exit handlers run last registered first, so registering the library's own reset,
+# finalizePythonInterpreter(), now (after the library was loaded) empties the shared_ptr before
+# either runs. For every loaded pythonfmu library (binaries/linux64/*.so exporting it), once per
+# process; it is made RTLD_NODELETE (it is already: GNU unique symbols) so the handler stays valid.
+def _register_exit_fix(ct=_ctypes):
+    import os
+    import sys
+
+    if not sys.platform.startswith("linux"):
+        return  # Windows calls DllMain (the reset) before the static destructors
+    done = ct.__dict__.setdefault("_pythonfmu_exit_fix_libraries", set())  # one set per process
+    libc = ct.CDLL(None)
+    dl = libc if hasattr(libc, "dlopen") else ct.CDLL("libdl.so.2")
+    dl.dlopen.restype = dl.dlsym.restype = ct.c_void_p
+    dl.dlopen.argtypes, dl.dlsym.argtypes = (ct.c_char_p, ct.c_int), (ct.c_void_p, ct.c_char_p)
+    dl.dlclose.argtypes = (ct.c_void_p,)
+    libc.__cxa_atexit.argtypes = (ct.c_void_p, ct.c_void_p, ct.c_void_p)
+    names = []
+
+    class Info(ct.Structure):
+        _fields_ = [("addr", ct.c_void_p), ("name", ct.c_char_p)]
+
+    seen = ct.CFUNCTYPE(ct.c_int, ct.POINTER(Info), ct.c_size_t, ct.c_void_p)(
+        lambda info, size, data: names.append(info[0].name) or 0)
+    libc.dl_iterate_phdr(seen, None)
+    for name in names:
+        if not name or name in done or b"/binaries/linux64/" not in name:
+            continue
+        handle = dl.dlopen(name, os.RTLD_LAZY | os.RTLD_NOLOAD)
+        reset = handle and dl.dlsym(handle, b"finalizePythonInterpreter")
+        if reset and dl.dlopen(name, os.RTLD_LAZY | os.RTLD_NOLOAD | os.RTLD_NODELETE):
+            libc.__cxa_atexit(reset, None, None)
+            done.add(name)
+        elif handle:
+            dl.dlclose(handle)
+
+
+try:
+    _register_exit_fix()
+except Exception:  # never let the work-around break fmi2Instantiate
+    pass
+
 from {package}.{module} import {name}  # noqa: E402,F401
 '''
 

@@ -1,0 +1,72 @@
+"""Compile and run ``host.c``, a minimal native FMI 2.0 host (dlopen, no Python of its own)."""
+from __future__ import annotations
+
+import shutil
+import subprocess
+import zipfile
+from pathlib import Path
+
+HOST_C = Path(__file__).with_name("host.c")
+
+
+def gcc() -> str | None:
+    return shutil.which("gcc")
+
+
+def compile_host(out_dir: Path) -> Path:
+    """``gcc host.c`` into ``out_dir/host``; raises RuntimeError with gcc's output if it fails."""
+    exe = Path(out_dir) / "host"
+    cc = gcc()
+    if cc is None:
+        raise RuntimeError("gcc is not installed")
+    p = subprocess.run([cc, "-O1", "-Wall", "-Werror", "-o", str(exe), str(HOST_C), "-ldl"],
+                       capture_output=True, text=True, timeout=120)
+    if p.returncode != 0:
+        raise RuntimeError(f"gcc failed on {HOST_C}:\n{p.stdout}{p.stderr}")
+    return exe
+
+
+def unpack(fmu: Path, dest: Path) -> Path:
+    """Extract ``fmu`` into ``dest`` (absolute path returned)."""
+    dest = Path(dest).resolve()
+    with zipfile.ZipFile(fmu) as z:
+        z.extractall(dest)
+    return dest
+
+
+def model_info(unpacked: Path) -> tuple[str, str, dict[str, int]]:
+    """(model identifier, GUID, {output name: value reference}) of an unpacked FMU (Real outputs)."""
+    from fmpy import read_model_description
+
+    md = read_model_description(str(unpacked / "modelDescription.xml"))
+    outputs = {v.name: v.valueReference for v in md.modelVariables
+               if v.causality == "output" and v.type == "Real"}
+    return md.coSimulation.modelIdentifier, md.guid, outputs
+
+
+def run_host(exe: Path, unpacked: Path, model: str | None = None, *, step: float = 1e-3,
+             n_steps: int = 20, outputs: list[str] | None = None, env: dict | None = None,
+             timeout: float = 120.0) -> subprocess.CompletedProcess:
+    """Run the host on an unpacked FMU; ``env`` defaults to ``host_env()``.
+
+    Returns the CompletedProcess (text); ``parse_values`` reads the printed outputs."""
+    from wmr_cosim.master.hostenv import host_env
+
+    ident, guid, vrs = model_info(unpacked)
+    names = outputs if outputs is not None else list(vrs)
+    args = [str(exe), str(unpacked), model or ident, guid, repr(step), str(n_steps)]
+    args += [str(vrs[n]) for n in names]
+    return subprocess.run(args, capture_output=True, text=True, timeout=timeout,
+                          env=host_env() if env is None else env)
+
+
+def parse_values(stdout: str, unpacked: Path) -> dict[str, float]:
+    """{output name: value} from the host's "vr value" lines."""
+    _, _, vrs = model_info(unpacked)
+    by_vr = {vr: name for name, vr in vrs.items()}
+    values = {}
+    for line in stdout.splitlines():
+        parts = line.split()
+        if len(parts) == 2 and parts[0].isdigit():
+            values[by_vr[int(parts[0])]] = float(parts[1])
+    return values
