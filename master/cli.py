@@ -276,7 +276,16 @@ _COMMANDS = {"sweep": _cmd_sweep, "paper": _cmd_paper, "run": _cmd_run, "validat
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Entry point of ``wmr-cosim``; returns the exit status."""
+    """Entry point of ``wmr-cosim``; returns the exit status.
+
+    As the program itself (the ``wmr-cosim`` script or ``python -m``: no ``argv``, and this
+    function is ``__main__.main``) it does not return: it leaves with ``os._exit`` after the
+    atexit handlers and a flush of stdout/stderr, so pythonfmu's C++ exit code, which can
+    abort a finished run (docs/interop.md), never runs (:mod:`wmr_cosim.master.exit`)."""
+    if argv is None and getattr(sys.modules.get("__main__"), "main", None) is main:
+        from .exit import run_then_exit
+
+        run_then_exit(lambda: main(sys.argv[1:]))
     args = _parser().parse_args(argv)
     try:
         return _COMMANDS[args.command](args)

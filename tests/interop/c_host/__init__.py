@@ -44,20 +44,47 @@ def model_info(unpacked: Path) -> tuple[str, str, dict[str, int]]:
     return md.coSimulation.modelIdentifier, md.guid, outputs
 
 
+def pystate_offset(library: Path) -> int | None:
+    """Offset of pythonfmu's ``(anonymous namespace)::pyState`` in ``library`` (from ``nm -C``),
+    or None if the library has no symbol table or no such object (another pythonfmu version)."""
+    nm = shutil.which("nm")
+    if nm is None:
+        return None
+    p = subprocess.run([nm, "-C", str(library)], capture_output=True, text=True, timeout=60)
+    for line in p.stdout.splitlines():
+        parts = line.split(None, 2)
+        if len(parts) == 3 and parts[1] in "bBdD" and parts[2] == "(anonymous namespace)::pyState":
+            return int(parts[0], 16)
+    return None
+
+
+#: What the probe prints when the shared_ptr is empty after the static destructors.
+PROBE_EMPTY = "pyState at exit: empty"
+PROBE_SET = "pyState at exit: released once, still set"
+
+
 def run_host(exe: Path, unpacked: Path, model: str | None = None, *, step: float = 1e-3,
              n_steps: int = 20, outputs: list[str] | None = None, env: dict | None = None,
-             timeout: float = 120.0) -> subprocess.CompletedProcess:
+             probe: bool = False, timeout: float = 120.0) -> subprocess.CompletedProcess:
     """Run the host on an unpacked FMU; ``env`` defaults to ``host_env()``.
 
-    Returns the CompletedProcess (text); ``parse_values`` reads the printed outputs."""
+    ``probe``: also report the state of pythonfmu's ``pyState`` at exit (see host.c; needs
+    :func:`pystate_offset`, else ValueError). Returns the CompletedProcess (text);
+    :func:`parse_values` reads the printed outputs."""
     from wmr_cosim.master.hostenv import host_env
 
     ident, guid, vrs = model_info(unpacked)
+    model = model or ident
     names = outputs if outputs is not None else list(vrs)
-    args = [str(exe), str(unpacked), model or ident, guid, repr(step), str(n_steps)]
+    args = [str(exe), str(unpacked), model, guid, repr(step), str(n_steps)]
     args += [str(vrs[n]) for n in names]
-    return subprocess.run(args, capture_output=True, text=True, timeout=timeout,
-                          env=host_env() if env is None else env)
+    env = dict(host_env() if env is None else env)
+    if probe:
+        offset = pystate_offset(unpacked / "binaries" / "linux64" / f"{model}.so")
+        if offset is None:
+            raise ValueError(f"{unpacked}: no (anonymous namespace)::pyState in {model}.so")
+        env["HOST_PROBE_PYSTATE"] = hex(offset)
+    return subprocess.run(args, capture_output=True, text=True, timeout=timeout, env=env)
 
 
 def parse_values(stdout: str, unpacked: Path) -> dict[str, float]:

@@ -11,9 +11,19 @@
  * handlers, which is where pythonfmu 0.7.0's export library can corrupt the heap
  * (docs/interop.md).  A pythonfmu FMU also needs the
  * environment of `wmr-cosim host-env` (LD_PRELOAD of libpython, PYTHONHOME, PYTHONPATH).
+ *
+ * Optional probe (tests only): with HOST_PROBE_PYSTATE=OFFSET (hex, the address of pythonfmu's
+ * `(anonymous namespace)::pyState` in the library, from `nm -C`), an exit handler registered
+ * before dlopen, so it runs after the library's static destructors and before its destructor
+ * function, prints whether that std::shared_ptr is empty ("pyState at exit: empty") or still
+ * points at the control block its static destructor freed ("pyState at exit: released once,
+ * still set"), in which case onLibraryUnload() releases it a second time.
+ *
  * Build: gcc -O1 -o host host.c -ldl
  */
+#define _GNU_SOURCE
 #include <dlfcn.h>
+#include <link.h>
 #include <stdarg.h>
 #include <stdio.h>
 #include <stdlib.h>
@@ -46,6 +56,16 @@ static void *get(void *lib, const char *name) {
     return f;
 }
 
+static void **probe_at; /* the two words of the std::shared_ptr: object, control block */
+
+static void probe(void) {
+    if (probe_at == NULL) return;
+    if (probe_at[0] == NULL && probe_at[1] == NULL)
+        fprintf(stderr, "pyState at exit: empty\n");
+    else
+        fprintf(stderr, "pyState at exit: released once, still set (control block %p)\n", probe_at[1]);
+}
+
 #define CHECK(call) do { fmi2Status s_ = (call); \
     if (s_ != 0) { fprintf(stderr, "host: %s returned %d\n", #call, s_); return 4; } } while (0)
 
@@ -61,8 +81,15 @@ int main(int argc, char **argv) {
     snprintf(path, sizeof path, "%s/binaries/linux64/%s.so", dir, model);
     snprintf(resources, sizeof resources, "file://%s/resources", dir);
 
+    const char *offset = getenv("HOST_PROBE_PYSTATE");
+    if (offset) atexit(probe); /* before dlopen: runs after the library's static destructors */
     void *lib = dlopen(path, RTLD_NOW | RTLD_LOCAL);
     if (!lib) { fprintf(stderr, "host: %s\n", dlerror()); return 3; }
+    if (offset) {
+        struct link_map *map;
+        if (dlinfo(lib, RTLD_DI_LINKMAP, &map) != 0) { fprintf(stderr, "host: dlinfo failed\n"); return 3; }
+        probe_at = (void **)(map->l_addr + strtoul(offset, NULL, 16));
+    }
     fmi2Component (*instantiate)(const char *, int, const char *, const char *,
                                  const fmi2CallbackFunctions *, int, int) = get(lib, "fmi2Instantiate");
     fmi2Status (*setup)(fmi2Component, int, double, double, int, double) = get(lib, "fmi2SetupExperiment");
