@@ -7,7 +7,8 @@ nothing; this script repeats a run and reports every exit status it saw::
     python tests/interop/exit_repeat.py cli  [-n 200]   # wmr-cosim run, a 0.2 s IAFC loop
     python tests/interop/exit_repeat.py chost [-n 20]   # the C host of c_host/host.c, WmrPlant + IafcController
 
-It exits 0 if every run exited 0 and printed its results, 1 otherwise. The FMUs come from
+It exits 0 if every run exited 0 and printed its results (and, for ``chost``, the probe of host.c
+found pythonfmu's shared_ptr empty after the static destructors), 1 otherwise. The FMUs come from
 ``--fmus`` (default ``build/fmus``, built with ``wmr-cosim build``); nothing is rebuilt here.
 """
 from __future__ import annotations
@@ -59,10 +60,14 @@ def run_chost(n: int, fmus: Path, exe: Path | None = None) -> collections.Counte
         exe = exe or c_host.compile_host(Path(tmp))
         for name in ("WmrPlant", "IafcController"):
             unpacked = c_host.unpack(fmus / f"{name}.fmu", Path(tmp) / name)
+            library = unpacked / "binaries" / "linux64" / f"{name}.so"
+            probe = c_host.pystate_offset(library) is not None
             for _ in range(n):
-                p = c_host.run_host(exe, unpacked, name)
+                p = c_host.run_host(exe, unpacked, name, probe=probe)
                 complete = "freed" in p.stdout
-                seen[f"{name}: " + _outcome(p.returncode, p.stderr, complete)] += 1
+                state = ("" if not probe else ", pyState emptied before exit"
+                         if c_host.PROBE_EMPTY in p.stderr else ", pyState released twice")
+                seen[f"{name}{state}: " + _outcome(p.returncode, p.stderr, complete)] += 1
     return seen
 
 
@@ -89,7 +94,7 @@ def main(argv=None) -> int:
     total = sum(seen.values())
     for outcome, count in sorted(seen.items()):
         print(f"{count:5d} / {total}  {outcome}")
-    return 0 if all(o.endswith("exit 0") for o in seen) else 1
+    return 0 if all(o.endswith("exit 0") and "twice" not in o for o in seen) else 1
 
 
 if __name__ == "__main__":

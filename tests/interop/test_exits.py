@@ -201,3 +201,26 @@ def test_exit_process_reports_a_closed_stdout_as_120():
     p.stdout.close()  # the reader went away (as `| head -0`)
     _, err = p.communicate(timeout=60)
     assert p.returncode == 120, err
+
+
+# ------------------------------------------------------------------------------- the upstream patch
+
+@pytest.mark.parametrize("fixed", [False, True])
+def test_proposed_pythonfmu_patch_on_the_pattern_alone(tmp_path, fixed):
+    """c_host/pattern.cpp: pythonfmu's static shared_ptr + destructor function, no Python;
+    valgrind sees the second release without the patch of docs/interop.md, none with it."""
+    import shutil
+
+    gxx, valgrind = shutil.which("g++"), shutil.which("valgrind")
+    if gxx is None or valgrind is None:
+        pytest.skip("needs g++ and valgrind")
+    exe = tmp_path / "pattern"
+    subprocess.run([gxx, "-O1", *(["-DFIX"] if fixed else []), "-o", str(exe),
+                    str(Path(c_host.__file__).with_name("pattern.cpp"))], check=True, timeout=120)
+    p = subprocess.run([valgrind, "-q", "--error-exitcode=9", str(exe)], capture_output=True,
+                       text=True, timeout=300)
+    assert "instantiated; returning from main" in p.stdout
+    if fixed:
+        assert (p.returncode, p.stderr) == (0, "")
+    else:
+        assert p.returncode == 9 and "Invalid read" in p.stderr and "finalizePythonInterpreter" in p.stderr
