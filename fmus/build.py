@@ -95,8 +95,8 @@ def _register_exit_fix(ct=_ctypes):
     if not sys.platform.startswith("linux"):
         return  # Windows calls DllMain (the reset) before the static destructors
     done = ct.__dict__.setdefault("_pythonfmu_exit_fix_libraries", set())  # one set per process
-    libc = ct.CDLL(None)
-    dl = libc if hasattr(libc, "dlopen") else ct.CDLL("libdl.so.2")
+    libc = ct.PyDLL(None)  # keeps the GIL: dl_iterate_phdr holds the loader's lock meanwhile
+    dl = libc if hasattr(libc, "dlopen") else ct.PyDLL("libdl.so.2")
     dl.dlopen.restype = dl.dlsym.restype = ct.c_void_p
     dl.dlopen.argtypes, dl.dlsym.argtypes = (ct.c_char_p, ct.c_int), (ct.c_void_p, ct.c_char_p)
     dl.dlclose.argtypes = (ct.c_void_p,)
