@@ -35,10 +35,10 @@ STEP = 1e-3
 HOST_RUNS = 10  # per FMU; the abort is intermittent in general (deterministic here, see docs)
 CLI_RUNS = 50   # tests/interop/exit_repeat.py cli runs 200
 
-UPSTREAM = ("pythonfmu 0.7.0: pythonfmu-export/src/pythonfmu/PySlaveInstance.cpp resets the static "
-            "std::shared_ptr<PyState> pyState in onLibraryUnload() (__attribute__((destructor))) after "
-            "its static destructor already released it; fix upstream: reset it from an exit handler "
-            "registered at the first fmi2Instantiate, or make it a never-destroyed pointer "
+UPSTREAM = ("pythonfmu 0.7.0: pythonfmu/pythonfmu-export/src/pythonfmu/PySlaveInstance.cpp resets the "
+            "static std::shared_ptr<PyState> pyState in onLibraryUnload() (__attribute__((destructor))) "
+            "after its static destructor already released it; fix upstream: reset it from an exit "
+            "handler registered when pyState is created, or drop onLibraryUnload() on Linux "
             "(docs/interop.md has the patch)")
 
 
