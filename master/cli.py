@@ -248,7 +248,7 @@ def _cmd_paper(args) -> int:
 
 
 def _cmd_sweep(args) -> int:
-    from .sweep import load_study, run_study
+    from wmr_cosim.sweep import load_study, run_study
 
     study = load_study(args.study, fmu_dirs=args.fmus)
     try:
@@ -258,12 +258,18 @@ def _cmd_sweep(args) -> int:
         print(f"wmr-cosim: interrupted; finished runs are in {study.output} (rerun to resume)",
               file=sys.stderr)
         return 130
+    failed = sum(r.get("status") != "ok" for r in res.rows)   # this time and before
     if not args.quiet:
         print(f"{len(res.rows)} runs ({res.executed} now, {res.skipped} from before, "
-              f"{res.failed} failed) in {res.wall_time:.1f} s", file=sys.stderr)
+              f"{res.failed} failed now) in {res.wall_time:.1f} s", file=sys.stderr)
     print(res.table)
     if res.figure:
         print(res.figure)
+    if failed:
+        first = next(r for r in res.rows if r.get("status") != "ok")
+        print(f"wmr-cosim: error: {study.path}: {failed} of {len(res.rows)} runs failed (see the status and "
+              f"message columns of {res.table}); the first: {first.get('message', '')[:300]}", file=sys.stderr)
+        return 1
     return 0
 
 

@@ -859,7 +859,7 @@ def write_system_toml(spec: dict, path: str | Path, *, name: str | None = None,
 
 
 # ---------------------------------------------------------------------------------------
-# Loading from text (wmr_cosim.master.sweep: a Dask worker gets a system file's text and
+# Loading from text (wmr_cosim.sweep: a Dask worker gets a system file's text and
 # its FMUs as data, never the client's paths)
 
 

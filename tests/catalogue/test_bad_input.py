@@ -319,6 +319,83 @@ case("sweep-missing", lambda w, h: ["sweep", h / "no.toml", "--workers", "0"], r
 
 
 # ---------------------------------------------------------------------------------------
+# Study files: mutations of the shipped study, made small (one system, 1 s runs, 2 values).
+
+def small_study(world: Path) -> dict:
+    doc = tomllib.loads((world / "studies" / "disturbance_sweep.toml").read_text())
+    doc["study"].update(stop=0.5, metrics_from=0.1)
+    doc["systems"] = {"IAFC": doc["systems"]["IAFC"]}
+    doc["parameters"] = {"constant": dict(doc["parameters"]["constant"], linspace=[0.0, 6.0, 2])}
+    return doc
+
+
+def write_study(world: Path, id: str, doc: dict | None = None, data: bytes | None = None, here: Path | None = None):
+    path = world / "studies" / f"case_{id}.toml"
+    if doc is not None:
+        if here is not None:
+            doc["study"]["output"] = str(here / "study.csv")
+        data = tomli_w.dumps(doc).encode()
+    path.write_bytes(data)
+    return path
+
+
+def study_case(id, mutate, culprit, expect=2):
+    def argv(world, here):
+        doc = small_study(world)
+        mutate(doc)
+        return ["sweep", write_study(world, id, doc, here=here), "--workers", "0", "--quiet"]
+    case(f"study-{id}", argv, culprit, expect=expect)
+
+
+study_case("unknown-key", lambda d: d["study"].update(smaples=3), r"smaples")
+study_case("no-systems", lambda d: d.pop("systems"), r"no \[systems\] table")
+study_case("system-missing", lambda d: d["systems"].update(X="../systems/none.toml"), r"\[systems\] X: .*none\.toml")
+study_case("param-unknown", lambda d: d["parameters"]["constant"].update(set="disturbance.konstant"), r"konstant")
+study_case("param-out-of-range", lambda d: d["parameters"].update(
+    substeps={"set": "plant.substeps", "values": [0, 1]}), r"plant\.substeps = 0 .*out of its range")
+study_case("empty-range", lambda d: d["parameters"]["constant"].update(linspace=[0.0, 6.0, 0]), r"constant")
+study_case("distribution-unknown", lambda d: d["parameters"].update(
+    noise={"set": "plant.noise_accel_std", "distribution": "gamma"}), r"gamma")
+study_case("metrics-unknown", lambda d: d["study"].update(metrics=["table1", "smoothness"]), r"smoothness")
+study_case("metrics-from-late", lambda d: d["study"].update(metrics_from=5.0), r"metrics_from")
+study_case("runs-fail", lambda d: d["parameters"].update(in_min={"set": "controller.IN_min", "values": [0.5]}),
+           r"2 of 2 runs failed .*must exceed IN_min", expect=1)
+case("study-latin1", lambda w, h: ["sweep", write_study(w, "latin1", data="# \u00e9\n".encode("latin-1")
+                                                        + (w / "studies" / "disturbance_sweep.toml").read_bytes()),
+                                   "--workers", "0"], r"case_latin1\.toml: the study file is not UTF-8")
+case("study-folder", lambda w, h: ["sweep", w / "studies", "--workers", "0"], r"studies: is a folder, not a study file")
+
+
+def _rerun_failed(world, here):
+    doc = small_study(world)
+    doc["parameters"] = {"in_min": {"set": "controller.IN_min", "values": [0.5]}}
+    path = write_study(world, "rerun", doc, here=here)
+    subprocess.run([sys.executable, "-m", "wmr_cosim.master.cli", "sweep", path, "--workers", "0", "--quiet"],
+                   capture_output=True, timeout=120, cwd=here)
+    return ["sweep", path, "--workers", "0"]
+
+
+case("study-rerun-of-failed", _rerun_failed, r"1 of 1 runs failed", expect=1)
+
+
+# ---------------------------------------------------------------------------------------
+# Hardware in the loop: a link that goes silent (no robot at the port).
+
+def _silent_link(world, here):
+    import socket
+
+    doc = copy.deepcopy(shipped(world, "iafc_circle_hil"))
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:   # a port nobody answers on
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    doc["instances"]["plant"]["parameters"].update(port=port, link_timeout=0.3)
+    return ["run", write_system(world, "silent", doc), "--stop-time", "2", "--quiet", "--out", here / "r.csv"]
+
+
+case("hil-silent-link", _silent_link, r"instance 'plant'", keeps=lambda w, h: h / "r.csv")
+
+
+# ---------------------------------------------------------------------------------------
 # Failures in the middle of a run: the error names the block, the rows so far are on disk.
 
 def _mid_run(id, sets, culprit, stop="0.3"):

@@ -12,7 +12,7 @@ import signal
 
 import pytest
 
-from wmr_cosim.master.sweep import read_table, run_study
+from wmr_cosim.sweep.study import read_table, run_study
 
 from .conftest import STUDY_20, same_rows
 
@@ -98,7 +98,7 @@ def test_existing_scheduler(write_study, tmp_path):
     path = write_study(STUDY_20 % "remote.parquet")
     with LocalCluster(n_workers=1, threads_per_worker=1, processes=True,
                       dashboard_address=None) as cluster:
-        from wmr_cosim.master.sweep import load_study
+        from wmr_cosim.sweep.study import load_study
 
         study = load_study(path)
         study.runs = study.runs[:4]
@@ -132,7 +132,7 @@ def test_a_failing_run_is_an_error_row_and_the_study_goes_on(write_study, tmp_pa
 def test_a_cluster_left_without_workers_stops_the_study_with_a_message(write_study, tmp_path, monkeypatch):
     from distributed import LocalCluster
 
-    from wmr_cosim.master import sweep
+    from wmr_cosim.sweep import study as sweep
     from wmr_cosim.master.errors import UserError
 
     monkeypatch.setattr(sweep, "NO_WORKERS_TIMEOUT", 1.0)

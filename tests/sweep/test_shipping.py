@@ -13,7 +13,7 @@ import pytest
 
 from wmr_cosim import __version__
 from wmr_cosim.master.errors import UserError
-from wmr_cosim.master.sweep import (WORKER_MODULES, _files_plugin, _worker_functions, execute_run,
+from wmr_cosim.sweep.study import (WORKER_MODULES, _files_plugin, _worker_functions, execute_run,
                                     load_study, run_study, worker_problem)
 
 from .conftest import ROOT, STUDY_20, SYSTEMS, study_text
@@ -147,7 +147,7 @@ def test_the_probe_names_a_missing_module_and_the_version():
 def test_a_scheduler_without_workers_fails_with_a_message(write_study, monkeypatch):
     from distributed import LocalCluster
 
-    from wmr_cosim.master import sweep
+    from wmr_cosim.sweep import study as sweep
 
     monkeypatch.setattr(sweep, "WORKER_WAIT_TIMEOUT", 1.0)
     path = write_study(STUDY_20 % "none.csv")
@@ -177,7 +177,7 @@ class _FakeClient:
 def test_another_python_minor_version_fails_before_any_code_is_shipped():
     import sys
 
-    from wmr_cosim.master.sweep import check_workers
+    from wmr_cosim.sweep.study import check_workers
 
     here = sys.version.split()[0]
     major, minor = sys.version_info[:2]

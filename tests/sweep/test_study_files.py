@@ -4,7 +4,7 @@ from __future__ import annotations
 import pytest
 
 from wmr_cosim.master.errors import UserError
-from wmr_cosim.master.sweep import load_study, run_study
+from wmr_cosim.sweep.study import load_study, run_study
 
 from .conftest import STUDY_20
 
@@ -136,7 +136,7 @@ def test_shipped_study_loads(sweep_dirs, tmp_path):
 def test_csv_table_keeps_text_columns_that_look_like_numbers(tmp_path):
     # Run ids are 16 hex digits: "906907571952e141" parses as a float and "1234567890123456"
     # as an int. Read back as numbers, a resumed study would not find its finished runs.
-    from wmr_cosim.master.sweep import read_table, write_table
+    from wmr_cosim.sweep.study import read_table, write_table
 
     rows = [{"run_id": "906907571952e141", "system": "1", "constant": 6.0, "status": "ok", "message": "12"},
             {"run_id": "1234567890123456", "system": "IAFC", "constant": 3, "status": "error", "message": "x"}]

@@ -71,7 +71,7 @@ def run_host(exe: Path, unpacked: Path, model: str | None = None, *, step: float
     ``probe``: also report the state of pythonfmu's ``pyState`` at exit (see host.c; needs
     :func:`pystate_offset`, else ValueError). Returns the CompletedProcess (text);
     :func:`parse_values` reads the printed outputs."""
-    from wmr_cosim.master.hostenv import host_env
+    from wmr_cosim.hosts.env import host_env
 
     ident, guid, vrs = model_info(unpacked)
     model = model or ident

@@ -126,7 +126,7 @@ from typing import Any, Callable
 
 import numpy as np
 
-from .errors import SystemWarning, UserError
+from wmr_cosim.master.errors import SystemWarning, UserError
 
 _STUDY_KEYS = {"name", "stop", "step", "metrics_from", "samples", "seed", "output", "figure",
                "metrics", "instances"}
@@ -216,14 +216,10 @@ def load_study(path: str | Path, fmu_dirs=()) -> Study:
     """Read a study file, expand it into runs and check every run (nothing runs).
 
     ``fmu_dirs`` (``--fmus DIR``) are looked in first for the systems' FMUs, by file name."""
+    from wmr_cosim.master.system import read_toml
+
     path = Path(path)
-    if not path.is_file():
-        raise UserError(f"{path}: study file not found; check the path")
-    try:
-        with path.open("rb") as f:
-            doc = tomllib.load(f)
-    except tomllib.TOMLDecodeError as e:
-        raise UserError(f"{path}: not valid TOML ({e}); fix the syntax") from None
+    doc = read_toml(path, "study file")
     _unknown(path, "the top level", doc, _TOP_KEYS)
     sd = doc.get("study", {})
     if not isinstance(sd, dict):
@@ -412,7 +408,7 @@ def _draw(rng: np.random.Generator, p: Parameter, n: int) -> list:
 
 def _expand(study: Study) -> list[dict]:
     """Every run as a plain dict (what a worker receives); every one checked here."""
-    from .system import load_system
+    from wmr_cosim.master.system import load_system
 
     grid = [p for p in study.parameters if p.values is not None]
     rand = [p for p in study.parameters if p.distribution]
@@ -524,7 +520,7 @@ def with_fmus(system, fmus: dict[str, str]):
     parameters, decimation; recording every output), checked like the system file."""
     if not fmus:
         return system
-    from .system import _build_instance, _check_connections
+    from wmr_cosim.master.system import _build_instance, _check_connections
 
     new = copy.copy(system)
     new.instances = dict(system.instances)
@@ -614,7 +610,7 @@ SHIPPED_DIR = "wmr-cosim-files"
 
 def _worker_state(reuse: bool = True) -> dict:
     if not _WORKER:
-        from .engine import Session
+        from wmr_cosim.master.session import Session
 
         _WORKER["session"] = Session()
         _WORKER["systems"] = {}
@@ -652,7 +648,7 @@ def _exit_without_finalization() -> None:
     """A Dask worker process that ran pythonfmu FMUs aborts in interpreter finalization
     ("free(): corrupted unsorted chunks"; the FMUs ran on the worker's executor thread).
     Its work is done when atexit runs: remove the extracted FMUs and leave at once."""
-    from .engine import _remove_extracted
+    from wmr_cosim.master.instance import remove_extracted as _remove_extracted
 
     _remove_extracted()
     sys.stdout.flush()
@@ -670,8 +666,8 @@ def execute_run(run: dict, reuse: bool = True, state: dict | None = None) -> dic
     worker process's, kept for its lifetime) are reused; without, every instance is made
     and freed as in ``wmr-cosim run``.
     """
-    from .errors import UserError as _UE
-    from .system import load_system_text
+    from wmr_cosim.master.errors import UserError as _UE
+    from wmr_cosim.master.system import load_system_text
 
     with _WORKER_LOCK:
         if state is None:
@@ -718,7 +714,7 @@ def execute_run(run: dict, reuse: bool = True, state: dict | None = None) -> dic
 # What is shipped to the workers, and the checks of the workers
 
 #: What :func:`execute_run` imports on a worker; each is tried by :func:`check_workers`.
-WORKER_MODULES = ("wmr_cosim", "wmr_cosim.master.sweep", "wmr_cosim.master.engine",
+WORKER_MODULES = ("wmr_cosim", "wmr_cosim.sweep", "wmr_cosim.master.engine",
                   "wmr_cosim.master.system", "wmr_cosim.components.metrics", "fmpy", "pythonfmu")
 #: Seconds to wait for the first worker of a ``--scheduler`` cluster, and for the checks.
 WORKER_WAIT_TIMEOUT = 30.0
@@ -731,7 +727,7 @@ NO_WORKERS_TIMEOUT = 60.0
 #: from this text into a namespace of its own (:func:`_worker_code`), so cloudpickle pickles
 #: it *by value* and with no path of this machine in it: the scheduler and a worker unpickle
 #: it without importing wmr_cosim, and the import happens inside, where a failure becomes an
-#: answer.  (A pickled reference to ``wmr_cosim.master.sweep.execute_run`` that a worker
+#: answer.  (A pickled reference to ``wmr_cosim.sweep.execute_run`` that a worker
 #: cannot import breaks the worker's connection instead: the worker dies, the scheduler
 #: waits for another one, and the client waits forever.)
 _WORKER_SOURCE = """
@@ -761,7 +757,7 @@ def task(run, version, modules):
         from distributed import get_worker
 
         return {"__worker_problem__": (get_worker().address, info)}
-    from wmr_cosim.master.sweep import execute_run
+    from wmr_cosim.sweep import execute_run
 
     return execute_run(run)
 
@@ -1037,7 +1033,7 @@ def run_study(study: Study | str | Path, *, workers: int | None = None,
         if todo and workers == 0 and scheduler is None:
             # Serial: a session of this call only, freed before returning (FMU instances
             # left alive until interpreter exit can abort it).
-            from .engine import Session
+            from wmr_cosim.master.session import Session
 
             with Session() as session:
                 local = {"session": session, "systems": {}, "runs": 0,
