@@ -10,7 +10,7 @@ rate(2) / (2 rate(1)).  The single-run reference: a ``wmr-cosim run`` subprocess
 same system, and a fresh in-process ``System.run`` (instantiate, run, free).  The per-run
 overhead of the sweep is its time per run with one worker minus the stepping loop of
 one run.  With ``--scheduler tcp://HOST:PORT`` the same study also runs on that cluster
-(e.g. ``dask worker`` processes from a venv holding only the wheel; docs/cluster.md), its
+(e.g. ``dask worker`` processes from a venv holding only the wheel; README, "Running on a cluster"), its
 total including the check of the workers and shipping the system files and FMUs to them.
 Asserts nothing.
 
