@@ -455,3 +455,53 @@ def test_bad_input(c: Case, world, tmp_path):
 def test_the_catalogue_is_big_enough():
     assert len(CASES) >= 120
     assert len({c.id for c in CASES}) == len(CASES)
+
+
+# ---------------------------------------------------------------------------------------
+# FMU parameters and inputs through fmpy, generated from the built FMUs' model descriptions:
+# every Real parameter with a min gets a value below it, every Real input NaN and inf. The FMU
+# must refuse the step (fmi2Discard, never a crash or a silent NaN), logging the variable's name.
+
+FMU_NAMES = ("WmrPlant", "Trajectory", "Disturbance", "IafcController", "AfcController", "FlController",
+             "RacController", "DobController", "Rac", "InertiaEstimator", "Afc")
+
+
+def fmu_cases(world: Path, name: str) -> list[dict]:
+    from fmpy import read_model_description
+
+    md = read_model_description(str(world / "build" / "fmus" / f"{name}.fmu"))
+    cases = []
+    for v in md.modelVariables:
+        if v.type != "Real":
+            continue
+        if v.causality == "parameter" and v.min is not None:
+            cases.append({"id": f"{name}.{v.name}<min", "kind": "parameter", "name": v.name,
+                          "value": float(v.min) - 1.0 - abs(float(v.min))})
+        if v.causality == "parameter":
+            cases.append({"id": f"{name}.{v.name}=nan", "kind": "parameter", "name": v.name, "value": "nan"})
+        if v.causality == "input":
+            for bad in ("nan", "inf"):
+                cases.append({"id": f"{name}.{v.name}={bad}", "kind": "input", "name": v.name, "value": bad})
+    return cases
+
+
+@pytest.mark.parametrize("name", FMU_NAMES)
+def test_bad_fmu_values_through_fmpy(world, tmp_path, name):
+    import json
+
+    cases = fmu_cases(world, name)
+    assert cases
+    job = tmp_path / "cases.json"
+    job.write_text(json.dumps(cases))
+    env = {**os.environ, "TMPDIR": str(tmp_path)}
+    p = subprocess.run([sys.executable, str(Path(__file__).with_name("fmpy_cases.py")),
+                        str(world / "build" / "fmus" / f"{name}.fmu"), str(job)], capture_output=True, text=True,
+                       timeout=TIME_LIMIT * 4, env=env, cwd=tmp_path)
+    assert p.returncode == 0, p.stderr[-3000:]   # no crash of the host
+    results = [json.loads(line) for line in p.stdout.splitlines() if line.startswith("{")]
+    assert [r["id"] for r in results] == [c["id"] for c in cases]
+    for c, r in zip(cases, results):
+        refused = r["error"] is not None or (r["status"] is not None and r["status"] >= 2)
+        assert refused, f"{c['id']}: accepted (status {r['status']}, outputs finite {r['outputs_finite']})"
+        assert any(c["name"] in m for m in r["logs"]) or c["name"] in (r["error"] or ""), \
+            f"{c['id']}: the log does not name {c['name']}: {r['logs'][-3:]} {r['error']}"
