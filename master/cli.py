@@ -80,9 +80,17 @@ def _parser() -> argparse.ArgumentParser:
     pa.add_argument("--quick", action="store_true", help="8 s runs instead of 20 s (for tests)")
     pa.add_argument("--debug", action="store_true", default=argparse.SUPPRESS)
 
-    i = sub.add_parser("import-ssp", help="turn an SSP 1.0 archive into a system file")
+    i = sub.add_parser("import-ssp", help="turn an SSP 1.0/2.0 archive into a system file")
     i.add_argument("ssp", type=Path, metavar="IN.ssp")
     i.add_argument("toml", type=Path, metavar="OUT.toml")
+    i.add_argument("--step", type=float, metavar="H",
+                   help="base communication step [s] (default: the archive's libcosim or "
+                        "OMSimulator annotation)")
+    i.add_argument("--stop-time", type=float, metavar="T",
+                   help="stop time [s] (default: the archive's DefaultExperiment stopTime, else "
+                        "start + 1 s)")
+    i.add_argument("--parameter-set", metavar="NAME",
+                   help="apply only the parameter sets of this name (default: every binding)")
     i.add_argument("--debug", action="store_true", default=argparse.SUPPRESS)
 
     sw = sub.add_parser("sweep", help="run a study (parameter sweep / Monte Carlo) on Dask")
@@ -210,7 +218,11 @@ def _cmd_import_ssp(args) -> int:
     from .system import write_system_toml
 
     # The FMUs are extracted beside the new system file, which refers to them relatively.
-    spec = import_ssp(args.ssp, args.toml.parent)
+    notes: list[str] = []
+    spec = import_ssp(args.ssp, args.toml.parent, step=args.step, stop_time=args.stop_time,
+                      parameter_set=args.parameter_set, notes=notes)
+    for note in notes:
+        print(f"wmr-cosim: note: {note}", file=sys.stderr)
     print(write_system_toml(spec, args.toml, name=args.toml.stem))
     return 0
 

@@ -465,6 +465,7 @@ def read_fmu_description(fmu: Path, where: str):
         kinds = [k for k in ("ModelExchange",) if root.find(k) is not None]
         raise UserError(f"{where}: {fmu} supports {' and '.join(kinds) or 'no FMI kind'} but not "
                         f"co-simulation; export it as an FMI 2.0 co-simulation FMU")
+    _check_platform_binary(fmu, root.find("CoSimulation").get("modelIdentifier"), where)
     import fmpy  # deferred: importing fmpy costs time and is only needed here
 
     try:
@@ -473,6 +474,25 @@ def read_fmu_description(fmu: Path, where: str):
         msg = " ".join(str(e).split())
         raise UserError(f"{where}: {fmu} has an invalid modelDescription.xml ({msg}); "
                         f"check it with `fmpy validate {fmu}`") from None
+
+
+def _check_platform_binary(fmu: Path, model_identifier: str | None, where: str) -> None:
+    """A UserError unless ``fmu`` holds the co-simulation binary of this platform
+    (``binaries/<platform>/<modelIdentifier><ext>``); the message lists the platforms it has."""
+    from fmpy import platform, sharedLibraryExtension
+
+    with zipfile.ZipFile(fmu) as z:
+        names = z.namelist()
+    binary = f"binaries/{platform}/{model_identifier}{sharedLibraryExtension}"
+    if binary in names:
+        return
+    have = sorted({n.split("/")[1] for n in names
+                   if n.startswith("binaries/") and n.count("/") >= 2 and not n.endswith("/")})
+    sources = any(n.startswith("sources/") and not n.endswith("/") for n in names)
+    has = (f"it has binaries for {', '.join(have)}" if have else "it has no binaries") + (
+        " and source code (compile it for this platform, e.g. `fmpy compile`)" if sources else "")
+    raise UserError(f"{where}: {fmu} has no binary for this platform ({binary} is missing); "
+                    f"{has}; use an FMU built for {platform}")
 
 
 # ---------------------------------------------------------------------------------------
