@@ -778,6 +778,7 @@ _COMPONENT_CHILDREN = {"Connectors", "ElementGeometry", "ParameterBindings", "Me
                        "Signature", "Annotations"}
 _ROOT_CHILDREN = {"System", "Enumerations", "Units", "DefaultExperiment", "MetaData", "Signature",
                   "Annotations"}
+_TLM_ATTRIBUTES = ("delay", "alpha", "linearimpedance", "angularimpedance")
 _TRANSFORMATIONS = ("LinearTransformation", "BooleanMappingTransformation",
                     "IntegerMappingTransformation", "EnumerationMappingTransformation")
 
@@ -824,6 +825,10 @@ class _Importer:
         if root.tag != _q("ssd", "SystemStructureDescription"):
             raise self.refuse(where, f"{member}: root element is <{_show(root.tag)}>, expected "
                                      "ssd:SystemStructureDescription (SSP 1.0/2.0 namespace)")
+        version = root.get("version", "")
+        if not version.startswith(("1.", "2.")):
+            raise self.refuse(where, f"{member}: SSD version {version!r} is not SSP 1.x or 2.x "
+                                     "(a draft format?); not supported")
         self.check_children(root, f"{member}: ssd:SystemStructureDescription", _ROOT_CHILDREN)
         units = root.find(_q("ssd", "Units"))
         if units is not None:
@@ -895,6 +900,12 @@ class _Importer:
                     s.oms_variable = True
                 elif local in ("VariableStepSolver", "FixedStepSolver"):
                     s.oms_solver = x.get("description") or local
+                elif local == "TlmMaster":
+                    raise self.refuse(s.where, "OMSimulator TLM systems (oms:TlmMaster) are not "
+                                               "supported")
+                elif local == "Connection" and any(x.get(a) is not None for a in _TLM_ATTRIBUTES):
+                    raise self.refuse(s.where, "OMSimulator TLM connections (oms:Connection with "
+                                               "delay/impedance) are not supported")
 
     def connector(self, el: ET.Element, where: str) -> _Connector:
         name, kind = el.get("name"), el.get("kind")

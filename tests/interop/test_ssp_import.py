@@ -544,6 +544,13 @@ REFUSALS = [
     ("unknown element",
      system("root", block("a", "u")).replace("<ssd:Elements>", "<ssd:Extras/><ssd:Elements>"),
      r"<ssd:Extras> is not an element SSP defines here"),
+    ("TLM",
+     system("root", block("a", "u"), annotations=(
+         '<ssd:Annotations><ssc:Annotation type="org.openmodelica"><oms:Annotations><oms:Connections>'
+         '<oms:Connection startElement="a" startConnector="tlm" endElement="b" endConnector="tlm" '
+         'delay="0.001" alpha="0.3" linearimpedance="100"/></oms:Connections></oms:Annotations>'
+         '</ssc:Annotation></ssd:Annotations>')),
+     r"TLM connections"),
     ("only systems and parameters",
      system("root", system("sub", "", conns='<ssd:Connectors><ssd:Connector name="p" kind="parameter">'
                                              '<ssc:Real/></ssd:Connector></ssd:Connectors>'),
@@ -568,6 +575,13 @@ def test_refusal_on_the_command_line_is_one_line(archive, tmp_path, capsys):
     err = capsys.readouterr().err
     assert err.startswith(f"wmr-cosim: error: {path}: ") and err.count("\n") == 1
     assert "ssd:Connection a.y -> b.i" in err and not toml.exists()
+
+
+def test_draft_versions_are_refused(archive, tmp_path):
+    text = ssd(system("root", block("a", "u")), experiment=osp_step(H)).replace(
+        'name="test" version="1.0"', 'name="test" version="Draft20180219"')
+    with pytest.raises(SspError, match=r"SSD version 'Draft20180219' is not SSP 1.x or 2.x"):
+        import_ssp(archive(text), tmp_path / "o")
 
 
 def test_ssv_that_is_not_a_parameter_set(archive, tmp_path):
