@@ -264,6 +264,7 @@ def _fmu_description(fmu_path: Path) -> dict[str, Any]:
         }
     return {"variables": out, "units": units, "enums": enums,
             "model_name": root.get("modelName"), "description": root.get("description") or "",
+            "fmi_version": root.get("fmiVersion"),
             "cs": root.find("CoSimulation") is not None,
             "me": root.find("ModelExchange") is not None}
 
@@ -1072,6 +1073,9 @@ class _Importer:
                 for u, d in desc["units"].items():
                     self.fmu_units.setdefault(u, d)
             comp.fmu, comp.desc = descs[comp.member]
+            if comp.desc["fmi_version"] != "2.0":
+                raise self.refuse(comp.where, f"{comp.member} is an FMI {comp.desc['fmi_version']} "
+                                              "FMU; wmr-cosim runs FMI 2.0 co-simulation FMUs")
             if not comp.desc["cs"]:
                 raise self.refuse(comp.where, f"{comp.member} has no co-simulation interface "
                                               "(Model Exchange only); wmr-cosim runs FMI 2.0 "
@@ -1083,7 +1087,8 @@ class _Importer:
                 if v["causality"] != c.kind:
                     raise self.refuse(c.where, f"kind {c.kind} but the FMU variable has causality "
                                                f"{v['causality']}")
-                if c.type is not None and c.type != v["type"]:
+                if c.type is not None and c.type != v["type"] and not (
+                        c.type == "Integer" and v["type"] == "Enumeration"):
                     raise self.refuse(c.where, f"type {c.type} but the FMU variable is {v['type']}")
                 if c.unit and v["unit"] and c.unit != v["unit"]:
                     raise self.refuse(c.where, f"unit {c.unit!r} but the FMU variable's unit is "
@@ -1541,7 +1546,7 @@ def _import(imp: _Importer, out_dir: Path, step_arg, stop_arg, default_step) -> 
     # -- decimation: osp:StepSizeHint, or a nested system's own fixed step
     def decimate(s: _System, inherited: int) -> None:
         dec = inherited
-        if s is not top and s.oms_step is not None:
+        if s is not top and s.oms_step is not None and s.oms_step != top.oms_step:
             ratio = s.oms_step / step
             dec = round(ratio)
             if dec < 1 or abs(ratio - dec) > 1e-9 * max(1.0, ratio):

@@ -317,6 +317,33 @@ def test_referenced_ssd_is_a_nested_system(archive, tmp_path):
     np.testing.assert_allclose(res["dst.x"], 3.5 * H * np.arange(N + 1), rtol=0, atol=1e-12)
 
 
+@pytest.mark.parametrize("sub_step, expect", [(0.2, 2), (0.1, None), (0.15, "not a whole multiple")])
+def test_nested_fixed_step_is_a_decimation(archive, tmp_path, sub_step, expect):
+    sub = system("sub", block("g", "u", "x"), annotations=oms_step(sub_step))
+    path = archive(ssd(system("root", block("a", "u") + sub, annotations=oms_step(0.1)),
+                       experiment='<ssd:DefaultExperiment startTime="0" stopTime="0.5"/>'))
+    if isinstance(expect, str):
+        with pytest.raises(SspError, match=r"ssd:System 'sub': its fixed step 0.15 s is not a whole"):
+            import_ssp(path, tmp_path / "o")
+        return
+    spec, _ = imported(path, tmp_path / "o")
+    assert spec["instances"]["sub__g"].get("decimation") == expect
+    assert "decimation" not in spec["instances"]["a"]
+
+
+def test_fmi3_fmu_is_refused(archive, tmp_path, block_fmu):
+    fmi3 = tmp_path / "Fmi3.fmu"
+    with zipfile.ZipFile(block_fmu) as zin, zipfile.ZipFile(fmi3, "w") as zout:
+        for item in zin.infolist():
+            data = zin.read(item.filename)
+            if item.filename == "modelDescription.xml":
+                data = data.replace(b'fmiVersion="2.0"', b'fmiVersion="3.0"')
+            zout.writestr(item, data)
+    path = write_ssp(tmp_path / "f3.ssp", ssd(system("root", block("a", "u")), experiment=osp_step(H)), fmi3)
+    with pytest.raises(SspError, match=r"Component 'a'.*is an FMI 3.0 FMU"):
+        import_ssp(path, tmp_path / "o")
+
+
 def test_system_input_connector_values_reach_the_fmu(archive, tmp_path):
     # OMSimulator binds values to the root system's own connectors (".Input_1" style).
     conns_decl = ('<ssd:Connectors><ssd:Connector name="Input_1" kind="input"><ssc:Real/>'
