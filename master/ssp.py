@@ -419,12 +419,14 @@ def export_ssp(system: dict, out_path: str | os.PathLike, *, name: str = "system
     variables: dict[str, dict[str, dict[str, str]]] = {}
     fmus: dict[str, Path] = {}
     transformations: set[str] = set()
+    enum_types: dict[str, dict] = {}
     for inst, spec in instances.items():
         if not inst or "." in inst or not isinstance(inst, str):
             raise SspError(f"{out_path}: instance name {inst!r} must be a non-empty string without '.'")
         fmus[inst] = Path(spec["fmu"]).resolve()
         desc = _fmu_description(fmus[inst])
         variables[inst] = desc["variables"]
+        enum_types[inst] = desc["enums"]
         if _is_linear_transformation(desc):
             transformations.add(inst)
 
@@ -494,6 +496,8 @@ def export_ssp(system: dict, out_path: str | os.PathLike, *, name: str = "system
     if len(set(names.values())) != len(names):
         raise SspError(f"{out_path}: two instance names decode to the same SSP name")
 
+    enum_connected = {(a, av) for a, av, _, _, _ in connections} | {(b, bv) for _, _, b, bv, _ in connections}
+    enumerations: dict[str, dict[str, int]] = {}
     root = ET.Element(_q("ssd", "SystemStructureDescription"), {"name": name, "version": "1.0"})
     sysel = ET.SubElement(root, _q("ssd", "System"), {"name": name})
     elements = ET.SubElement(sysel, _q("ssd", "Elements"))
@@ -506,6 +510,19 @@ def export_ssp(system: dict, out_path: str | os.PathLike, *, name: str = "system
         for var, info in variables[inst].items():
             kind = _KINDS.get(info["causality"])
             if kind is None:
+                continue
+            if info["type"] == "Enumeration":
+                # SSP wants the enumeration's name and definition; libcosim cannot parse
+                # Enumeration connectors at all, so they are declared only where connected.
+                if (inst, var) not in enum_connected:
+                    continue
+                etype = info["declaredType"]
+                items = enum_types[inst].get(etype, {})
+                if enumerations.setdefault(etype, items) != items:
+                    raise SspError(f"{out_path}: instance {inst!r} variable {var!r}: two FMUs define "
+                                   f"the enumeration {etype!r} with different items")
+                c = ET.SubElement(connectors, _q("ssd", "Connector"), {"name": var, "kind": kind})
+                ET.SubElement(c, _q("ssc", "Enumeration"), {"name": etype})
                 continue
             c = ET.SubElement(connectors, _q("ssd", "Connector"), {"name": var, "kind": kind})
             ET.SubElement(c, _q("ssc", info["type"]))
@@ -546,6 +563,12 @@ def export_ssp(system: dict, out_path: str | os.PathLike, *, name: str = "system
             if lt is not None:
                 ET.SubElement(c, _q("ssc", "LinearTransformation"),
                               {"factor": repr(lt[0]), "offset": repr(lt[1])})
+    if enumerations:
+        enums = ET.SubElement(root, _q("ssd", "Enumerations"))
+        for etype, items in enumerations.items():
+            e = ET.SubElement(enums, _q("ssc", "Enumeration"), {"name": etype})
+            for item, value in items.items():
+                ET.SubElement(e, _q("ssc", "Item"), {"name": item, "value": str(value)})
     exp_attrs = {"startTime": repr(start)}
     if stop is not None:
         exp_attrs["stopTime"] = repr(float(stop))

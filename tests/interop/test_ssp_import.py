@@ -16,6 +16,7 @@ import numpy as np
 import pytest
 from hypothesis import given, strategies as st
 
+from wmr_cosim.hosts.drivers import run_ssp
 from wmr_cosim.master import load_system
 from wmr_cosim.master.cli import main
 from wmr_cosim.master.errors import SystemWarning, UserError
@@ -468,6 +469,36 @@ def test_round_trip_export_import_export_is_equal(archive, tmp_path):
     strip = lambda s: {**s, "instances": {k: {kk: vv for kk, vv in v.items() if kk != "fmu"}
                                           for k, v in s["instances"].items()}}
     assert strip(second) == strip(first)
+
+
+def test_exported_linear_transformation_runs_in_host(host, archive, tmp_path):
+    # The imported transformation instance is folded back into ssc:LinearTransformation on
+    # export; libcosim and ecos apply it: b.u = 2 * 1.5 + 0.5 = 3.5, b.x_n = 3.5 h n.
+    elements = (block("a", "u", "y", bindings=inline_binding({"u": 1.5}))
+                + block("b", "u", "x", "y"))
+    conns = connection("a.y", "b.u", '<ssc:LinearTransformation factor="2" offset="0.5"/>')
+    spec, _ = imported(archive(flat_ssd(elements, conns)), tmp_path / "o")
+    res = run_ssp(host, export_ssp(spec, tmp_path / "back.ssp"), outputs=["b.y", "b.x"])
+    np.testing.assert_allclose(res["b.y"], 3.5, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(res["b.x"], 3.5 * H * np.arange(N + 1), rtol=0, atol=1e-12)
+
+
+def test_enumeration_connectors_are_exported_with_their_definition(archive, tmp_path):
+    elements = block("a", "e", "f", bindings=inline_binding({"e": 2})) + block("b", "e")
+    spec, _ = imported(archive(flat_ssd(elements, connection("a.f", "b.e"))), tmp_path / "o")
+    out = export_ssp(spec, tmp_path / "back.ssp")
+    with zipfile.ZipFile(out) as z:
+        root = ET.fromstring(z.read("SystemStructure.ssd"))
+    ssd_ns, ssc_ns = ("{http://ssp-standard.org/SSP1/SystemStructure%s}" % x
+                      for x in ("Description", "Common"))
+    enum_connectors = {(comp.get("name"), c.get("name"), c.find(f"{ssc_ns}Enumeration").get("name"))
+                       for comp in root.iter(f"{ssd_ns}Component") for c in comp.iter(f"{ssd_ns}Connector")
+                       if c.find(f"{ssc_ns}Enumeration") is not None}
+    assert enum_connectors == {("a", "f", "SspMode"), ("b", "e", "SspMode")}   # only where connected
+    items = {i.get("name"): i.get("value") for i in root.iter(f"{ssc_ns}Item")}
+    assert items == {"slow": "1", "fast": "2"}
+    again, _ = imported(out, tmp_path / "o2")
+    assert again["connections"] == [("a.f", "b.e")] and again["instances"]["a"]["parameters"] == {"e": 2}
 
 
 # --------------------------------------------------------------------------- refusals
