@@ -24,7 +24,9 @@ and by running them (see ``docs/interop.md``):
   rejects any other version; libcosim requires both attributes);
 * a ``ssd:Connector`` (with a ``ssc:Real``/``ssc:Integer``/... type child) for every
   variable used in a connection: both hosts reject connections to undeclared connectors.
-  We declare every input, output and parameter of each FMU;
+  We declare every input, output and parameter of each FMU, except Enumeration variables,
+  declared (as ``ssc:Enumeration name="<type>"`` with the type in ``ssd:Enumerations``)
+  only where connected: libcosim cannot parse Enumeration connectors at all;
 * parameter values inline, ``ssd:ParameterBindings/ssd:ParameterBinding/
   ssd:ParameterValues/ssv:ParameterSet/ssv:Parameters/ssv:Parameter/ssv:Real@value``.
   libcosim applies the first parameter set of each component by default; ecos applies a
@@ -83,16 +85,20 @@ cannot honour; nothing is dropped silently. What it does, feature by feature:
   (``gain-1`` -> ``gain_x2d_1``), reversibly;
 * **sources** are relative URIs, percent-decoded (``my%20model.fmu``), resolved against the
   SSD holding them;
-* **refused**, each with its own message: component types other than FMUs and SSDs
-  (``application/x-ssp-package``, anything else), ``implementation="ModelExchange"`` or
-  FMUs without co-simulation, components without ``source``, absolute or fragment URIs,
+* **refused**, each with its own message: SSD versions other than 1.x/2.x (drafts),
+  component types other than FMUs and SSDs (``application/x-ssp-package``, anything else),
+  ``implementation="ModelExchange"``, FMUs other than FMI 2.0 or without co-simulation,
+  connectors whose kind, type or unit differ from the FMU variable's, components without
+  ``source``, absolute or fragment URIs,
   signal dictionaries, array connectors and ``startIndices``/``endIndices``, clocks, binary
   values, connector kinds other than input/output/parameter/calculatedParameter, parameter
   connections from a ``calculatedParameter``, mapping transformations on connections,
   inputs fed twice, type mismatches, units without a definition or of other dimensions,
   ``sourceBase="component"``, unknown binding/mapping types, values for outputs or
-  constants, an archive without any FMU component, and any element that SSP does not
-  define. Annotations of other tools are ignored, as SSP asks.
+  constants, an archive without any FMU component, flattened names that collide,
+  OMSimulator's TLM systems and connections (``oms:TlmMaster``, ``oms:Connection`` with a
+  delay or impedance), and any element that SSP does not define. Other annotations of
+  other tools are ignored, as SSP asks.
 
 Start values that cannot take effect are reported as notes (``notes=``; the CLI prints
 them): a value for an input that a connection feeds, a value for a system connector that
@@ -104,7 +110,6 @@ the ``SspLinearTransformation`` FMU when an archive needs it.
 
 from __future__ import annotations
 
-import hashlib
 import math
 import os
 import posixpath

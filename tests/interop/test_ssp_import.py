@@ -24,7 +24,7 @@ from wmr_cosim.master.results import read_results
 from wmr_cosim.master.ssp import (DEFAULT_STOP_TIME, LINEAR_TRANSFORMATION_FMU, SspError,
                                   export_ssp, import_ssp, safe_name, ssp_name)
 from wmr_cosim.master.system import write_system_toml
-from tests.interop.ssp.builders import (block, build_block, connection, connectors,
+from tests.interop.ssp.builders import (block, build_block, connection,
                                         inline_binding, oms_step, osp_step, params, ssd, ssv_file,
                                         system, write_ssp)
 
