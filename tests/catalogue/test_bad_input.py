@@ -379,6 +379,49 @@ case("study-rerun-of-failed", _rerun_failed, r"1 of 1 runs failed", expect=1)
 
 
 # ---------------------------------------------------------------------------------------
+# SSP archives: the shipped system exported (world/shipped.ssp), its SystemStructure.ssd mutated.
+
+def ssp_variant(world: Path, here: Path, edit=None, drop=()) -> Path:
+    import zipfile
+
+    out = here / "case.ssp"
+    with zipfile.ZipFile(world / "shipped.ssp") as zin, zipfile.ZipFile(out, "w") as zout:
+        for item in zin.infolist():
+            if item.filename in drop:
+                continue
+            data = zin.read(item.filename)
+            if item.filename == "SystemStructure.ssd" and edit is not None:
+                data = edit(data.decode()).encode()
+            zout.writestr(item, data)
+    return out
+
+
+def ssp_case(id, culprit, edit=None, drop=(), extra=()):
+    case(f"ssp-{id}", lambda w, h: ["import-ssp", ssp_variant(w, h, edit, drop), h / "out" / "s.toml", *extra],
+         culprit)
+
+
+ssp_case("no-step", r"case\.ssp.*(step|--step)", edit=lambda s: re.sub(r"<ssd:Annotations>.*</ssd:Annotations>", "",
+                                                                       s, flags=re.S))
+ssp_case("no-ssd", r"case\.ssp", drop=("SystemStructure.ssd",))
+ssp_case("malformed-xml", r"case\.ssp", edit=lambda s: s[: len(s) // 2])
+ssp_case("missing-fmu", r"case\.ssp.*Trajectory\.fmu", drop=("resources/Trajectory.fmu",))
+ssp_case("package-component", r"case\.ssp.*x-ssp-package",
+         edit=lambda s: s.replace('type="application/x-fmu-sharedlibrary"', 'type="application/x-ssp-package"', 1))
+ssp_case("unknown-connector", r"case\.ssp.*x_rr",
+         edit=lambda s: s.replace('startConnector="x_r"', 'startConnector="x_rr"', 1))
+ssp_case("unknown-element", r"case\.ssp.*trajectori",
+         edit=lambda s: s.replace('startElement="trajectory"', 'startElement="trajectori"', 1))
+ssp_case("bad-step", r"case\.ssp: step -1\.0 s must be a positive number", extra=("--step", "-1"))
+ssp_case("signal-dictionary", r"case\.ssp.*SignalDictionar",
+         edit=lambda s: s.replace("<ssd:Connections>", "<ssd:SignalDictionaries><ssd:SignalDictionary name='d'/>"
+                                  "</ssd:SignalDictionaries><ssd:Connections>", 1))
+ssp_case("model-exchange", r"case\.ssp.*ModelExchange",
+         edit=lambda s: s.replace('type="application/x-fmu-sharedlibrary"',
+                                  'type="application/x-fmu-sharedlibrary" implementation="ModelExchange"', 1))
+
+
+# ---------------------------------------------------------------------------------------
 # Hardware in the loop: a link that goes silent (no robot at the port).
 
 def _silent_link(world, here):
