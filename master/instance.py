@@ -185,28 +185,13 @@ class InstanceAdapter:
                                      (ccomp, vrs, ctypes.c_size_t(len(entries)), _pointer(buf, 0, ctype[kind]))))
 
     def set_inputs(self) -> None:
-        from fmpy.fmi1 import FMICallException
-
         for idx, buf, src, fn, args in self.setters:
             if idx is not None:
                 src.take(idx, out=buf)
-            try:
-                status = fn(*args)
-            except Exception as e:
-                raise FmuCallRaised("fmi2SetXxx", e) from e
-            if status > 1:
-                raise FMICallException("fmi2SetXxx", status)
+        _call_each("fmi2SetXxx", [(fn, args) for *_, fn, args in self.setters])
 
     def get_outputs(self) -> None:
-        from fmpy.fmi1 import FMICallException
-
-        for fn, args in self.getters:
-            try:
-                status = fn(*args)
-            except Exception as e:
-                raise FmuCallRaised("fmi2GetXxx", e) from e
-            if status > 1:
-                raise FMICallException("fmi2GetXxx", status)
+        _call_each("fmi2GetXxx", self.getters)
 
     def do_step_function(self):
         return raw(self.slave, "fmi2DoStep", self.hold_gil)
@@ -234,6 +219,19 @@ class InstanceAdapter:
                 self.slave.freeLibrary()
         except Exception:
             pass
+
+
+def _call_each(call: str, calls) -> None:
+    """Call each (function, arguments); a status worse than warning or a Python error raises."""
+    from fmpy.fmi1 import FMICallException
+
+    for fn, args in calls:
+        try:
+            status = fn(*args)
+        except Exception as e:
+            raise FmuCallRaised(call, e) from e
+        if status > 1:
+            raise FMICallException(call, status)
 
 
 class Callbacks:
