@@ -1,17 +1,20 @@
 """The paper reproduction: ``wmr-cosim paper`` writes Table 1, Figures 5-8 and a report.
 
 The six runs of Table 1 (IAFC, AFC, F&L; without and with disturbance) go through the master
-and the FMUs, from the shipped ``systems/*_circle.toml`` files (FMUs built on the way). The
-ablation, which asks when the fuzzy IN matters against a fixed IN, runs many more cases and
-uses the in-process loop of ``wmr_cosim.components.closed_loop``: the test suite shows it equals the
-master's run of the same system to 1e-9.
+and the FMUs, from the shipped ``systems/*_circle.toml`` files (FMUs built on the way); their
+CSVs are kept in ``runs/`` for ``wmr-cosim plot``. The ablation, which asks when the fuzzy IN
+matters against a fixed IN, runs many more cases and uses the in-process loop of
+``wmr_cosim.components.closed_loop``: the test suite shows it equals the master's run of the
+same system to 1e-9. Figures: :mod:`.figures`; the report: :mod:`.report`.
 """
 from __future__ import annotations
 
 import csv
 import math
+import sys
 import time
 from pathlib import Path
+from typing import Callable
 
 import numpy as np
 
@@ -22,7 +25,6 @@ PAPER_TABLE1 = {  # the paper's Table 1 (percent)
 }
 SYSTEM_OF = {"IAFC": "iafc_circle", "AFC": "afc_circle", "F&L": "fl_circle"}
 NO_DISTURBANCE = {f"disturbance.{k}": 0.0 for k in ("constant_r", "constant_l", "harmonic_amplitude", "harmonic_offset")}
-COLORS = {"IAFC": "tab:blue", "AFC": "tab:orange", "F&L": "tab:green"}
 
 
 def _metrics(res) -> dict[str, float]:
@@ -32,9 +34,11 @@ def _metrics(res) -> dict[str, float]:
                       res["trajectory.x_r"], res["trajectory.y_r"], res["trajectory.phi_r"])
 
 
-def run_table1(out: Path, stop: float, fmus: Path) -> tuple[dict, dict, dict]:
+def run_table1(out: Path, stop: float, fmus: Path,
+               tick: Callable[[str], None] | None = None) -> tuple[dict, dict, dict]:
     """The six Table 1 runs through the master: the shipped systems/*_circle.toml over the FMUs
-    in ``fmus`` (which must be built); returns (metrics, results, timings)."""
+    in ``fmus`` (which must be built), each run's CSV in ``out/runs``; returns (metrics,
+    results, timings). ``tick(label)`` is called before each run (progress)."""
     from wmr_cosim.master import load_system
     from wmr_cosim.master.examples import shipped_system
 
@@ -44,6 +48,8 @@ def run_table1(out: Path, stop: float, fmus: Path) -> tuple[dict, dict, dict]:
             values = {} if cond == "with" else dict(NO_DISTURBANCE)
             system = load_system(shipped_system(sysname), values=values, fmu_dirs=[fmus])
             csv_path = out / "runs" / f"{sysname}_{cond}.csv"
+            if tick is not None:
+                tick(f"Table 1: {ctrl} {cond} disturbance")
             t0 = time.perf_counter()
             res = system.run(stop_time=stop, out=csv_path, progress=False)
             timings[f"run {ctrl} {cond}"] = time.perf_counter() - t0
@@ -62,56 +68,9 @@ def write_table1(out: Path, metrics: dict) -> Path:
     return path
 
 
-def figures(out: Path, results: dict) -> list[Path]:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    from wmr_cosim.components.metrics import wrap
-
-    paths = []
-    fig, axes = plt.subplots(1, 2, figsize=(11, 5))
-    for ax, cond in zip(axes, ("without", "with")):
-        any_res = results[("IAFC", cond)]
-        ax.plot(any_res["trajectory.x_r"], any_res["trajectory.y_r"], "k--", lw=1, label="reference")
-        for ctrl in SYSTEM_OF:
-            r = results[(ctrl, cond)]
-            ax.plot(r["plant.x"], r["plant.y"], color=COLORS[ctrl], lw=1, label=ctrl)
-        ax.set(xlabel="x [m]", ylabel="y [m]", title=f"Fig. 5: circular tracking, {cond} disturbance")
-        ax.set_aspect("equal")
-        ax.legend()
-    p = out / "fig5_trajectory.png"
-    fig.tight_layout()
-    fig.savefig(p, dpi=110)
-    plt.close(fig)
-    paths.append(p)
-    specs = [("fig6_x_error.png", "Fig. 6: track error (x)", "x error [m]",
-              lambda r: r["trajectory.x_r"] - r["plant.x"]),
-             ("fig7_y_error.png", "Fig. 7: track error (y)", "y error [m]",
-              lambda r: r["trajectory.y_r"] - r["plant.y"]),
-             ("fig8_heading_error.png", "Fig. 8: orientation error", "heading error [rad]",
-              lambda r: wrap(r["trajectory.phi_r"] - r["plant.phi"]))]
-    for name, title, ylabel, err in specs:
-        fig, axes = plt.subplots(2, 1, figsize=(9, 6), sharex=True)
-        for ax, cond in zip(axes, ("without", "with")):
-            for ctrl in SYSTEM_OF:
-                r = results[(ctrl, cond)]
-                ax.plot(r["time"], err(r), color=COLORS[ctrl], lw=1, label=ctrl)
-            ax.set(ylabel=ylabel, title=f"{title}, {cond} disturbance")
-            ax.grid(alpha=0.3)
-            ax.legend(loc="upper right")
-        axes[-1].set_xlabel("time [s]")
-        fig.tight_layout()
-        p = out / name
-        fig.savefig(p, dpi=110)
-        plt.close(fig)
-        paths.append(p)
-    return paths
-
-
-def ablation(stop: float) -> list[dict]:
-    """IAFC against AFC (fixed IN) under non-ideal conditions, with the paper's disturbance."""
+def ablation(stop: float, tick: Callable[[], None] | None = None) -> list[dict]:
+    """IAFC against AFC (fixed IN) under non-ideal conditions, with the paper's disturbance;
+    ``tick()`` after each run."""
     from wmr_cosim.components.closed_loop import plant_params_on_reference, simulate, table1_metrics
     from wmr_cosim.components.controllers import AfcController, AfcParams, IafcController, IafcParams
     from wmr_cosim.components.disturbances import paper_disturbance
@@ -121,12 +80,12 @@ def ablation(stop: float) -> list[dict]:
     traj = TrajectoryParams().build()
     cases = [
         ("ideal sensors (the paper's assumption)", {}, {}),
-        ("tau_d* filter 20 ms", {"afc_filter_tc": 0.02}, {}),
-        ("tau_d* filter 100 ms", {"afc_filter_tc": 0.1}, {}),
-        ("accel. noise 2 rad/s^2, torque noise 0.2 N m", {}, {"noise_accel_std": 2.0, "noise_torque_std": 0.2}),
-        ("accel. noise 10 rad/s^2 + filter 20 ms", {"afc_filter_tc": 0.02}, {"noise_accel_std": 10.0}),
-        ("payload 20 kg, 5 kg m^2 from t = 8 s", {}, {"payload_mass": 20.0, "payload_inertia": 5.0, "payload_time": 8.0}),
-        ("IN scaled x2 (IAFC band 0.24-0.72, AFC 0.48)", {"scale_in": 2.0}, {}),
+        ("τ<sub>d</sub><sup>*</sup> filter 20 ms", {"afc_filter_tc": 0.02}, {}),
+        ("τ<sub>d</sub><sup>*</sup> filter 100 ms", {"afc_filter_tc": 0.1}, {}),
+        ("accel. noise 2 rad/s², torque noise 0.2 N·m", {}, {"noise_accel_std": 2.0, "noise_torque_std": 0.2}),
+        ("accel. noise 10 rad/s² + filter 20 ms", {"afc_filter_tc": 0.02}, {"noise_accel_std": 10.0}),
+        ("payload 20 kg, 5 kg·m² from t = 8 s", {}, {"payload_mass": 20.0, "payload_inertia": 5.0, "payload_time": 8.0}),
+        ("IN scaled ×2 (IAFC band 0.24–0.72, AFC 0.48 kg·m²)", {"scale_in": 2.0}, {}),
         ("accel. reading 1 step (1 ms) late", {}, {"accel_delay_steps": 1}),
         ("accel. reading 2 steps (2 ms) late", {}, {"accel_delay_steps": 2}),
     ]
@@ -143,6 +102,8 @@ def ablation(stop: float) -> list[dict]:
                 ctrl = AfcController(AfcParams(**changes, IN_fixed=0.24 * scale))
             plant = WmrPlant(plant_params_on_reference(traj, plant_params_default(**plant_changes)))
             row[name] = _avg_or_inf(traj, ctrl, plant, paper_disturbance(), stop)
+            if tick is not None:
+                tick()
         rows.append(row)
     return rows
 
@@ -162,11 +123,12 @@ DELAYS = (0, 1, 2, 3, 5)
 FIXED_IN = (0.06, 0.12, 0.18, 0.24)
 
 
-def in_against_delay(stop: float) -> list[dict]:
+def in_against_delay(stop: float, tick: Callable[[], None] | None = None) -> list[dict]:
     """Where the choice of IN matters: the AFC loop under acceleration-sensor latency.
 
     With the reading n samples late, the loop tau_k = IN a_k + tau_k-1 - IN ddtheta_k-1-n is
-    stable only for IN well below 2 J, and the bound shrinks as n grows."""
+    stable only for IN well below 2 J, and the bound shrinks as n grows. ``tick()`` after each
+    run."""
     from wmr_cosim.components.closed_loop import plant_params_on_reference
     from wmr_cosim.components.controllers import AfcController, AfcParams, IafcController
     from wmr_cosim.components.disturbances import paper_disturbance
@@ -179,65 +141,50 @@ def in_against_delay(stop: float) -> list[dict]:
         def plant():
             return WmrPlant(plant_params_on_reference(traj, plant_params_default(accel_delay_steps=n)))
         row = {"delay": n, "IAFC": _avg_or_inf(traj, IafcController(), plant(), paper_disturbance(), stop)}
+        if tick is not None:
+            tick()
         for IN in FIXED_IN:
             row[f"AFC {IN:g}"] = _avg_or_inf(traj, AfcController(AfcParams(IN_fixed=IN)), plant(),
                                             paper_disturbance(), stop)
+            if tick is not None:
+                tick()
         rows.append(row)
     return rows
 
 
-BEYOND = [  # (label, plant changes, disturbance changes, trajectory changes)
+BEYOND = [  # (label, plant changes, disturbance changes (None: no disturbance), trajectory changes)
+    ("no disturbance", {}, None, {}),
     ("paper disturbance", {}, {}, {}),
-    ("+ payload 20 kg, 5 kg m^2 at 8 s", {"payload_mass": 20.0, "payload_inertia": 5.0, "payload_time": 8.0}, {}, {}),
-    ("+ friction 0.05 N m s/rad, 0.5 N m", {"friction_viscous": 0.05, "friction_coulomb": 0.5}, {}, {}),
-    ("+ terrain bumps 15 N m, 0.1 s, 0.5/s", {}, {"bump_amplitude": 15.0}, {}),
-    ("+ sensor noise 2 rad/s^2, 0.2 N m", {"noise_accel_std": 2.0, "noise_torque_std": 0.2}, {}, {}),
+    ("+ payload 20 kg, 5 kg·m² at 8 s", {"payload_mass": 20.0, "payload_inertia": 5.0, "payload_time": 8.0}, {}, {}),
+    ("+ friction 0.05 N·m·s/rad, 0.5 N·m", {"friction_viscous": 0.05, "friction_coulomb": 0.5}, {}, {}),
+    ("+ terrain bumps 15 N·m, 0.1 s, 0.5/s", {}, {"bump_amplitude": 15.0}, {}),
+    ("+ sensor noise 2 rad/s², 0.2 N·m", {"noise_accel_std": 2.0, "noise_torque_std": 0.2}, {}, {}),
     ("figure-eight + paper disturbance", {}, {}, {"shape": "figure8"}),
 ]
 
 
-def beyond_paper(stop: float) -> tuple[list[str], list[dict]]:
-    """Every controller under the loading and operating conditions the paper's conclusion asks for."""
+def beyond_paper(stop: float, tick: Callable[[], None] | None = None) -> tuple[list[str], list[dict]]:
+    """Every controller under the loading and operating conditions the paper's conclusion asks
+    for (and without disturbance); ``tick()`` after each run."""
     from wmr_cosim.components.closed_loop import plant_params_on_reference, simulate, table1_metrics
     from wmr_cosim.components.controllers import CONTROLLERS
-    from wmr_cosim.components.disturbances import paper_disturbance_params
+    from wmr_cosim.components.disturbances import DisturbanceParams, paper_disturbance_params
     from wmr_cosim.components.plant import WmrPlant
     from wmr_cosim.components.trajectories import TrajectoryParams
 
     rows = []
     for label, plant_changes, dist_changes, traj_changes in BEYOND:
         traj = TrajectoryParams(**traj_changes).build()
-        dist = paper_disturbance_params(**dist_changes).build()
+        dist = (DisturbanceParams() if dist_changes is None else paper_disturbance_params(**dist_changes)).build()
         row = {"condition": label}
         for name, cls in CONTROLLERS.items():
             plant = WmrPlant(plant_params_on_reference(traj, plant_params_default(**plant_changes)))
             res = simulate(traj, cls(), plant, dist, h=1e-3, stop_time=stop)
             row[name] = table1_metrics(res)["avg_pct"] if np.isfinite(res.x[-1]) else math.inf
+            if tick is not None:
+                tick()
         rows.append(row)
     return list(CONTROLLERS), rows
-
-
-def beyond_figure(out: Path, names: list[str], rows: list[dict]) -> Path:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, ax = plt.subplots(figsize=(10, 4.5))
-    width = 0.8 / len(names)
-    x = np.arange(len(rows))
-    for i, name in enumerate(names):
-        ax.bar(x + i * width, [r[name] for r in rows], width, label=name)
-    ax.set_xticks(x + 0.4 - width / 2, [r["condition"] for r in rows], rotation=20, ha="right", fontsize=8)
-    ax.set_yscale("log")
-    ax.set_ylabel("average deviation [%]")
-    ax.set_title("Beyond the paper: every controller under other loading and operating conditions")
-    ax.legend(ncol=len(names), fontsize=8)
-    fig.tight_layout()
-    p = out / "beyond_paper.png"
-    fig.savefig(p, dpi=110)
-    plt.close(fig)
-    return p
 
 
 def plant_params_default(**changes):
@@ -246,128 +193,146 @@ def plant_params_default(**changes):
     return WmrParams(**changes)
 
 
-def _fmt(v: float) -> str:
-    return "diverged" if not math.isfinite(v) else f"{v:.3f}"
 
 
-def write_report(out: Path, metrics: dict, ablation_rows: list[dict], timings: dict, stop: float,
-                 beyond: tuple[list[str], list[dict]] | None = None,
-                 delay_rows: list[dict] | None = None) -> tuple[Path, Path]:
-    lines = ["# Reproduction of Tang, Mailah & Jalil (2006), Table 1 and Figures 5-8", ""]
-    lines += [f"Runs: the master over the FMUs, systems/*_circle.toml, {stop:g} s at h = 1 ms.", ""]
-    lines += ["## Table 1: percentage deviation from the reference trajectory", "",
-              "| controller | condition | x % | y % | phi % | average % | paper: x / y / phi / avg % |",
-              "|---|---|---|---|---|---|---|"]
-    for (ctrl, cond), m in metrics.items():
-        paper = " / ".join(f"{v:.2f}" for v in PAPER_TABLE1[(ctrl, cond)])
-        lines.append(f"| {ctrl} | {cond} | {m['x_pct']:.3f} | {m['y_pct']:.3f} | {m['phi_pct']:.3f} | "
-                     f"{m['avg_pct']:.3f} | {paper} |")
-    fl = metrics[("F&L", "with")]["avg_pct"] / metrics[("F&L", "without")]["avg_pct"]
-    afc = metrics[("AFC", "with")]["avg_pct"] / metrics[("AFC", "without")]["avg_pct"]
-    iafc = metrics[("IAFC", "with")]["avg_pct"] / metrics[("IAFC", "without")]["avg_pct"]
-    lines += ["", "## The paper's claims against ours", "",
-              f"- F&L degrades with the disturbance: {fl:.0f}x here (paper: about 48x). **Holds.**",
-              f"- AFC and IAFC keep their undisturbed error: x{afc:.2f} and x{iafc:.2f}. **Holds.**",
-              f"- IAFC beats AFC with the disturbance (paper: 0.56 % against 1.03 %): here "
-              f"{metrics[('IAFC', 'with')]['avg_pct']:.4f} % against {metrics[('AFC', 'with')]['avg_pct']:.4f} %. "
-              "**Does not hold under ideal sensors**: the discrete AFC loop cancels the disturbance for any IN in "
-              "(0, 2 J) and the fuzzy IN hardly leaves 0.24 kg m^2 when the heading error is a few mrad. "
-              "The ablation below shows where IN matters.",
-              "- Our absolute errors are about 10x below the paper's without disturbance: the paper's metric, circle "
-              "and initial conditions are unknown, and our reference heading is the constraint-consistent one "
-              "(README, model decisions 4 and 5).", ""]
-    lines += ["## Assumptions", "",
-              "- Circle of radius 1 m about the origin at 0.5 rad/s (v = 0.5 m/s), robot at rest on the reference "
-              "posture; heading consistent with the nonholonomic constraint (lags the tangent by asin(d/R)).",
-              "- Inertias I_c = 15.625, I_w = 0.005, I_m = 0.0025 kg m^2 (not in the paper); fixed IN = 0.24 kg m^2.",
-              "- \"With disturbance\" = constant 6 N m and harmonic 3 sin(0.5 t) + 3, 3 sin(0.5 t + pi) + 3 N m together.",
-              "- Metric: 100 * mean |error| / max |reference| over t >= 5 s; heading error wrapped, divided by pi.",
-              "- RAC gains all 10; alpha = 1 on the feedback part of the lateral command (README decision 5).",
-              "- F&L gains k1 = 5, k2 = 25, k3 = 10, k4 = 20 (not in the paper).", ""]
-    lines += ["## Ablation: when does the fuzzy IN matter? (average %, with disturbance)", "",
-              "| condition | IAFC | AFC (fixed IN) |", "|---|---|---|"]
-    for row in ablation_rows:
-        lines.append(f"| {row['condition']} | {_fmt(row['IAFC'])} | {_fmt(row['AFC'])} |")
-    if delay_rows:
-        cols = [k for k in delay_rows[0] if k != "delay"]
-        lines += ["", "## Where IN matters: acceleration-sensor latency (average %, with disturbance)", "",
-                  "With ideal sensors any IN in (0, 2 J) cancels the disturbance, so IN hardly matters. A late "
-                  "acceleration reading shrinks the stable range of IN: then a fixed IN chosen too large "
-                  "diverges, and the fuzzy IN, centred on the band's middle (0.24 kg m^2), diverges with it. "
-                  "Neither is an advantage of the fuzzy estimate; a smaller IN is.", "",
-                  "| reading late by [steps of 1 ms] | " + " | ".join(f"{c} kg m^2" if c.startswith("AFC") else c
-                                                                   for c in cols) + " |",
-                  "|---" * (len(cols) + 1) + "|"]
-        for row in delay_rows:
-            lines.append(f"| {row['delay']} | " + " | ".join(_fmt(row[c]) for c in cols) + " |")
-    if beyond is not None:
-        names, brows = beyond
-        lines += ["", "## Beyond the paper: other loading and operating conditions (average %, in-process loop)", "",
-                  "| condition | " + " | ".join(names) + " |", "|---" * (len(names) + 1) + "|"]
-        for row in brows:
-            lines.append(f"| {row['condition']} | " + " | ".join(_fmt(row[n]) for n in names) + " |")
-        lines += ["", "![beyond_paper.png](beyond_paper.png)"]
-    lines += ["", "## Figures", ""]
-    for name in ("fig5_trajectory.png", "fig6_x_error.png", "fig7_y_error.png", "fig8_heading_error.png"):
-        lines.append(f"![{name}]({name})")
-    lines += ["", "## Time of each part", ""]
-    lines += [f"- {k}: {v:.2f} s" for k, v in timings.items()]
-    md = "\n".join(lines) + "\n"
-    md_path = out / "report.md"
-    md_path.write_text(md)
-    html_path = out / "report.html"
-    html_path.write_text(_markdown_to_html(md))
-    return md_path, html_path
+def example_run(runs: list[Path]) -> Path:
+    """The run CSV to name as an example: IAFC with disturbance."""
+    return next((p for p in runs if p.name == "iafc_circle_with.csv"), runs[-1])
 
 
-_HTML_PAGE = """<!DOCTYPE html>
-<html><head><meta charset="utf-8"><title>wmr-cosim paper reproduction</title>
-<style>body{{font-family:sans-serif;max-width:60em;margin:auto}}table{{border-collapse:collapse}}
-td,th{{border:1px solid #999;padding:2px 6px}}img{{max-width:100%}}</style></head>
-<body>
-{body}
-</body></html>
-"""
+def write_timings(out: Path, timings: dict[str, float]) -> Path:
+    """``timings.csv``: seconds per part of the report (kept out of the report's text)."""
+    path = out / "timings.csv"
+    with path.open("w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(["part", "seconds"])
+        for part, sec in timings.items():
+            w.writerow([part, f"{sec:.3f}"])
+    return path
 
 
-def _markdown_to_html(md: str) -> str:
-    """report.md as a standalone HTML page (Python-Markdown with its tables extension)."""
-    import markdown
+class _Progress:
+    """What ``wmr-cosim paper`` is doing, on stderr (tqdm): the part and how many of its runs
+    and figures are done. Silent when disabled."""
 
-    return _HTML_PAGE.format(body=markdown.markdown(md, extensions=["tables"], output_format="html"))
+    def __init__(self, total: int, enabled: bool):
+        self.bar = None
+        if enabled:
+            from tqdm import tqdm
+
+            self.bar = tqdm(total=total, file=sys.stderr, unit="step", desc="paper", dynamic_ncols=True,
+                            bar_format="{desc}: {n_fmt}/{total_fmt} runs and figures |{bar}| {elapsed}<{remaining}")
+
+    def part(self, text: str) -> None:
+        if self.bar is not None:
+            self.bar.set_description_str(text)
+
+    def step(self, n: int = 1) -> None:
+        if self.bar is not None:
+            self.bar.update(n)
+
+    def write(self, line: str) -> None:
+        if self.bar is not None:
+            self.bar.write(line, file=sys.stderr)
+
+    def close(self) -> None:
+        if self.bar is not None:
+            self.bar.close()
 
 
-def main_paper(out: Path, quick: bool = False) -> list[Path]:
-    """Write the report folder; returns the files written."""
-    return run_paper(out, quick)[0]
+def _n_ablation_runs() -> int:
+    return 9 * 2   # the cases of ablation(), IAFC and AFC each
 
 
-def run_paper(out: Path, quick: bool = False) -> tuple[list[Path], dict[str, float]]:
+def main_paper(out: Path, quick: bool = False, progress: bool | None = None) -> list[Path]:
+    """Write the report folder; returns the files written (the run CSVs included)."""
+    return run_paper(out, quick, progress=progress)[0]
+
+
+def run_paper(out: Path, quick: bool = False, progress: bool | None = None,
+              screenshot: bool | None = None) -> tuple[list[Path], dict[str, float]]:
     """Write the report folder (the FMUs it runs are built into ``out/fmus``); returns (files
-    written, seconds per part)."""
+    written, seconds per part).
+
+    ``progress``: show which part runs and how many runs are done on stderr (default: when
+    stderr is a terminal). ``screenshot``: render report.html in headless Chromium into
+    report_screenshot.png (default: when a Chromium is installed)."""
     from wmr_cosim.fmus.build import build_all
 
-    out.mkdir(parents=True, exist_ok=True)
-    timings = {}
-    t0 = time.perf_counter()
-    fmus = out / "fmus"
-    build_all(fmus)
-    timings["build FMUs"] = time.perf_counter() - t0
-    stop = 8.0 if quick else 20.0
-    metrics, results, run_times = run_table1(out, stop, fmus)
-    timings.update(run_times)
-    t0 = time.perf_counter()
-    rows = ablation(stop)
-    timings["ablation (in-process)"] = time.perf_counter() - t0
-    t0 = time.perf_counter()
-    delay_rows = in_against_delay(stop)
-    timings["IN against sensor delay (in-process)"] = time.perf_counter() - t0
-    t0 = time.perf_counter()
-    beyond = beyond_paper(stop)
-    timings["beyond the paper (in-process)"] = time.perf_counter() - t0
-    t0 = time.perf_counter()
-    files = [write_table1(out, metrics)] + figures(out, results) + [beyond_figure(out, *beyond)]
-    timings["figures"] = time.perf_counter() - t0
-    timings["total"] = sum(timings.values())
-    files += list(write_report(out, metrics, rows, timings, stop, beyond, delay_rows))
-    return files, timings
+    from . import browser
+    from .figures import all_figures, n_figure_jobs
+    from .report import write_report
+
+    if progress is None:
+        progress = sys.stderr.isatty()
+    chromium = browser.find_chromium() if screenshot is not False else None
+    if screenshot and chromium is None:
+        raise RuntimeError("no Chromium found for the report screenshot (install Debian's chromium)")
+    n_runs = 6 + _n_ablation_runs() + len(DELAYS) * (1 + len(FIXED_IN)) + len(BEYOND) * 5
+    bar = _Progress(1 + n_runs + n_figure_jobs(True, True) + 1 + (chromium is not None), progress)
+    t_all = time.perf_counter()
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        timings = {}
+        t0 = time.perf_counter()
+        bar.part("building the FMUs")
+        fmus = out / "fmus"
+        build_all(fmus)
+        bar.step()
+        timings["build FMUs"] = time.perf_counter() - t0
+        stop = 8.0 if quick else 20.0
+        first = [True]
+
+        def tick_run(label):
+            if not first[0]:
+                bar.step()
+            first[0] = False
+            bar.part(label)
+
+        metrics, results, run_times = run_table1(out, stop, fmus, tick=tick_run)
+        bar.step()
+        timings.update(run_times)
+        t0 = time.perf_counter()
+        bar.part("ablation: IAFC against AFC (in-process)")
+        rows = ablation(stop, tick=bar.step)
+        timings["ablation (in-process)"] = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        bar.part("IN against sensor latency (in-process)")
+        delay_rows = in_against_delay(stop, tick=bar.step)
+        timings["IN against sensor delay (in-process)"] = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        bar.part("beyond the paper (in-process)")
+        beyond = beyond_paper(stop, tick=bar.step)
+        timings["beyond the paper (in-process)"] = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        files = [write_table1(out, metrics)]
+
+        def figure_part(name):
+            bar.part(f"figure: {name}")
+
+        files += all_figures(out, results, delay_rows, beyond, progress=figure_part, done=bar.step)
+        timings["figures"] = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        bar.part("report")
+        runs = sorted((out / "runs").glob("*.csv"))
+        files += list(write_report(out, metrics, rows, stop, beyond, delay_rows, results=results,
+                                   runs=runs, total_time=time.perf_counter() - t_all))
+        bar.step()
+        timings["report"] = time.perf_counter() - t0
+        if chromium is not None:
+            t0 = time.perf_counter()
+            bar.part("report screenshot (headless Chromium)")
+            files.append(browser.screenshot(out / "report.html", out / "report_screenshot.png", chromium))
+            bar.step()
+            timings["report screenshot"] = time.perf_counter() - t0
+        timings["total"] = time.perf_counter() - t_all
+        files.append(write_timings(out, timings))
+        size = sum(p.stat().st_size for p in runs)
+        bar.close()
+        if progress:
+            print(f"wmr-cosim paper: {out} in {timings['total']:.0f} s; the {len(runs)} run CSVs "
+                  f"({size / 1e6:.0f} MB) are in {out / 'runs'} (wmr-cosim plot {example_run(runs)})",
+                  file=sys.stderr)
+    finally:
+        bar.close()
+    return files + runs, timings
