@@ -148,7 +148,7 @@ _PREFIXED = {
 
 
 def scaled(values, unit: str | None) -> tuple[float, str]:
-    """``(factor, unit)`` that writes ``values`` (in ``unit``) with numbers of about 0.1-1000:
+    """``(factor, unit)`` that writes ``values`` (in ``unit``) with numbers of about 0.1-100:
     metres of 0.5e-3 become millimetres, radians of 2e-6 microradians."""
     unit = {"N m": "N.m", "Nm": "N.m", "kg m^2": "kg.m2"}.get(unit or "", unit or "")
     steps = _PREFIXED.get(unit)
@@ -160,7 +160,7 @@ def scaled(values, unit: str | None) -> tuple[float, str]:
     if peak == 0.0:
         return steps[0]
     for factor, u in steps:
-        if peak * factor >= 0.5:
+        if peak * factor >= 0.1:
             return factor, u
     return steps[-1]
 

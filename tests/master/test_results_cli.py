@@ -123,14 +123,22 @@ def test_cli_warning_for_unconnected_input(make_system, capsys):
     assert "warning: " in capsys.readouterr().err
 
 
-def _closed_loop_csv(path, n=200):
-    t = np.linspace(0, 2, n)
+def _closed_loop_csv(path, n=2001):
+    """A closed-loop result like the paper's: the controller outputs are 0 at t = 0 (the FMU's
+    initial output), IN varies inside 0.234-0.247, the motor torque follows the disturbance."""
+    t = np.linspace(0, 20, n)
+    first = (t > 0).astype(float)
+    dist = 9 + 3 * np.sin(0.5 * t)
     cols = {
-        "time": (t, "s"), "trajectory.x_r": (np.cos(t), "m"), "trajectory.y_r": (np.sin(t), "m"),
-        "trajectory.phi_r": (t + np.pi / 2, "rad"), "plant.x": (1.02 * np.cos(t), "m"),
-        "plant.y": (1.02 * np.sin(t), "m"), "plant.phi": (t + 1.6, "rad"),
-        "controller.tau_r": (np.sin(3 * t), "N.m"), "controller.tau_l": (np.cos(3 * t), "N.m"),
-        "controller.IN_r": (0.1 + 0 * t, "kg.m2"), "controller.IN_l": (0.1 + 0 * t, "kg.m2"),
+        "time": (t, "s"), "trajectory.x_r": (np.cos(0.5 * t), "m"), "trajectory.y_r": (np.sin(0.5 * t), "m"),
+        "trajectory.phi_r": (0.5 * t + np.pi / 2, "rad"), "plant.x": ((1 - 5e-4) * np.cos(0.5 * t), "m"),
+        "plant.y": ((1 - 5e-4) * np.sin(0.5 * t), "m"), "plant.phi": (0.5 * t + np.pi / 2 - 2e-3, "rad"),
+        "controller.tau_r": (first * (dist + 0.05 * np.exp(-t)), "N.m"),
+        "controller.tau_l": (first * (dist - 0.04), "N.m"),
+        "controller.tau_dstar_r": (first * dist, "N.m"), "controller.tau_dstar_l": (first * dist, "N.m"),
+        "disturbance.tau_d_r": (dist, "N.m"), "disturbance.tau_d_l": (dist, "N.m"),
+        "controller.IN_r": (first * (0.24 + 0.007 * np.exp(-t)), "kg.m2"),
+        "controller.IN_l": (first * (0.24 - 0.006 * np.exp(-t)), "kg.m2"),
     }
     rec = CsvRecorder(path, list(cols), [u for _, u in cols.values()], n)
     rec.data[:] = np.column_stack([v for v, _ in cols.values()])
@@ -139,6 +147,8 @@ def _closed_loop_csv(path, n=200):
 
 
 def test_cli_plot_writes_png_and_pdf(tmp_path, capsys):
+    from PIL import Image
+
     csv = tmp_path / "loop.csv"
     _closed_loop_csv(csv)
     assert main(["plot", str(csv), "--out", str(tmp_path / "fig")]) == 0
@@ -146,6 +156,59 @@ def test_cli_plot_writes_png_and_pdf(tmp_path, capsys):
     assert files == sorted(f"loop_{n}.{e}" for n in ("trajectory", "errors", "torques", "inertia")
                            for e in ("png", "pdf"))
     assert all((tmp_path / "fig" / f).stat().st_size > 1000 for f in files)
+    for f in files:
+        if f.endswith(".png"):
+            with Image.open(tmp_path / "fig" / f) as im:
+                assert min(im.info["dpi"]) >= 199.5, f
+
+
+def test_plot_reads_like_a_figure_of_a_paper(tmp_path, monkeypatch):
+    # Controller outputs from the first step on (no line from the initial 0), IN on an axis that
+    # shows its real variation with the fuzzy band marked, legends in words outside the data,
+    # millimetres for millimetre errors, the torque not hidden under the disturbance.
+    from matplotlib.figure import Figure
+
+    saved = {}
+    original = Figure.savefig
+
+    def recording(fig, fname, *args, **kwargs):
+        out = original(fig, fname, *args, **kwargs)
+        renderer = fig.canvas.get_renderer()
+        legend = fig.legends[0]
+        saved[fname.stem] = dict(
+            axes=fig.axes, legend=[t.get_text() for t in legend.get_texts()],
+            axes_legends=sum(ax.get_legend() is not None for ax in fig.axes),
+            covered=[ax for ax in fig.axes
+                     if legend.get_window_extent(renderer).overlaps(ax.get_window_extent(renderer))])
+        return out
+
+    monkeypatch.setattr(Figure, "savefig", recording)
+    csv = tmp_path / "loop.csv"
+    _closed_loop_csv(csv)
+    assert main(["plot", str(csv), "--out", str(tmp_path)]) == 0
+    for name, rec in saved.items():
+        assert rec["axes_legends"] == 0 and rec["covered"] == [], name
+        for text in rec["legend"]:
+            assert " " in text and not text.startswith(("controller.", "plant.", "disturbance.")), (name, text)
+    inertia = saved["loop_inertia"]["axes"]
+    band, magnified = inertia
+    assert band.get_ylim()[0] < 0.12 and band.get_ylim()[1] > 0.36          # the whole band
+    assert 0.23 < magnified.get_ylim()[0] < 0.234 and 0.247 < magnified.get_ylim()[1] < 0.25
+    assert any(p.get_label().startswith("fuzzy IN band") for p in band.patches)
+    for ax in inertia + saved["loop_torques"]["axes"]:
+        for line in ax.get_lines():
+            x = line.get_xdata()
+            if len(x) > 2:
+                assert x[0] > 0, (ax.get_title(loc="left"), line.get_label())   # not from t = 0
+    torque_lines = {line.get_label(): line for line in saved["loop_torques"]["axes"][0].get_lines()}
+    motor = next(v for k, v in torque_lines.items() if k.startswith("motor torque"))
+    dist = next(v for k, v in torque_lines.items() if k.startswith("disturbance torque"))
+    assert motor.get_linewidth() > dist.get_linewidth() and motor.get_linestyle() != dist.get_linestyle()
+    assert dist.get_zorder() > motor.get_zorder()             # dots on top of the wide motor line
+    assert [ax.get_ylabel() for ax in saved["loop_errors"]["axes"]] == ["$e_x$ [mm]", "$e_y$ [mm]",
+                                                                      r"$e_\phi$ [mrad]"]
+    traj = saved["loop_trajectory"]["axes"]
+    assert traj[0].child_axes and traj[1].get_yscale() == "log"   # magnified end, |e| on a log axis
 
 
 def test_cli_plot_without_known_columns(mass_spring, tmp_path, capsys):

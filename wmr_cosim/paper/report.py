@@ -44,7 +44,7 @@ CAPTIONS = {
         "magnified; (c, f): the fuzzy system's input, the heading error. {in_text}"),
     "fig10_torques": (
         "Figure 10 (not in the paper). Motor torques τ of IAFC and AFC per wheel with the disturbance "
-        "torque τ<sub>d</sub> and IAFC's estimate of it τ<sub>d</sub><sup>*</sup>; the net torque "
+        "torque τ<sub>d</sub> and IAFC's estimate of it τ<sub>d</sub><sup>&#42;</sup>; the net torque "
         "τ − τ<sub>d</sub> that is left to move the robot; IAFC − AFC. The motor torque follows the "
         "disturbance: the AFC loop cancels it, with a fixed or a fuzzy IN alike."),
     "fig11_in_latency": (
@@ -68,16 +68,18 @@ def _figure(lines: list[str], stem: str, alt: str, **fill) -> None:
 
 
 def _in_stats(results: dict) -> str:
-    parts = []
+    parts = {}
     for cond in ("without", "with"):
         r = results[("IAFC", cond)]
         vals = np.concatenate([r["controller.IN_r"][1:], r["controller.IN_l"][1:]])
         w = r["time"][1:] >= 5.0
         win = np.concatenate([r["controller.IN_r"][1:][w], r["controller.IN_l"][1:][w]])
-        parts.append(f"{cond} disturbance IN stays between {vals.min():.4f} and {vals.max():.4f} kg·m² "
-                     f"(at most {100 * np.max(np.abs(vals - 0.24)) / 0.24:.1f} % from 0.24), and between "
-                     f"{win.min():.4f} and {win.max():.4f} kg·m² in the metric window")
-    return "Here, " + "; ".join(parts) + "."
+        parts[cond] = (f"IN stays between {vals.min():.4f} and {vals.max():.4f} kg·m² (at most "
+                       f"{100 * np.max(np.abs(vals - 0.24)) / 0.24:.1f} % from 0.24 kg·m²), and between "
+                       f"{win.min():.4f} and {win.max():.4f} kg·m² in the metric window")
+    if parts["without"] == parts["with"]:
+        return f"With and without disturbance alike, {parts['with']}."
+    return f"Without disturbance {parts['without']}; with disturbance {parts['with']}."
 
 
 def _diff_text(results: dict, kind: str) -> str:

@@ -80,8 +80,8 @@ def ablation(stop: float, tick: Callable[[], None] | None = None) -> list[dict]:
     traj = TrajectoryParams().build()
     cases = [
         ("ideal sensors (the paper's assumption)", {}, {}),
-        ("τ<sub>d</sub><sup>*</sup> filter 20 ms", {"afc_filter_tc": 0.02}, {}),
-        ("τ<sub>d</sub><sup>*</sup> filter 100 ms", {"afc_filter_tc": 0.1}, {}),
+        ("τ<sub>d</sub><sup>&#42;</sup> filter 20 ms", {"afc_filter_tc": 0.02}, {}),
+        ("τ<sub>d</sub><sup>&#42;</sup> filter 100 ms", {"afc_filter_tc": 0.1}, {}),
         ("accel. noise 2 rad/s², torque noise 0.2 N·m", {}, {"noise_accel_std": 2.0, "noise_torque_std": 0.2}),
         ("accel. noise 10 rad/s² + filter 20 ms", {"afc_filter_tc": 0.02}, {"noise_accel_std": 10.0}),
         ("payload 20 kg, 5 kg·m² from t = 8 s", {}, {"payload_mass": 20.0, "payload_inertia": 5.0, "payload_time": 8.0}),
