@@ -43,6 +43,11 @@ def _shade(ax, t):
         ax.axvspan(T_METRIC, t[-1], label="Table 1 metric window (t ≥ 5 s)", **WINDOW)
 
 
+def _time_axis(ax, t):
+    if len(t) and t[-1] > t[0]:
+        ax.set_xlim(t[0], t[-1])
+
+
 def _first_step(t, cols):
     """Index of the first sample after t = 0 (controller outputs before it are initial values)."""
     return 1 if len(t) > 1 and cols else 0
@@ -160,8 +165,9 @@ def _trajectory(plt, r, cols, units):
         ax2.plot(t[pos], dist[pos] * f, label="distance to the reference point", **ROBOT)
         if pos.any():
             ax2.set_yscale("log")
-        ax2.set(xlabel="time [s]", ylabel=axis_label("distance to reference", du), xlim=(t[0], t[-1]),
+        ax2.set(xlabel="time [s]", ylabel=axis_label("distance to reference", du),
                 title="position error |e| (log scale)")
+        _time_axis(ax2, t)
     legend_outside(fig, ncol=4)
     return fig
 
@@ -195,7 +201,7 @@ def _errors(plt, r, cols, units):
         ax.set_ylabel(axis_label(sym, u))
         ax.set_title(f"{sym} ({source})", loc="left")
     axes[-1].set_xlabel("time [s]")
-    axes[-1].set_xlim(t[0], t[-1])
+    _time_axis(axes[-1], t)
     legend_outside(fig, ncol=2)
     fig.suptitle("tracking errors")
     return fig
@@ -240,7 +246,7 @@ def _torques(plt, r, cols, units):
         ax.set_ylabel(f"τ − τ_d [{pretty_unit(_unit(units, 'controller.tau_r', 'N.m'))}]")
         ax.set_title("net torque that moves the robot", loc="left")
     axes[-1].set_xlabel("time [s]")
-    axes[-1].set_xlim(t[0], t[-1])
+    _time_axis(axes[-1], t)
     legend_outside(fig, ncol=2)
     note = f"\n(y axes fit t ≥ 1 s; the start transient, up to {off:.3g} N·m, runs off scale)" if off else ""
     fig.suptitle("wheel torques, from the first step on" + note)
@@ -286,7 +292,7 @@ def _inertia(plt, r, cols, units):
         axes[1].set_ylim(vals.min() - 0.15 * span, vals.max() + 0.15 * span)
         axes[1].set_title(f"magnified: IN between {vals.min():.4f} and {vals.max():.4f} {u}", loc="left")
     axes[-1].set_xlabel("time [s]")
-    axes[-1].set_xlim(t[0], t[-1])
+    _time_axis(axes[-1], t)
     legend_outside(fig, ncol=2)
     fig.suptitle("estimated inertia IN of the AFC loop, from the first step on")
     return fig

@@ -44,7 +44,7 @@ STYLE = {
     "axes.spines.right": False,
     "axes.prop_cycle": __import__("cycler").cycler(color=list(PALETTE)),
     "axes.formatter.useoffset": False,
-    "axes.formatter.use_mathtext": True,
+    "axes.formatter.use_mathtext": False,
     "lines.linewidth": 1.3,
     "legend.frameon": False,
     "legend.handlelength": 3.0,

@@ -211,6 +211,31 @@ def test_plot_reads_like_a_figure_of_a_paper(tmp_path, monkeypatch):
     assert traj[0].child_axes and traj[1].get_yscale() == "log"   # magnified end, |e| on a log axis
 
 
+@pytest.mark.parametrize("case", ["one row", "path only", "diverged", "constant"])
+def test_plot_odd_but_valid_results(tmp_path, case):
+    # No warning (they are errors here), a figure for what the columns allow.
+    from wmr_cosim.master.plot import plot_results
+
+    t = np.linspace(0, 1, 11)
+    cols = {
+        "one row": {"time": [0.0], "plant.x": [1.0], "plant.y": [0.0], "controller.tau_r": [0.0],
+                    "controller.IN_r": [0.0]},
+        "path only": {"time": t, "plant.x": t, "plant.y": 0 * t},
+        "diverged": {"time": t, "plant.x": np.where(t > 0.5, np.nan, t), "plant.y": t, "trajectory.x_r": t,
+                     "trajectory.y_r": t, "controller.IN_r": np.where(t > 0.5, np.nan, 0.2),
+                     "controller.tau_r": np.where(t > 0.5, np.inf, 1.0)},
+        "constant": {"time": t, "plant.x": t, "plant.y": t, "trajectory.x_r": t, "trajectory.y_r": t,
+                     "plant.phi": t, "trajectory.phi_r": t, "controller.tau_r": 0 * t, "disturbance.tau_d_r": 0 * t},
+    }[case]
+    n = len(cols["time"])
+    rec = CsvRecorder(tmp_path / "r.csv", list(cols), [None] * len(cols), n)
+    rec.data[:] = np.column_stack([np.asarray(v, dtype=float) for v in cols.values()])
+    rec.rows = n
+    rec.close()
+    files = plot_results(tmp_path / "r.csv")
+    assert files and all(f.stat().st_size > 1000 for f in files)
+
+
 def test_cli_plot_without_known_columns(mass_spring, tmp_path, capsys):
     out = tmp_path / "ms.csv"
     load_system(mass_spring(stop=0.1)).run(out=out)

@@ -46,7 +46,7 @@ def saved(monkeypatch):
         out = original(fig, fname, *args, **kwargs)
         record[str(fname)] = {
             "axes": [(ax.get_xlabel(), ax.get_ylabel(), ax.get_xscale(), ax.get_yscale(),
-                      ax.get_title(loc="left"), len(ax.texts)) for ax in fig.axes],
+                      ax.get_title(loc="left"), [t.get_text() for t in ax.texts]) for ax in fig.axes],
             "axes_legends": sum(ax.get_legend() is not None for ax in fig.axes),
         }
         return out
@@ -61,6 +61,8 @@ def test_two_parameters_give_a_heat_map_per_controller_with_units(write_study, t
     study = load_study(write_study(GRID))
     rows = fake_rows(study, lambda s, p: {"IAFC": 0.033, "AFC": 0.033, "F&L": 0.5}[s]
                      * (1 + p["constant"] / 6) * (1 + 0.01 * p["frequency"]))
+    failed = next(r for r in rows if r["system"] == "AFC")
+    failed["status"] = "error"                           # a failed run: a cell marked "–"
     path = summary_figure(study, rows, tmp_path / "map.png")
     assert path == tmp_path / "map.png" and (tmp_path / "map.pdf").read_bytes()[:5] == b"%PDF-"
     with Image.open(path) as im:
@@ -68,10 +70,12 @@ def test_two_parameters_give_a_heat_map_per_controller_with_units(write_study, t
     axes = saved[str(tmp_path / "map.png")]["axes"]
     maps = [a for a in axes if a[4]]                     # the panels (colour bars have no title)
     assert [a[4] for a in maps] == ["(a) IAFC", "(b) AFC", "(c) F&L"]
-    for xlabel, ylabel, xscale, yscale, _, ntext in maps:
+    for xlabel, ylabel, xscale, yscale, title, texts in maps:
         assert xlabel == "frequency (disturbance.harmonic_frequency) [rad/s]" and xscale == "log"
         assert ylabel == "constant (disturbance.constant_r, constant_l) [N·m]" and yscale == "linear"
-        assert ntext == 7 * 6                            # every cell carries its value
+        assert len(texts) == 7 * 6                       # every cell carries its value
+        assert texts.count("–") == (1 if "AFC" in title and "IAFC" not in title else 0)
+    assert "0.033" in maps[0][5] and "0.5" in maps[2][5]
     bars = [a for a in axes if not a[4]]
     assert len(bars) == 3 and all(a[1] == "average deviation (Table 1) [%]" for a in bars)
     assert all("avg_pct" not in "".join(map(str, a)) for a in axes)

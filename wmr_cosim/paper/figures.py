@@ -84,7 +84,7 @@ def _inset(ax, results, cond, ctrls, t_c, half, bounds, title):
     axin.set(xlim=(-h, h), ylim=(-h, h))
     axin.set_aspect("equal")
     axin.tick_params(labelsize=7, pad=1.5)
-    axin.locator_params(nbins=5)
+    axin.locator_params(nbins=4)
     axin.set_xlabel(f"Δx [{unit}]", fontsize=7, labelpad=1)
     axin.set_ylabel(f"Δy [{unit}]", fontsize=7, labelpad=0)
     axin.set_title(title, fontsize=7.5, pad=3)
@@ -118,23 +118,20 @@ def fig5_trajectory(out: Path, results: dict) -> list[Path]:
             ax.set_aspect("equal")
             ax.set(xlim=(-1.2, 1.2), ylim=(-1.2, 1.2), xlabel="x [m]", ylabel="y [m]")
             _panel_title(ax, next(letters), f"x-y path, {COND_TITLE[cond]}")
-            # Magnified views at the instant of the largest error in the metric window.
+            # Magnified views at the end of the run (steady state, as the paper's figures).
             t = ref["time"]
-            w = t >= T_METRIC
+            k = len(t) - 1
             dist = {c: _distance(results[(c, cond)]) for c in DRAW_ORDER}
-            worst = max(DRAW_ORDER, key=lambda c: dist[c][w].max())
-            k_all = int(np.flatnonzero(w)[np.argmax(dist[worst][w])])
-            half_all = 1.6 * max(dist[c][k_all] for c in DRAW_ORDER)
-            k_afc = int(np.flatnonzero(w)[np.argmax(dist["IAFC"][w])])
-            half_afc = 1.6 * max(dist[c][k_afc] for c in ("IAFC", "AFC"))
+            half_all = 1.6 * max(dist[c][k] for c in DRAW_ORDER)
+            half_afc = 1.6 * max(dist[c][k] for c in ("IAFC", "AFC"))
             if half_all > 4 * half_afc:
-                _inset(ax, results, cond, DRAW_ORDER, t[k_all], half_all, [-0.72, -0.32, 0.62, 0.62],
-                       f"all at t = {t[k_all]:.2f} s")
-                _inset(ax, results, cond, ("AFC", "IAFC"), t[k_afc], half_afc, [0.10, -0.32, 0.62, 0.62],
-                       f"IAFC and AFC at t = {t[k_afc]:.2f} s")
+                _inset(ax, results, cond, DRAW_ORDER, t[k], half_all, [-0.72, -0.32, 0.62, 0.62],
+                       f"all, end of run (t = {t[k]:g} s)")
+                _inset(ax, results, cond, ("AFC", "IAFC"), t[k], half_afc, [0.10, -0.32, 0.62, 0.62],
+                       f"IAFC and AFC, t = {t[k]:g} s")
             else:
-                _inset(ax, results, cond, DRAW_ORDER, t[k_all], half_all, [-0.40, -0.40, 0.80, 0.80],
-                       f"all at t = {t[k_all]:.2f} s")
+                _inset(ax, results, cond, DRAW_ORDER, t[k], half_all, [-0.40, -0.40, 0.80, 0.80],
+                       f"all, end of run (t = {t[k]:g} s)")
         for j, cond in enumerate(CONDITIONS):
             ax = fig.add_subplot(gs[1, j])
             t = results[("IAFC", cond)]["time"]
@@ -299,15 +296,18 @@ def torque_figure(out: Path, results: dict) -> list[Path]:
                 _panel_title(ax, next(letters), f"{COND_TITLE[cond]}: {name} wheel")
             ax = axes[2, j]
             nets = []
-            for side, color, ls in (("r", "#0072B2", "-"), ("l", "#56B4E9", (0, (5, 2)))):
-                net = r[f"controller.tau_{side}"][1:] - r[f"disturbance.tau_d_{side}"][1:]
-                nets.append(net)
-                ax.plot(t, net, color=color, ls=ls, lw=1.3,
-                        label=f"IAFC: net torque, {'right' if side == 'r' else 'left'} wheel")
+            for side, color, ecolor, ls in (("r", "#0072B2", "#CC79A7", "-"), ("l", "#56B4E9", "#E0A8C8", (0, (5, 2)))):
+                wheel = "right" if side == "r" else "left"
+                nets.append(r[f"controller.tau_{side}"][1:] - r[f"disturbance.tau_d_{side}"][1:])
+                ax.plot(t, nets[-1], color=color, ls=ls, lw=1.4, zorder=3,
+                        label=rf"IAFC: net torque $\tau - \tau_d$, {wheel} wheel")
+                nets.append(r[f"controller.tau_dstar_{side}"][1:] - r[f"disturbance.tau_d_{side}"][1:])
+                ax.plot(t, nets[-1], color=ecolor, ls=ls, lw=1.1, zorder=4, marker="x", ms=4, markevery=1 / 12,
+                        label=rf"IAFC: estimate error $\tau_d^* - \tau_d$, {wheel} wheel")
             ax.axhline(0.0, color="0.5", lw=0.6, zorder=1)
-            ax.set_ylabel(r"$\tau - \tau_d$ [N·m]")
+            ax.set_ylabel("difference [N·m]")
             off.append(_settled_ylim(ax, t, nets))
-            _panel_title(ax, next(letters), r"net torque $\tau - \tau_d$ that moves the robot (IAFC)")
+            _panel_title(ax, next(letters), r"what the AFC loop leaves: $\tau - \tau_d$ and $\tau_d^* - \tau_d$")
             ax = axes[3, j]
             d = {s: r[f"controller.tau_{s}"][1:] - a[f"controller.tau_{s}"][1:] for s in "rl"}
             f, unit = scaled(np.concatenate(list(d.values())), "N.m")

@@ -23,8 +23,8 @@ CAPTIONS = {
         "Figure 5. Circular trajectory tracking (the paper's Fig. 5), (a) without and (b) with the "
         "disturbance. The reference (black dashes) is drawn on top of the paths; the IAFC path (blue "
         "dashes) lies on the AFC path (wide orange band) everywhere. The insets magnify the x-y plane "
-        "around the reference point (+) at the instant of the largest error in the metric window, in "
-        "millimetres from it; the markers show where each robot is at that instant. (c, d): distance "
+        "around the reference point (+) at the end of the run, in millimetres from it; the markers "
+        "show where each robot is at that instant. (c, d): distance "
         "between the robot and its reference point, log scale; grey: the metric window of Table 1 "
         "(t ≥ 5 s)."),
     "fig6_x_error": (
@@ -44,9 +44,11 @@ CAPTIONS = {
         "magnified; (c, f): the fuzzy system's input, the heading error. {in_text}"),
     "fig10_torques": (
         "Figure 10 (not in the paper). Motor torques τ of IAFC and AFC per wheel with the disturbance "
-        "torque τ<sub>d</sub> and IAFC's estimate of it τ<sub>d</sub><sup>&#42;</sup>; the net torque "
-        "τ − τ<sub>d</sub> that is left to move the robot; IAFC − AFC. The motor torque follows the "
-        "disturbance: the AFC loop cancels it, with a fixed or a fuzzy IN alike."),
+        "torque τ<sub>d</sub> and IAFC's estimate of it τ<sub>d</sub><sup>&#42;</sup>; with the "
+        "disturbance the three agree to a few hundredths of a N·m and lie on one another, so the third "
+        "row shows what the loop leaves: the net torque τ − τ<sub>d</sub> that moves the robot and the "
+        "estimate's error τ<sub>d</sub><sup>&#42;</sup> − τ<sub>d</sub>; bottom: IAFC − AFC. The motor "
+        "torque follows the disturbance: the AFC loop cancels it, with a fixed or a fuzzy IN alike."),
     "fig11_in_latency": (
         "Figure 11 (not in the paper). Average deviation with the paper's disturbance when the "
         "acceleration reading is late, for fixed IN (AFC) and the fuzzy IN (IAFC); dark cells: the "
