@@ -330,7 +330,6 @@ def latency_figure(out: Path, delay_rows: list[dict]) -> list[Path]:
     """Average deviation against acceleration-sensor latency, for each fixed IN and the fuzzy IN:
     a map, diverged runs marked."""
     from matplotlib.colors import LogNorm, Normalize
-    from matplotlib.ticker import FormatStrFormatter
 
     plt = _plt()
     cols = [k for k in delay_rows[0] if k != "delay"]
@@ -347,7 +346,7 @@ def latency_figure(out: Path, delay_rows: list[dict]) -> list[Path]:
         for i in range(grid.shape[0]):
             for k in range(grid.shape[1]):
                 v = grid[i, k]
-                ax.text(k, i, "diverged" if not math.isfinite(v) else f"{v:.3f}", ha="center", va="center",
+                ax.text(k, i, "diverged" if not math.isfinite(v) else f"{v:.4f}", ha="center", va="center",
                         fontsize=8, color="white" if not math.isfinite(v) or v < np.sqrt(finite.min() * finite.max())
                         else "black")
         ax.set_xticks(range(len(delay_rows)), [f"{row['delay']} ms" for row in delay_rows])
@@ -356,9 +355,7 @@ def latency_figure(out: Path, delay_rows: list[dict]) -> list[Path]:
         ax.grid(False)
         ax.set_xlabel("latency of the acceleration reading [ms]")
         ax.set_ylabel("estimated inertia IN [kg·m²]")
-        bar = fig.colorbar(im, ax=ax, label="average deviation [%]")
-        bar.formatter = FormatStrFormatter("%.3f" if hi < 1 else "%.3g")
-        bar.update_ticks()
+        fig.colorbar(im, ax=ax, label="average deviation [%]")
         ax.set_title("Where IN matters: AFC loop with a late acceleration reading\n"
                      "(paper disturbance; dark cells: the loop diverged)")
         return save(fig, out / "fig11_in_latency.png")

@@ -16,7 +16,17 @@ from xml.etree import ElementTree as etree
 
 import numpy as np
 
-from .reproduction import PAPER_TABLE1, example_run
+PAPER_TABLE1 = {  # the paper's Table 1 (percent)
+    ("IAFC", "without"): (0.35, 0.38, 0.32, 0.35), ("IAFC", "with"): (0.49, 0.53, 0.65, 0.56),
+    ("AFC", "without"): (0.35, 0.38, 0.32, 0.35), ("AFC", "with"): (0.86, 0.96, 1.27, 1.03),
+    ("F&L", "without"): (0.20, 0.21, 0.35, 0.25), ("F&L", "with"): (13.83, 13.59, 8.76, 12.06),
+}
+
+
+def example_run(runs: list[Path]) -> Path:
+    """The run CSV to name as an example: IAFC with disturbance."""
+    return next((p for p in runs if p.name == "iafc_circle_with.csv"), runs[-1])
+
 
 CAPTIONS = {
     "fig5_trajectory": (
@@ -84,6 +94,15 @@ def _in_stats(results: dict) -> str:
     return f"Without disturbance {parts['without']}; with disturbance {parts['with']}."
 
 
+def _heading_stats(results: dict) -> tuple[float, float]:
+    """Peak |heading error| of IAFC with disturbance, and its largest value in the metric window [rad]."""
+    from .figures import error_of
+
+    r = results[("IAFC", "with")]
+    e = np.abs(error_of(r, "phi"))
+    return float(e.max()), float(e[r["time"] >= 5.0].max())
+
+
 def _diff_text(results: dict, kind: str) -> str:
     from .figures import error_of
 
@@ -134,10 +153,13 @@ def build_markdown(metrics: dict, ablation_rows: list[dict], stop: float,
         _figure(lines, "fig6_x_error", "Fig. 6: track error in x", diff_x=_diff_text(results, "x"))
         _figure(lines, "fig7_y_error", "Fig. 7: track error in y", diff_y=_diff_text(results, "y"))
         _figure(lines, "fig8_heading_error", "Fig. 8: orientation error", diff_phi=_diff_text(results, "phi"))
+        peak, window = _heading_stats(results)
         lines += ["## Why IAFC equals AFC here: the estimated inertia and the torques", "",
                   "The fuzzy system maps sin(e<sub>φ</sub>) to IN inside 0.12–0.36 kg·m², centred on 0.24 "
-                  "kg·m² at zero error. With the heading error at a few mrad, IN stays within a few percent of "
-                  "AFC's fixed 0.24 kg·m², and either value lets the AFC loop cancel the disturbance."]
+                  f"kg·m² at zero error. The heading error peaks at {peak * 1e3:.0f} mrad in the start transient "
+                  f"and stays below {window * 1e3:.1f} mrad in the metric window (IAFC, with disturbance), so IN "
+                  "stays within a few percent of AFC's fixed 0.24 kg·m², and either value lets the AFC loop "
+                  "cancel the disturbance."]
         _figure(lines, "fig9_inertia", "IN(t) of IAFC and AFC", in_text=_in_stats(results))
         _figure(lines, "fig10_torques", "motor torques of IAFC and AFC")
     lines += ["## Ablation: when does the fuzzy IN matter? (average %, with disturbance)", "",

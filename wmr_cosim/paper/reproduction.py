@@ -18,11 +18,8 @@ from typing import Callable
 
 import numpy as np
 
-PAPER_TABLE1 = {  # the paper's Table 1 (percent)
-    ("IAFC", "without"): (0.35, 0.38, 0.32, 0.35), ("IAFC", "with"): (0.49, 0.53, 0.65, 0.56),
-    ("AFC", "without"): (0.35, 0.38, 0.32, 0.35), ("AFC", "with"): (0.86, 0.96, 1.27, 1.03),
-    ("F&L", "without"): (0.20, 0.21, 0.35, 0.25), ("F&L", "with"): (13.83, 13.59, 8.76, 12.06),
-}
+from .report import PAPER_TABLE1, example_run, write_report  # noqa: F401 (PAPER_TABLE1: the package's API)
+
 SYSTEM_OF = {"IAFC": "iafc_circle", "AFC": "afc_circle", "F&L": "fl_circle"}
 NO_DISTURBANCE = {f"disturbance.{k}": 0.0 for k in ("constant_r", "constant_l", "harmonic_amplitude", "harmonic_offset")}
 
@@ -34,11 +31,12 @@ def _metrics(res) -> dict[str, float]:
                       res["trajectory.x_r"], res["trajectory.y_r"], res["trajectory.phi_r"])
 
 
-def run_table1(out: Path, stop: float, fmus: Path,
-               tick: Callable[[str], None] | None = None) -> tuple[dict, dict, dict]:
+def run_table1(out: Path, stop: float, fmus: Path, tick: Callable[[str], None] | None = None,
+               done: Callable[[], None] | None = None) -> tuple[dict, dict, dict]:
     """The six Table 1 runs through the master: the shipped systems/*_circle.toml over the FMUs
-    in ``fmus`` (which must be built), each run's CSV in ``out/runs``; returns (metrics,
-    results, timings). ``tick(label)`` is called before each run (progress)."""
+    in ``fmus`` (which must be built), each run's CSV in ``out/runs`` (:func:`run_csvs`);
+    returns (metrics, results, timings). Progress: ``tick(label)`` before each run, ``done()``
+    after it."""
     from wmr_cosim.master import load_system
     from wmr_cosim.master.examples import shipped_system
 
@@ -47,7 +45,7 @@ def run_table1(out: Path, stop: float, fmus: Path,
         for cond in ("without", "with"):
             values = {} if cond == "with" else dict(NO_DISTURBANCE)
             system = load_system(shipped_system(sysname), values=values, fmu_dirs=[fmus])
-            csv_path = out / "runs" / f"{sysname}_{cond}.csv"
+            csv_path = run_csv(out, sysname, cond)
             if tick is not None:
                 tick(f"Table 1: {ctrl} {cond} disturbance")
             t0 = time.perf_counter()
@@ -55,7 +53,19 @@ def run_table1(out: Path, stop: float, fmus: Path,
             timings[f"run {ctrl} {cond}"] = time.perf_counter() - t0
             metrics[(ctrl, cond)] = _metrics(res)
             results[(ctrl, cond)] = res
+            if done is not None:
+                done()
     return metrics, results, timings
+
+
+def run_csv(out: Path, sysname: str, cond: str) -> Path:
+    """Where the Table 1 run of ``sysname`` (without / with disturbance) keeps its CSV."""
+    return out / "runs" / f"{sysname}_{cond}.csv"
+
+
+def run_csvs(out: Path) -> list[Path]:
+    """The six Table 1 run CSVs, sorted by name."""
+    return sorted(run_csv(out, s, c) for s in SYSTEM_OF.values() for c in ("without", "with"))
 
 
 def write_table1(out: Path, metrics: dict) -> Path:
@@ -68,6 +78,19 @@ def write_table1(out: Path, metrics: dict) -> Path:
     return path
 
 
+ABLATION_CASES = [  # (label, controller changes, plant changes)
+    ("ideal sensors (the paper's assumption)", {}, {}),
+    ("τ<sub>d</sub><sup>&#42;</sup> filter 20 ms", {"afc_filter_tc": 0.02}, {}),
+    ("τ<sub>d</sub><sup>&#42;</sup> filter 100 ms", {"afc_filter_tc": 0.1}, {}),
+    ("accel. noise 2 rad/s², torque noise 0.2 N·m", {}, {"noise_accel_std": 2.0, "noise_torque_std": 0.2}),
+    ("accel. noise 10 rad/s² + filter 20 ms", {"afc_filter_tc": 0.02}, {"noise_accel_std": 10.0}),
+    ("payload 20 kg, 5 kg·m² from t = 8 s", {}, {"payload_mass": 20.0, "payload_inertia": 5.0, "payload_time": 8.0}),
+    ("IN scaled ×2 (IAFC band 0.24–0.72, AFC 0.48 kg·m²)", {"scale_in": 2.0}, {}),
+    ("accel. reading 1 step (1 ms) late", {}, {"accel_delay_steps": 1}),
+    ("accel. reading 2 steps (2 ms) late", {}, {"accel_delay_steps": 2}),
+]
+
+
 def ablation(stop: float, tick: Callable[[], None] | None = None) -> list[dict]:
     """IAFC against AFC (fixed IN) under non-ideal conditions, with the paper's disturbance;
     ``tick()`` after each run."""
@@ -78,19 +101,8 @@ def ablation(stop: float, tick: Callable[[], None] | None = None) -> list[dict]:
     from wmr_cosim.components.trajectories import TrajectoryParams
 
     traj = TrajectoryParams().build()
-    cases = [
-        ("ideal sensors (the paper's assumption)", {}, {}),
-        ("τ<sub>d</sub><sup>&#42;</sup> filter 20 ms", {"afc_filter_tc": 0.02}, {}),
-        ("τ<sub>d</sub><sup>&#42;</sup> filter 100 ms", {"afc_filter_tc": 0.1}, {}),
-        ("accel. noise 2 rad/s², torque noise 0.2 N·m", {}, {"noise_accel_std": 2.0, "noise_torque_std": 0.2}),
-        ("accel. noise 10 rad/s² + filter 20 ms", {"afc_filter_tc": 0.02}, {"noise_accel_std": 10.0}),
-        ("payload 20 kg, 5 kg·m² from t = 8 s", {}, {"payload_mass": 20.0, "payload_inertia": 5.0, "payload_time": 8.0}),
-        ("IN scaled ×2 (IAFC band 0.24–0.72, AFC 0.48 kg·m²)", {"scale_in": 2.0}, {}),
-        ("accel. reading 1 step (1 ms) late", {}, {"accel_delay_steps": 1}),
-        ("accel. reading 2 steps (2 ms) late", {}, {"accel_delay_steps": 2}),
-    ]
     rows = []
-    for label, ctrl_changes, plant_changes in cases:
+    for label, ctrl_changes, plant_changes in ABLATION_CASES:
         row = {"condition": label}
         for name in ("IAFC", "AFC"):
             changes = dict(ctrl_changes)
@@ -195,11 +207,6 @@ def plant_params_default(**changes):
 
 
 
-def example_run(runs: list[Path]) -> Path:
-    """The run CSV to name as an example: IAFC with disturbance."""
-    return next((p for p in runs if p.name == "iafc_circle_with.csv"), runs[-1])
-
-
 def write_timings(out: Path, timings: dict[str, float]) -> Path:
     """``timings.csv``: seconds per part of the report (kept out of the report's text)."""
     path = out / "timings.csv"
@@ -240,10 +247,6 @@ class _Progress:
             self.bar.close()
 
 
-def _n_ablation_runs() -> int:
-    return 9 * 2   # the cases of ablation(), IAFC and AFC each
-
-
 def main_paper(out: Path, quick: bool = False, progress: bool | None = None) -> list[Path]:
     """Write the report folder; returns the files written (the run CSVs included)."""
     return run_paper(out, quick, progress=progress)[0]
@@ -261,14 +264,13 @@ def run_paper(out: Path, quick: bool = False, progress: bool | None = None,
 
     from . import browser
     from .figures import all_figures, n_figure_jobs
-    from .report import write_report
 
     if progress is None:
         progress = sys.stderr.isatty()
     chromium = browser.find_chromium() if screenshot is not False else None
     if screenshot and chromium is None:
         raise RuntimeError("no Chromium found for the report screenshot (install Debian's chromium)")
-    n_runs = 6 + _n_ablation_runs() + len(DELAYS) * (1 + len(FIXED_IN)) + len(BEYOND) * 5
+    n_runs = 6 + 2 * len(ABLATION_CASES) + len(DELAYS) * (1 + len(FIXED_IN)) + len(BEYOND) * 5
     bar = _Progress(1 + n_runs + n_figure_jobs(True, True) + 1 + (chromium is not None), progress)
     t_all = time.perf_counter()
     try:
@@ -281,16 +283,7 @@ def run_paper(out: Path, quick: bool = False, progress: bool | None = None,
         bar.step()
         timings["build FMUs"] = time.perf_counter() - t0
         stop = 8.0 if quick else 20.0
-        first = [True]
-
-        def tick_run(label):
-            if not first[0]:
-                bar.step()
-            first[0] = False
-            bar.part(label)
-
-        metrics, results, run_times = run_table1(out, stop, fmus, tick=tick_run)
-        bar.step()
+        metrics, results, run_times = run_table1(out, stop, fmus, tick=bar.part, done=bar.step)
         timings.update(run_times)
         t0 = time.perf_counter()
         bar.part("ablation: IAFC against AFC (in-process)")
@@ -314,7 +307,7 @@ def run_paper(out: Path, quick: bool = False, progress: bool | None = None,
         timings["figures"] = time.perf_counter() - t0
         t0 = time.perf_counter()
         bar.part("report")
-        runs = sorted((out / "runs").glob("*.csv"))
+        runs = run_csvs(out)
         files += list(write_report(out, metrics, rows, stop, beyond, delay_rows, results=results,
                                    runs=runs, total_time=time.perf_counter() - t_all))
         bar.step()
@@ -322,7 +315,14 @@ def run_paper(out: Path, quick: bool = False, progress: bool | None = None,
         if chromium is not None:
             t0 = time.perf_counter()
             bar.part("report screenshot (headless Chromium)")
-            files.append(browser.screenshot(out / "report.html", out / "report_screenshot.png", chromium))
+            try:
+                files.append(browser.screenshot(out / "report.html", out / "report_screenshot.png", chromium))
+            except RuntimeError as e:   # the report stands without its screenshot
+                if screenshot:
+                    raise
+                bar.write(f"wmr-cosim paper: warning: no report screenshot: {e}")
+                if not progress:
+                    print(f"wmr-cosim paper: warning: no report screenshot: {e}", file=sys.stderr)
             bar.step()
             timings["report screenshot"] = time.perf_counter() - t0
         timings["total"] = time.perf_counter() - t_all
