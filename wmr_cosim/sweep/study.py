@@ -1320,6 +1320,11 @@ def summary_figure(study: Study, rows: list[dict], path: Path | None = None) -> 
                         **{**controller_kw(lab, i), "markevery": None})   # a marker on every point
             if numeric and log_spans_decades(xs, 1.0):
                 ax.set_xscale("log")
+            if numeric and len(xs) <= 12:   # the swept values as the ticks
+                from matplotlib.ticker import NullLocator
+
+                ax.set_xticks(xs, [f"{x:g}" for x in xs])
+                ax.xaxis.set_minor_locator(NullLocator())
             if not numeric:
                 ax.set_xticks(range(len(xs)), [str(x) for x in xs], rotation=20)
             if ylog:
