@@ -78,6 +78,7 @@ def _parser() -> argparse.ArgumentParser:
     pa = sub.add_parser("paper", help="reproduce the paper: Table 1, Figures 5-8, report")
     pa.add_argument("--out", type=Path, default=Path("results/paper"), metavar="DIR")
     pa.add_argument("--quick", action="store_true", help="8 s runs instead of 20 s (for tests)")
+    pa.add_argument("--quiet", action="store_true", help="no progress display")
     pa.add_argument("--debug", action="store_true", default=argparse.SUPPRESS)
 
     i = sub.add_parser("import-ssp", help="turn an SSP 1.0/2.0 archive into a system file")
@@ -254,7 +255,7 @@ def _cmd_import_ssp(args) -> int:
 def _cmd_paper(args) -> int:
     from wmr_cosim.paper import main_paper
 
-    for p in main_paper(args.out, quick=args.quick):
+    for p in main_paper(args.out, quick=args.quick, progress=False if args.quiet else None):
         print(p)
     return 0
 
