@@ -1,17 +1,21 @@
-"""In-process closed loop without FMI: trajectory -> controller -> plant <- disturbance.
+"""In-process closed loop without FMI: trajectory -> controller => plant <- disturbance.
 
-The same fixed-step schedule as the co-simulation master (master/engine.py), so the two can
-be compared to rounding error:
+The same fixed-step schedule as the co-simulation master (master/system.py, Timing), so the
+two can be compared to rounding error. In macro step k (t_k -> t_k+1):
 
-* ``"gauss-seidel"`` (the master's default, instances declared trajectory, controller, plant,
-  disturbance): sources first, then the feedback loop in declaration order. In macro step
-  k (t_k -> t_k+1) the trajectory and the disturbance advance first, so the controller reads
-  ref(t_k+1) and the plant outputs y(t_k), and the plant integrates with u_k and d(t_k+1).
-* ``"jacobi"``: every block reads the outputs of t_k; the plant therefore integrates with the
-  controller output of the previous step, u_k-1 (one more sample of delay).
+* ``sampling="sampled"`` (the master's default; the shipped systems connect
+  ``controller => plant``): a sampled-data loop. The controller computes u_k from ref(t_k)
+  and y(t_k); the plant integrates over [t_k, t_k+1] with u_k and d(t_k). Gauss-Seidel and
+  Jacobi give the same result.
+* ``sampling="newest"`` (the earlier default), with ``scheme="gauss-seidel"`` (instances
+  trajectory, disturbance, controller, plant): the trajectory and the disturbance advance
+  first, so the controller reads ref(t_k+1) and y(t_k), and the plant integrates with u_k and
+  d(t_k+1): a one-step preview of the reference and the disturbance.
+  With ``scheme="jacobi"`` every block reads the outputs of t_k, the plant therefore
+  integrates with the controller output of the previous step, u_k-1.
 
 Recorded: one row at t0 after initialisation (controller outputs zero, as FMU start values),
-then one row after every macro step with all block outputs at t_k+1.
+then one row after every macro step with all block outputs at t_k+1 (the controller's: u_k).
 """
 from __future__ import annotations
 
@@ -42,10 +46,12 @@ def plant_params_on_reference(trajectory: Trajectory, params: WmrParams | None =
 
 def simulate(trajectory: Trajectory, controller: Controller, plant: WmrPlant,
              disturbance: DisturbanceModel | None = None, *, h: float = 1e-3, stop_time: float = 20.0,
-             start_time: float = 0.0, scheme: str = "gauss-seidel") -> np.ndarray:
+             start_time: float = 0.0, scheme: str = "gauss-seidel", sampling: str = "sampled") -> np.ndarray:
     """Run the loop and return a structured array with the columns of :data:`COLUMNS`."""
     if scheme not in ("gauss-seidel", "jacobi"):
         raise ValueError(f"simulate: scheme must be 'gauss-seidel' or 'jacobi', got {scheme!r}")
+    if sampling not in ("sampled", "newest"):
+        raise ValueError(f"simulate: sampling must be 'sampled' or 'newest', got {sampling!r}")
     if not (h > 0 and math.isfinite(h)):
         raise ValueError(f"simulate: step h must be > 0, got {h!r}")
     disturbance = disturbance or NoDisturbance()
@@ -60,7 +66,12 @@ def simulate(trajectory: Trajectory, controller: Controller, plant: WmrPlant,
     for k in range(n):
         t = start_time + k * h
         t_next = start_time + (k + 1) * h
-        if scheme == "gauss-seidel":
+        if sampling == "sampled":
+            u = controller.step(ref, y, h)
+            plant.step(t, h, u.tau_r, u.tau_l, d[0], d[1])
+            ref = trajectory(t_next)
+            d = disturbance(t_next)
+        elif scheme == "gauss-seidel":
             ref = trajectory(t_next)
             d = disturbance(t_next)
             u = controller.step(ref, y, h)

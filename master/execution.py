@@ -117,8 +117,12 @@ class Execution:
         current, adapters, order = self.current, self.adapters, self.order
         # In execution order: each instance sees the outputs of the ones before it (start
         # values of those after it).
+        # (Connections read at t_k take the held copy: refreshed before each transfer here,
+        # so every instance sees the newest values, as in the rows recorded at t0.)
+        hold = self.layout.hold
         for n in order:
             current[:] = [n, "initial exchange"]
+            hold()
             adapters[n].set_inputs()
             adapters[n].get_outputs()
         for n in adapters:
@@ -132,6 +136,7 @@ class Execution:
             adapters[n].get_outputs()
         for n in order:
             current[:] = [n, "exchange after initialization"]
+            hold()
             adapters[n].set_inputs()
             adapters[n].get_outputs()
             self.finiteness.check_instance(adapters[n], self.t0)

@@ -160,9 +160,12 @@ class InstanceAdapter:
             if kind == "r":
                 self.real_slice = (js[0], js[0] + len(js))
                 self.real_names = [layout.per_kind["r"][j][1].name for j in js]
+        # A connection read at t_k takes its value from the held half of its kind's buffer,
+        # one passed within the macro step from the live half (see layout).
+        values = layout.buffer
         into: dict[str, list[tuple[int, int]]] = {}
         for c in inputs:
-            kind, j = layout.position[(c.src_instance, c.src_variable)]
+            kind, j = layout.source(c)
             into.setdefault(kind, []).append((j, inst.variables[c.dst_variable].valueReference))
         for kind, entries in into.items():
             # Sorting by source position makes a shorthand connection one contiguous run of

@@ -6,6 +6,12 @@ instances in system-file order, each instance's variables by value reference. An
 declares its outputs in that order then gets one getReal of exactly its outputs, which our
 slaves answer without per-value work, and with every real output recorded (the default) a
 results row is one copy of the real array.
+
+Sampled-data timing (``sampling = "sampled"``): each kind's array is the first half of a
+buffer twice its size whose second half, :attr:`ValueLayout.held`, is a copy of the values at
+t_k taken at the start of each macro step (:meth:`ValueLayout.hold`). A connection read at t_k
+takes its value from the held half, one passed within the step from the live half; the index
+into the buffer says which, so a consumer still gets one fmi2SetXxx per kind.
 """
 from __future__ import annotations
 
@@ -29,7 +35,11 @@ class ValueLayout:
     position : dict[(instance, variable), (kind, index)]
     per_kind : dict[kind, list[(instance, ScalarVariable)]]
     values : dict[kind, numpy.ndarray]
-        The global arrays, filled with start values.
+        The global arrays, filled with start values (the live half of ``buffer``).
+    buffer, held : dict[kind, numpy.ndarray]
+        Per kind the buffer [live | held] and its held half (the values at t_k).
+    held_kinds : list[kind]
+        The kinds some connection reads at t_k: :meth:`hold` copies these.
     columns, units : list[str]
         The results' columns (``time`` first) and their units.
     """
@@ -50,11 +60,27 @@ class ValueLayout:
                 kind = KIND_OF_TYPE[sv.type]
                 self.position[(n, var)] = (kind, len(self.per_kind[kind]))
                 self.per_kind[kind].append((n, sv))
-        self.values = {k: np.zeros(len(v), dtype=DTYPE_OF_KIND[k]) for k, v in self.per_kind.items()}
+        self.buffer = {k: np.zeros(2 * len(v), dtype=DTYPE_OF_KIND[k]) for k, v in self.per_kind.items()}
+        self.values = {k: b[:len(b) // 2] for k, b in self.buffer.items()}
+        self.held = {k: b[len(b) // 2:] for k, b in self.buffer.items()}
+        self._held_connections = {c for c in system.connections
+                                  if system.sampling == "sampled" and not system.in_step(c)}
+        self.held_kinds = sorted({self.position[(c.src_instance, c.src_variable)][0]
+                                  for c in self._held_connections})
         for kind, entries in self.per_kind.items():
             for j, (_, sv) in enumerate(entries):
                 self.values[kind][j] = start_value(sv)
         self._columns(system)
+
+    def source(self, c) -> tuple[str, int]:
+        """(kind, index into ``buffer[kind]``) that connection ``c`` reads."""
+        kind, j = self.position[(c.src_instance, c.src_variable)]
+        return kind, (j + len(self.values[kind]) if c in self._held_connections else j)
+
+    def hold(self) -> None:
+        """Copy the live values into the held half (all kinds; the start of a macro step)."""
+        for k in self.held_kinds:
+            self.held[k][:] = self.values[k]
 
     def read_order(self, inst, name: str) -> list[str]:
         """The variables instance ``name`` reads, by value reference."""

@@ -21,6 +21,7 @@ unnoticed.
     stop = 20.0                 # required, s; stop - start must be a multiple of step
     step = 0.001                # required, s; the base communication step h
     algorithm = "gauss-seidel"  # optional: "gauss-seidel" (default) or "jacobi"
+    sampling = "sampled"        # optional: "sampled" (default) or "newest"; see Timing below
     order = ["trajectory", "disturbance", "controller", "plant"]
                                 # optional: explicit Gauss-Seidel order, every instance once
     output = "results/iafc_circle.csv"
@@ -42,10 +43,38 @@ unnoticed.
         "plant.x -> controller.x",   # one output to one input
         "trajectory -> controller",  # shorthand: every output of trajectory that has a
         "plant -> controller",       #   same-named input in controller
+        "controller => plant",       # `=>`: passed within the macro step (see Timing)
     ]
 
 ``connections`` may also hold inline tables ``{from = "plant.x", to = "controller.x"}``
-(either side without a variable name for the shorthand).
+(either side without a variable name for the shorthand), with ``same_step = true`` for ``=>``.
+
+Timing
+======
+
+With ``sampling = "sampled"`` (the default) the system is a sampled-data system, whatever the
+algorithm: over the macro step [t_k, t_k+1] every input holds the value its producer's output
+had at t_k (before anything stepped in this macro step). Two kinds of connection are passed
+within the macro step instead, from the producer's step to the consumer's:
+
+- a connection written ``a.y => b.u`` (or ``same_step = true``): the value ``a`` computed in
+  this macro step from its inputs at t_k, e.g. a discrete controller's command u_k, computed
+  from y(t_k) and r(t_k), which the plant applies over [t_k, t_k+1];
+- a connection out of an output that the FMU declares to depend on its inputs at the same
+  instant (ModelStructure ``dependencies``): its value computed in this step is its value at
+  t_k (a static gain, a unit conversion).
+
+Producers of such connections step before their consumers (the derived order does so; an
+explicit ``order`` that does not is an error, and so is a cycle of them). Gauss-Seidel and
+Jacobi then give the same results: Jacobi steps in stages, each stage from the values at t_k
+and the same-step values of the stages before it.
+
+``sampling = "newest"`` is the earlier behaviour: each input takes the newest value there is
+when its instance steps, and ``=>`` makes no difference. With Gauss-Seidel that is a preview:
+an instance that steps after its producer in the macro step reads the producer's output at
+t_k+1 (the reference at t_k+1, a disturbance at t_k+1). With Jacobi every input is the
+output after the previous macro step (libcosim's and ecos' scheme; a controller's command
+reaches the plant one step late).
 
 Validation
 ==========
@@ -91,7 +120,9 @@ TRANSFER_TYPES = ("Real", "Integer", "Boolean", "Enumeration")
 MAX_STEPS = 10**9
 #: Folders (os.pathsep-separated) in which an FMU missing at its path is looked up by file name.
 FMU_PATH_ENV = "WMR_COSIM_FMU_PATH"
-_SYSTEM_KEYS = {"name", "start", "stop", "step", "algorithm", "order", "output"}
+_SYSTEM_KEYS = {"name", "start", "stop", "step", "algorithm", "sampling", "order", "output"}
+#: The values of ``[system] sampling`` (see the module docstring, Timing).
+SAMPLINGS = ("sampled", "newest")
 _INSTANCE_KEYS = {"fmu", "decimation", "record", "parameters"}
 _TOP_KEYS = {"system", "instances", "connections"}
 _NAME_RE = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*$")
@@ -99,15 +130,18 @@ _NAME_RE = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*$")
 
 @dataclass(frozen=True)
 class Connection:
-    """One output feeding one input: ``src_instance.src_variable -> dst_instance.dst_variable``."""
+    """One output feeding one input: ``src_instance.src_variable -> dst_instance.dst_variable``;
+    ``same_step``: written ``=>``, passed within the macro step (module docstring, Timing)."""
 
     src_instance: str
     src_variable: str
     dst_instance: str
     dst_variable: str
+    same_step: bool = False
 
     def __str__(self) -> str:
-        return f"{self.src_instance}.{self.src_variable} -> {self.dst_instance}.{self.dst_variable}"
+        arrow = "=>" if self.same_step else "->"
+        return f"{self.src_instance}.{self.src_variable} {arrow} {self.dst_instance}.{self.dst_variable}"
 
 
 @dataclass
@@ -175,6 +209,8 @@ class System:
         Start and stop time and base communication step [s].
     algorithm : str
         ``"gauss-seidel"`` or ``"jacobi"``.
+    sampling : str
+        ``"sampled"`` (default) or ``"newest"`` (module docstring, Timing).
     order : list of str or None
         The explicit Gauss-Seidel order from the file, or None for the derived one
         (see :meth:`execution_order`).
@@ -194,6 +230,7 @@ class System:
     algorithm: str
     order: list[str] | None
     output: Path
+    sampling: str = "sampled"
     warnings: list[str] = field(default_factory=list)
     #: Statistics of the last :meth:`run` (a :class:`wmr_cosim.master.engine.RunStats`), or None.
     stats: Any = field(default=None, repr=False, compare=False)
@@ -213,12 +250,36 @@ class System:
         connection to its consumer, after condensing every strongly connected component
         (a feedback loop) to one node; among nodes that are ready at the same time, and
         inside a strongly connected component, the declaration order in the system file
-        decides.  So in the loop ``controller <-> plant`` the one declared first steps
-        first and sees the other's outputs from the previous step.
+        decides, except that with ``sampling = "sampled"`` the producer of a connection passed
+        within the step (:meth:`in_step`) steps before its consumer.  With ``"newest"``, in the
+        loop ``controller <-> plant`` the one declared first steps first and sees the other's
+        outputs from the previous step.
         """
         if self.order is not None:
             return list(self.order)
-        return derived_order(list(self.instances), self.connections)
+        return derived_order(list(self.instances), self.connections, self.in_step_connections())
+
+    def in_step(self, c: Connection) -> bool:
+        """True if ``c`` carries the value computed in the macro step, False if the value at
+        t_k (``sampling = "sampled"``; with ``"newest"``, False: the algorithm decides)."""
+        if self.sampling != "sampled":
+            return False
+        return c.same_step or c.src_variable in feedthrough_outputs(
+            self.instances[c.src_instance].model_description)
+
+    def in_step_connections(self) -> list[Connection]:
+        return [c for c in self.connections if self.in_step(c)]
+
+    def stages(self) -> dict[str, int]:
+        """Per instance, its stage within a macro step: 0 without in-step inputs, else one
+        more than the latest stage among their producers (Jacobi steps stage by stage)."""
+        order = self.execution_order()
+        stage = {n: 0 for n in order}
+        for n in order:
+            for c in self.inputs_of(n):
+                if self.in_step(c) and c.src_instance != n:
+                    stage[n] = max(stage[n], stage[c.src_instance] + 1)
+        return stage
 
     def inputs_of(self, instance: str) -> list[Connection]:
         return [c for c in self.connections if c.dst_instance == instance]
@@ -336,6 +397,11 @@ def _build(path: Path, doc: dict, fmu_dirs: list[Path]) -> System:
     if algorithm not in ALGORITHMS:
         raise UserError(f"{path}: [system] algorithm = {algorithm!r} is unknown; "
                         f"use one of {', '.join(repr(a) for a in ALGORITHMS)}")
+    sampling = sysdoc.get("sampling", "sampled")
+    if sampling not in SAMPLINGS:
+        raise UserError(f"{path}: [system] sampling = {sampling!r} is unknown; use \"sampled\" "
+                        f"(inputs held at their values at t_k; `=>` connections within the step) "
+                        f"or \"newest\" (each input the newest value when its instance steps)")
     output = sysdoc.get("output")
     if output is None:
         output_path = Path("results") / f"{name}.csv"
@@ -369,7 +435,7 @@ def _build(path: Path, doc: dict, fmu_dirs: list[Path]) -> System:
     connections = _parse_connections(path, doc.get("connections", []), instances)
     system = System(path=path, name=name, instances=instances, connections=connections,
                     start=start, stop=stop, step=step, algorithm=algorithm, order=order,
-                    output=output_path)
+                    output=output_path, sampling=sampling)
     _check_connections(system)
     return system
 
@@ -594,6 +660,43 @@ def _check_connections(system: System) -> None:
         raise UserError(f"{path}: algebraic loop {chain}: each output in it depends on an input "
                         f"at the same instant{hint}; break the loop with a block that has state "
                         f"or a delay")
+    _check_in_step(system)
+
+
+def _check_in_step(system: System) -> None:
+    """Connections passed within the macro step need their producer to step first: no cycle
+    of them, and an explicit order that respects them."""
+    import networkx as nx
+
+    path = system.path
+    marked = [c for c in system.connections if c.same_step or system.in_step(c)]
+    g = nx.DiGraph()
+    for c in marked:
+        if c.src_instance == c.dst_instance:
+            raise UserError(f"{path}: connection {c}: an instance cannot pass a value to itself within "
+                            f"the macro step; write '->' (the value at t_k)")
+        g.add_edge(c.src_instance, c.dst_instance)
+    try:
+        cycle = nx.find_cycle(g)
+    except nx.NetworkXNoCycle:
+        cycle = None
+    if cycle:
+        chain = " => ".join([a for a, _ in cycle] + [cycle[0][0]])
+        raise UserError(f"{path}: connections passed within the macro step ('=>' or direct "
+                        f"feedthrough) form a cycle {chain}; no instance can step first: write '->' "
+                        f"(the value at t_k) on one of them")
+    if system.order is not None and system.sampling == "sampled":
+        pos = {n: i for i, n in enumerate(system.order)}
+        for c in marked:
+            if pos[c.src_instance] > pos[c.dst_instance]:
+                raise UserError(f"{path}: [system] order steps '{c.dst_instance}' before '{c.src_instance}' "
+                                f"but connection {c} passes a value within the macro step; put "
+                                f"'{c.src_instance}' first or write '->'")
+
+
+def feedthrough_outputs(md) -> set[str]:
+    """The outputs that depend on an input at the same instant (see :func:`feedthrough`)."""
+    return {o for outs in feedthrough(md).values() for o in outs}
 
 
 def _check_value(path: Path, inst: Instance, var: str, value: Any, connected: set,
@@ -711,9 +814,11 @@ def _undeclared_in_loop(system: System, loop: list[str]) -> list[str]:
     return out
 
 
-def derived_order(names: list[str], connections: Iterable[Connection]) -> list[str]:
+def derived_order(names: list[str], connections: Iterable[Connection],
+                  in_step: Iterable[Connection] = ()) -> list[str]:
     """Producers before consumers on the condensation of the instance graph; ties and
-    the inside of feedback loops by declaration order (see System.execution_order)."""
+    the inside of feedback loops by declaration order, except that inside a loop the
+    producers of ``in_step`` connections come before their consumers (see System.execution_order)."""
     import networkx as nx
 
     g = nx.DiGraph()
@@ -724,8 +829,18 @@ def derived_order(names: list[str], connections: Iterable[Connection]) -> list[s
     cond = nx.condensation(g)
     first = {c: min(rank[n] for n in cond.nodes[c]["members"]) for c in cond}
     order: list[str] = []
+    inner = nx.DiGraph()
+    inner.add_edges_from((c.src_instance, c.dst_instance) for c in in_step
+                         if c.src_instance != c.dst_instance)
     for c in nx.lexicographical_topological_sort(cond, key=first.__getitem__):
-        order.extend(sorted(cond.nodes[c]["members"], key=rank.__getitem__))
+        members = cond.nodes[c]["members"]
+        sub = nx.DiGraph()
+        sub.add_nodes_from(members)
+        sub.add_edges_from(e for e in inner.edges if e[0] in members and e[1] in members)
+        if nx.is_directed_acyclic_graph(sub):
+            order.extend(nx.lexicographical_topological_sort(sub, key=rank.__getitem__))
+        else:   # reported by validation (_check_in_step)
+            order.extend(sorted(members, key=rank.__getitem__))
     return order
 
 
@@ -739,18 +854,25 @@ def _parse_connections(path: Path, entries: Any, instances: dict[str, Instance])
                         f"connections = [\"plant.x -> controller.x\"]")
     result: list[Connection] = []
     for entry in entries:
+        same_step = False
         if isinstance(entry, str):
-            left, arrow, right = entry.partition("->")
-            if not arrow:
+            arrow = "=>" if "=>" in entry and "->" not in entry else "->"
+            left, found, right = entry.partition(arrow)
+            if not found:
                 raise UserError(f"{path}: connection {entry!r} has no '->'; write "
-                                f"\"producer.output -> consumer.input\" or \"producer -> consumer\"")
+                                f"\"producer.output -> consumer.input\" or \"producer -> consumer\" "
+                                f"('=>' for a value passed within the macro step)")
             src, dst = left.strip(), right.strip()
-        elif isinstance(entry, dict) and set(entry) == {"from", "to"}:
+            same_step = arrow == "=>"
+        elif isinstance(entry, dict) and {"from", "to"} <= set(entry) <= {"from", "to", "same_step"}:
             src, dst = str(entry["from"]).strip(), str(entry["to"]).strip()
+            same_step = entry.get("same_step", False)
+            if not isinstance(same_step, bool):
+                raise UserError(f"{path}: connection {entry!r}: same_step must be true or false")
         else:
-            raise UserError(f"{path}: connection {entry!r} must be a string \"a.x -> b.x\" or a "
-                            f"table {{from = \"a.x\", to = \"b.x\"}}")
-        label = f"{src} -> {dst}"
+            raise UserError(f"{path}: connection {entry!r} must be a string \"a.x -> b.x\" (or "
+                            f"\"a.x => b.x\") or a table {{from = \"a.x\", to = \"b.x\"}}")
+        label = f"{src} {'=>' if same_step else '->'} {dst}"
         s_inst, _, s_var = src.partition(".")
         d_inst, _, d_var = dst.partition(".")
         s = _get_instance(path, instances, s_inst, f"connection {label}")
@@ -764,7 +886,7 @@ def _parse_connections(path: Path, entries: Any, instances: dict[str, Instance])
             if not matched:
                 raise UserError(f"{path}: connection {label}: no output of '{s_inst}' has the "
                                 f"name of an input of '{d_inst}'; connect variables explicitly")
-            result.extend(Connection(s_inst, o, d_inst, o) for o in matched)
+            result.extend(Connection(s_inst, o, d_inst, o, same_step) for o in matched)
             continue
         sv = _get_variable(path, s, s_var, f"in connection {label}")
         if sv.causality != "output":
@@ -776,7 +898,7 @@ def _parse_connections(path: Path, entries: Any, instances: dict[str, Instance])
             raise UserError(f"{path}: instance '{d_inst}', variable '{d_var}': connection {label} "
                             f"ends at a variable of causality {dv.causality}; a connection "
                             f"must end at an input")
-        result.append(Connection(s_inst, s_var, d_inst, d_var))
+        result.append(Connection(s_inst, s_var, d_inst, d_var, same_step))
     return result
 
 

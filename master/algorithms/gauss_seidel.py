@@ -1,10 +1,16 @@
-"""Gauss-Seidel: each instance steps on the newest outputs, in the execution order.
+"""Gauss-Seidel: the instances step one after the other, in the execution order.
 
-For each macro step, in :meth:`System.execution_order`, each instance gets its inputs from the
-newest outputs (already at ``t_{k+1}`` for producers that stepped before it in this macro
-step, at ``t_k`` for the others), steps, and its outputs are read. In a feedback loop the
-instance that comes later sees the earlier one's new outputs, the earlier one sees the later
-one's outputs of the previous step: that is the loop's one-step delay.
+For each macro step, in :meth:`System.execution_order`, each instance gets its inputs, steps,
+and its outputs are read. What an input gets depends on the system's ``sampling``:
+
+- ``"sampled"`` (default): the outputs at ``t_k``, held at the start of the macro step (one
+  copy of the global arrays per step), except on connections passed within the step (``=>``,
+  direct feedthrough), which take the value their producer, stepped earlier, computed in
+  this step;
+- ``"newest"``: the newest outputs (already at ``t_{k+1}`` for producers that stepped before
+  it in this macro step, at ``t_k`` for the others). In a feedback loop the instance that
+  comes later sees the earlier one's new outputs, the earlier one sees the later one's
+  outputs of the previous step.
 """
 from __future__ import annotations
 
@@ -30,9 +36,19 @@ class GaussSeidel(Algorithm):
         spent, timed_calls, stride_mask = ex.timer.spent, ex.timer.calls, ex.timer.stride_mask
         from time import perf_counter as perf
 
+        from numpy import copyto
+
+        held = [(ex.layout.held[kind], ex.layout.values[kind]) for kind in ex.layout.held_kinds]
+        held_r = held[0] if len(held) == 1 else None
+
         def step(k: int) -> None:
             t = t0 + k * h
             i = -1
+            if held_r is not None:
+                copyto(*held_r)
+            else:
+                for dst, src in held:
+                    copyto(dst, src)
             timed_step = k & stride_mask == stride_mask
             for slot, name, dec, hn, setters, getters, comp, do_step, a, b in plan:
                 i += 1
