@@ -62,6 +62,7 @@ MASS_SPRING = """
     stop = {stop}
     step = {step}
     algorithm = "{algorithm}"
+    {sampling}
     output = "out.csv"
     [instances.{first}]
     fmu = "{fmus}/{first_fmu}"
@@ -77,11 +78,12 @@ def mass_spring(make_system):
     """A mass-spring pair split across two FMUs; returns the system file path."""
 
     def make(*, stop=2.0, step=0.01, algorithm="gauss-seidel", mass_first=True,
-             m=2.0, c=8.0, x0=0.5):
+             m=2.0, c=8.0, x0=0.5, sampling=None):
         mass = ("mass", "MsTestMass.fmu", f"parameters = {{ m = {m!r}, x0 = {x0!r} }}")
         spring = ("spring", "MsTestSpring.fmu", f"parameters = {{ c = {c!r} }}")
         a, b = (mass, spring) if mass_first else (spring, mass)
         text = MASS_SPRING.format(stop=stop, step=step, algorithm=algorithm, first=a[0],
+                                  sampling=f'sampling = "{sampling}"' if sampling else "",
                                   first_fmu=a[1], first_params=a[2], second=b[0],
                                   second_fmu=b[1], second_params=b[2], fmus="{fmus}")
         return make_system(text)

@@ -34,9 +34,34 @@ def test_time_axis_has_no_drift(mass_spring):
 
 
 @pytest.mark.parametrize("mass_first", [True, False])
-def test_mass_spring_gauss_seidel_equals_recurrence_and_analytic(mass_spring, mass_first):
+@pytest.mark.parametrize("algorithm", ["gauss-seidel", "jacobi"])
+def test_mass_spring_sampled_equals_recurrence_and_analytic(mass_spring, mass_first, algorithm):
+    """Sampled-data timing (the default): the spring's force depends on x at the same instant
+    (ModelStructure), so it is passed within the macro step and the spring steps first
+    whatever the declaration order; both algorithms give the same result."""
     h, T = 0.01, 2.0
-    s = load_system(mass_spring(stop=T, step=h, mass_first=mass_first))
+    s = load_system(mass_spring(stop=T, step=h, mass_first=mass_first, algorithm=algorithm))
+    assert s.sampling == "sampled"
+    assert s.execution_order() == ["spring", "mass"]
+    assert s.stages() == {"spring": 0, "mass": 1}
+    r = s.run()
+    x, v = mass_spring_recurrence(200, h)
+    np.testing.assert_allclose(r["mass.x"], x, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(r["mass.v"], v, rtol=0, atol=1e-12)
+    # The force recorded after step k is the one the mass integrated with: -c x_k.
+    np.testing.assert_allclose(r["spring.F"], -C * np.concatenate([[x[0]], x[:-1]]), rtol=0, atol=1e-12)
+    # Against the analytic solution: the ZOH force is a first-order error,
+    # bounded by X0 * W^2 * h * T (energy drift of a ZOH force) with margin.
+    err = np.max(np.abs(r["mass.x"] - X0 * np.cos(W * r["time"])))
+    assert err < X0 * W**2 * h * T
+    assert err > 1e-4  # and it is really there: the co-simulation is not exact
+
+
+@pytest.mark.parametrize("mass_first", [True, False])
+def test_mass_spring_gauss_seidel_newest_equals_recurrence(mass_spring, mass_first):
+    """sampling = "newest", the earlier schedule: the declaration order decides."""
+    h, T = 0.01, 2.0
+    s = load_system(mass_spring(stop=T, step=h, mass_first=mass_first, sampling="newest"))
     assert s.execution_order() == (["mass", "spring"] if mass_first else ["spring", "mass"])
     r = s.run()
     x, v = mass_spring_recurrence(200, h)
@@ -45,11 +70,6 @@ def test_mass_spring_gauss_seidel_equals_recurrence_and_analytic(mass_spring, ma
     # The recorded force shows the order: after the mass it is -c x_{k+1}, before it -c x_k.
     expected_f = -C * x if mass_first else -C * np.concatenate([[x[0]], x[:-1]])
     np.testing.assert_allclose(r["spring.F"], expected_f, rtol=0, atol=1e-12)
-    # Against the analytic solution: the one-step force delay is a first-order error,
-    # bounded by X0 * W^2 * h * T (energy drift of a ZOH force) with margin.
-    err = np.max(np.abs(r["mass.x"] - X0 * np.cos(W * r["time"])))
-    assert err < X0 * W**2 * h * T
-    assert err > 1e-4  # and it is really there: the co-simulation is not exact
 
 
 def test_mass_spring_first_order_convergence(mass_spring):
@@ -60,9 +80,9 @@ def test_mass_spring_first_order_convergence(mass_spring):
     assert 1.8 < errs[0] / errs[1] < 2.2
 
 
-def test_jacobi_adds_a_step_of_delay(mass_spring):
+def test_jacobi_newest_adds_a_step_of_delay(mass_spring):
     h = 0.01
-    r = load_system(mass_spring(step=h, algorithm="jacobi")).run()
+    r = load_system(mass_spring(step=h, algorithm="jacobi", sampling="newest")).run()
     x, v = mass_spring_recurrence(200, h, jacobi=True)
     np.testing.assert_allclose(r["mass.x"], x, rtol=0, atol=1e-12)
     np.testing.assert_allclose(r["spring.F"], -C * np.concatenate([[x[0]], x[:-1]]), atol=1e-12)
@@ -71,10 +91,11 @@ def test_jacobi_adds_a_step_of_delay(mass_spring):
 
 
 CHAIN = """
-    connections = ["d1.x -> d2.u"]
+    connections = ["d1.x {arrow} d2.u"]
     [system]
     stop = 1.0
     step = 0.1
+    {sampling}
     {order}
     [instances.d2]
     fmu = "{fmus}/MsTestDahlquist.fmu"
@@ -85,21 +106,55 @@ CHAIN = """
 """
 
 
-@pytest.mark.parametrize("order", ["", 'order = ["d2", "d1"]'])
-def test_gauss_seidel_order_in_a_chain(make_system, order):
-    s = load_system(make_system(CHAIN.format(order=order, fmus="{fmus}")))
+def _chain_d2(x1, h, n, newest_value):
+    a = np.exp(-3.0 * h)
+    x2 = np.zeros(n + 1)
+    for k in range(n):
+        u = x1[k + 1] if newest_value else x1[k]
+        x2[k + 1] = u + (x2[k] - u) * a
+    return x2
+
+
+@pytest.mark.parametrize("sampling, arrow, order, newest_value", [
+    ("", "->", "", False),                              # sampled: d2 holds x1(t_k), either order
+    ("", "->", 'order = ["d2", "d1"]', False),
+    ("", "=>", "", True),                               # '=>': d1's value computed in this step
+    ('sampling = "newest"', "->", "", True),            # newest, d1 first: a preview of x1(t_k+1)
+    ('sampling = "newest"', "->", 'order = ["d2", "d1"]', False),
+    ('sampling = "newest"', "=>", 'order = ["d2", "d1"]', False),   # '=>' makes no difference
+])
+@pytest.mark.parametrize("algorithm", ["gauss-seidel", "jacobi"])
+def test_timing_of_a_chain(make_system, sampling, arrow, order, newest_value, algorithm):
+    if algorithm == "jacobi" and "newest" in sampling:
+        newest_value = False      # Jacobi, newest: every input is the output after the previous step
+    text = CHAIN.format(arrow=arrow, sampling=sampling, order=order, fmus="{fmus}")
+    text = text.replace("step = 0.1\n", f'step = 0.1\n    algorithm = "{algorithm}"\n')
+    s = load_system(make_system(text))
     r = s.run()
     h, n = 0.1, 10
     t = np.arange(n + 1) * h
     x1 = np.exp(-2.0 * t)  # exact: the Dahlquist FMU integrates exactly
     np.testing.assert_allclose(r["d1.x"], x1, rtol=1e-13, atol=0)
-    a = np.exp(-3.0 * h)
-    x2 = np.zeros(n + 1)
-    for k in range(n):
-        # Derived order (d1 first): d2 sees d1's new output x1(t_{k+1}); reversed: x1(t_k).
-        u = x1[k + 1] if not order else x1[k]
-        x2[k + 1] = u + (x2[k] - u) * a
-    np.testing.assert_allclose(r["d2.x"], x2, rtol=0, atol=1e-14)
+    np.testing.assert_allclose(r["d2.x"], _chain_d2(x1, h, n, newest_value), rtol=0, atol=1e-14)
+
+
+def test_same_step_connections_order_and_cycles(make_system):
+    """A '=>' producer steps first in the derived order; an explicit order against it, and a
+    cycle of '=>' connections, are refused with a message."""
+    s = load_system(make_system(CHAIN.format(arrow="=>", sampling="", order="", fmus="{fmus}")))
+    assert s.execution_order() == ["d1", "d2"]
+    assert [str(c) for c in s.connections] == ["d1.x => d2.u"]
+    with pytest.raises(UserError, match=r"order steps 'd2' before 'd1' but connection d1.x => d2.u"):
+        load_system(make_system(CHAIN.format(arrow="=>", sampling="", order='order = ["d2", "d1"]',
+                                             fmus="{fmus}")))
+    cyc = CHAIN.format(arrow="=>", sampling="", order="", fmus="{fmus}").replace(
+        '"d1.x => d2.u"', '"d1.x => d2.u", {from = "d2.x", to = "d1.u", same_step = true}').replace(
+        "k = 2.0, x0 = 1.0, u = 0.0", "k = 2.0, x0 = 1.0")
+    with pytest.raises(UserError, match=r"within the macro step .* form a cycle d\d => d\d => d\d"):
+        load_system(make_system(cyc))
+    with pytest.raises(UserError, match="sampling = 'later' is unknown"):
+        load_system(make_system(CHAIN.format(arrow="->", sampling='sampling = "later"', order="",
+                                             fmus="{fmus}")))
 
 
 def test_decimation_steps_every_n_and_ends_at_stop(make_system):

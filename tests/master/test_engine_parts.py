@@ -45,10 +45,13 @@ class StepCounter(Observer):
 
 def test_a_third_algorithm_is_one_class_and_a_registry_entry(mass_spring, monkeypatch):
     monkeypatch.setitem(algorithms.ALGORITHMS, ReverseGaussSeidel.name, ReverseGaussSeidel)
-    path = mass_spring(stop=0.5, step=0.01, algorithm="reverse-gauss-seidel", mass_first=True)
+    # (sampling = "newest": with the default the spring, whose force feeds through, must step
+    # first, which a reversed order would break.)
+    path = mass_spring(stop=0.5, step=0.01, algorithm="reverse-gauss-seidel", mass_first=True,
+                       sampling="newest")
     reverse = load_system(path).run()
     # Same results as Gauss-Seidel with the instances declared the other way round.
-    other = load_system(mass_spring(stop=0.5, step=0.01, mass_first=False)).run()
+    other = load_system(mass_spring(stop=0.5, step=0.01, mass_first=False, sampling="newest")).run()
     np.testing.assert_array_equal(reverse["mass.x"], other["mass.x"])
     np.testing.assert_array_equal(reverse["spring.F"], other["spring.F"])
 
