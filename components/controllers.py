@@ -24,9 +24,12 @@ during the previous interval and the wheel acceleration at its end, so
     tau_d*_k = tau_meas_k - IN_k * ddtheta_meas_k        (eq. 17, one sample late)
     tau_k    = IN_k * ddtheta_cmd_k + LPF(tau_d*)_k
 
-For one wheel of inertia J this loop converges for 0 < IN < 2 J. Note also the inherent
-one-step delay of co-simulation between the plant's outputs and the controller's inputs
-(style.md): it is this same sample delay.
+For one wheel of inertia J this loop converges for 0 < IN < 2 J. The robot's two wheels are
+coupled through M_bar: with ideal sensors the estimate error obeys e_k = (I - M_bar^-1 IN) e_k-1,
+so with the same IN on both wheels the loop converges for 0 < IN < 2 lambda_min(M_bar)
+(:func:`afc_in_bound`; 2 (M_bar_11 - M_bar_12) = 0.659 kg m^2 with the default inertias, not
+2 M_bar_11 = 0.683). Note also the inherent one-step delay of co-simulation between the plant's
+outputs and the controller's inputs (style.md): it is this same sample delay.
 """
 from __future__ import annotations
 
@@ -39,6 +42,14 @@ from .kinematics import body_to_wheel, wheel_acceleration_command, wrap_angle
 from .parameters import Params, param, param_like
 from .plant import PlantOutputs, WmrParams, mass_matrix
 from .trajectories import Reference
+
+
+def afc_in_bound(params: WmrParams | None = None) -> float:
+    """The largest IN (the same on both wheels) for which the discrete AFC loop converges
+    with ideal sensors: 2 lambda_min(M_bar) [kg m^2] (module docstring)."""
+    import numpy as np
+
+    return 2.0 * float(np.linalg.eigvalsh(mass_matrix(params or WmrParams()))[0])
 
 
 def _nominal(name: str):

@@ -19,7 +19,7 @@ class Trajectory(TimeFunctionSlave):
     output_names = trajectories.REFERENCE_OUTPUTS
     output_units = trajectories.REFERENCE_UNITS
     variable_descriptions = {
-        "x_r": "reference x", "y_r": "reference y", "phi_r": "reference heading (path tangent)",
+        "x_r": "reference x", "y_r": "reference y", "phi_r": "reference heading (heading_mode: 'constraint', the default, lags the path tangent by the heading the nonholonomic constraint allows; 'tangent', the path tangent)",
         "dx_r": "reference velocity along x", "dy_r": "reference velocity along y",
         "dphi_r": "reference heading rate", "ddx_r": "reference acceleration along x",
         "ddy_r": "reference acceleration along y", "ddphi_r": "reference heading acceleration",

@@ -317,6 +317,22 @@ class System:
         new.stats = None
         return new
 
+    def with_timing(self, *, sampling: str | None = None, algorithm: str | None = None) -> "System":
+        """A copy with another ``sampling`` and/or ``algorithm``, checked like the file's."""
+        new = copy.copy(self)
+        if sampling is not None:
+            if sampling not in SAMPLINGS:
+                raise UserError(f"{self.path}: sampling = {sampling!r} is unknown; use 'sampled' or 'newest'")
+            new.sampling = sampling
+        if algorithm is not None:
+            if algorithm not in ALGORITHMS:
+                raise UserError(f"{self.path}: algorithm = {algorithm!r} is unknown; "
+                                f"use one of {', '.join(repr(a) for a in ALGORITHMS)}")
+            new.algorithm = algorithm
+        _check_in_step(new)
+        new.stats = None
+        return new
+
     def run(self, **kwargs):
         """Simulate; see :func:`wmr_cosim.master.engine.run` for the arguments.  Returns the
         results as a numpy structured array and writes them to the CSV file."""

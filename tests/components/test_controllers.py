@@ -175,9 +175,70 @@ def test_bad_inputs_rejected():
 
 
 def test_jacobi_scheme_adds_one_sample_delay_but_tracks():
+    # sampling="newest": Jacobi gives the plant u_k-1 (with the default sampled timing Jacobi
+    # and Gauss-Seidel are the same loop, tested below).
     ctrl = AfcController()
-    r = simulate(TRAJ, ctrl, WmrPlant(plant_params_on_reference(TRAJ)), paper_disturbance(), scheme="jacobi")
+    r = simulate(TRAJ, ctrl, WmrPlant(plant_params_on_reference(TRAJ)), paper_disturbance(), scheme="jacobi",
+                 sampling="newest")
     assert max_position_error(r.time, r.x, r.y, r.x_r, r.y_r) < 0.01
+
+
+def test_sampled_timing_is_the_same_loop_under_both_schemes():
+    a = simulate(TRAJ, AfcController(), WmrPlant(plant_params_on_reference(TRAJ)), paper_disturbance(),
+                 stop_time=1.0)
+    b = simulate(TRAJ, AfcController(), WmrPlant(plant_params_on_reference(TRAJ)), paper_disturbance(),
+                 stop_time=1.0, scheme="jacobi")
+    np.testing.assert_array_equal(a.x, b.x)
+    # the controller's error at t_1 compares y_r(t_0) with y(t_0): no preview of the reference
+    assert a.e_y[1] == 0.0
+    c = simulate(TRAJ, AfcController(), WmrPlant(plant_params_on_reference(TRAJ)), paper_disturbance(),
+                 stop_time=1.0, sampling="newest")
+    assert c.e_y[1] == pytest.approx(c.y_r[1] - c.y[0], abs=1e-15) and c.e_y[1] > 4e-4
+
+
+def test_afc_bound_is_twice_the_smallest_eigenvalue_of_m_bar():
+    from wmr_cosim.components.controllers import afc_in_bound
+    from wmr_cosim.components.plant import mass_matrix
+
+    M = mass_matrix(WmrParams())
+    assert afc_in_bound() == pytest.approx(2 * (M[0, 0] - M[0, 1]), rel=1e-12)
+    assert afc_in_bound() == pytest.approx(0.659, abs=5e-4) and 2 * M[0, 0] == pytest.approx(0.683, abs=5e-4)
+
+
+def _coupled_afc(IN, steps=600):
+    """Both wheels under the discrete AFC loop, the plant M_bar dw = tau - tau_d (ideal sensors)."""
+    from wmr_cosim.components.plant import mass_matrix
+
+    Minv = np.linalg.inv(mass_matrix(WmrParams()))
+    loop = AfcLoop()
+    acc, tau_applied, td = np.zeros(2), np.zeros(2), np.array([2.0, -1.0])
+    for _ in range(steps):
+        (tr, tl), _ = loop.step(1e-3, (0.0, 0.0), (IN, IN), tuple(tau_applied), tuple(acc))
+        tau_applied = np.array([tr, tl])
+        acc = Minv @ (tau_applied - td)
+        if not np.all(np.isfinite(tau_applied)) or np.max(np.abs(tau_applied)) > 1e12:
+            return math.inf
+    return float(np.max(np.abs(np.array(loop.est) - td)))
+
+
+@pytest.mark.parametrize("ratio, converges", [(0.5, True), (0.98, True), (1.02, False),
+                                              (1.03, False)])   # 1.03 * 0.659 = 0.679 < 2 M_bar_11
+def test_coupled_afc_bound_on_both_sides(ratio, converges):
+    from wmr_cosim.components.controllers import afc_in_bound
+
+    err = _coupled_afc(ratio * afc_in_bound())
+    assert (err < 1e-6) if converges else (err > 1.0)
+
+
+@pytest.mark.parametrize("IN, tracks", [(0.65, True), (0.66, False)])
+def test_robot_afc_tracks_below_2_lambda_min_and_diverges_above(IN, tracks):
+    plant = WmrPlant(plant_params_on_reference(TRAJ))
+    try:
+        r = simulate(TRAJ, AfcController(AfcParams(IN_fixed=IN)), plant, paper_disturbance(), stop_time=6.0)
+        err = max_position_error(r.time, r.x, r.y, r.x_r, r.y_r, t_start=2.0) if np.all(np.isfinite(r.x)) else math.inf
+    except (ValueError, OverflowError):
+        err = math.inf
+    assert (err < 0.01) if tracks else (err == math.inf or err > 0.1)
 
 
 def _afc_with_late_accel(IN, delay, stop=4.0):

@@ -36,19 +36,37 @@ def test_shipped_systems_validate(systems_dir, name):
     system = load_system(systems_dir / f"{name}.toml")
     order = system.execution_order()
     assert order[-1] in ("plant",) and order[0] == "trajectory"
+    assert system.sampling == "sampled"
 
 
+TIMINGS = [("sampled", "gauss-seidel"), ("sampled", "jacobi"), ("newest", "gauss-seidel"), ("newest", "jacobi")]
+
+
+@pytest.mark.parametrize("sampling, algorithm", TIMINGS)
 @pytest.mark.parametrize("controller", list(SYSTEMS))
-def test_master_equals_in_process_loop(systems_dir, controller):
-    stop = 2.0
-    res = load_system(systems_dir / f"{SYSTEMS[controller]}.toml").run(stop_time=stop, progress=False)
+def test_master_equals_in_process_loop(systems_dir, controller, sampling, algorithm):
+    stop = 2.0 if (sampling, algorithm) == TIMINGS[0] else 0.5
+    system = load_system(systems_dir / f"{SYSTEMS[controller]}.toml")
+    assert system.sampling == "sampled" and system.algorithm == "gauss-seidel"
+    res = system.with_timing(sampling=sampling, algorithm=algorithm).run(stop_time=stop, progress=False)
     traj = TrajectoryParams().build()
     ref = simulate(traj, CONTROLLERS[controller](), WmrPlant(plant_params_on_reference(traj)),
-                   paper_disturbance(), h=1e-3, stop_time=stop)
+                   paper_disturbance(), h=1e-3, stop_time=stop, scheme=algorithm, sampling=sampling)
     assert len(res) == len(ref)
     for var in PLANT_OUTPUTS:
         np.testing.assert_allclose(res[f"plant.{var}"], getattr(ref, var), rtol=0, atol=1e-9, err_msg=var)
     np.testing.assert_allclose(res["controller.tau_r"], ref.tau_r, rtol=0, atol=1e-9)
+    for var in ("e_x", "e_y", "e_phi"):
+        np.testing.assert_allclose(res[f"controller.{var}"], getattr(ref, var), rtol=0, atol=1e-9, err_msg=var)
+    if sampling == "sampled":   # no preview: the error at t_1 compares y_r(t_0) with y(t_0)
+        assert res["controller.e_y"][1] == 0.0
+
+
+def test_the_controller_command_is_the_only_in_step_connection(systems_dir):
+    for controller, name in SYSTEMS.items():
+        system = load_system(systems_dir / f"{name}.toml")
+        assert {str(c).split(".")[0] + " => plant" for c in system.in_step_connections()} == {"controller => plant"}
+        assert system.stages() == {"trajectory": 0, "disturbance": 0, "controller": 0, "plant": 1}
 
 
 def test_swapping_the_controller_needs_no_rewiring():
