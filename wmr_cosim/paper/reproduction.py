@@ -166,7 +166,7 @@ def in_against_delay(stop: float) -> list[dict]:
     """Where the choice of IN matters: the AFC loop under acceleration-sensor latency.
 
     With the reading n samples late, the loop tau_k = IN a_k + tau_k-1 - IN ddtheta_k-1-n is
-    stable only for IN well below 2 J, and the bound shrinks as n grows."""
+    stable only for IN well below 2 lambda_min(M_bar) (0.659 kg m^2), and the bound shrinks as n grows."""
     from wmr_cosim.components.closed_loop import plant_params_on_reference
     from wmr_cosim.components.controllers import AfcController, AfcParams, IafcController
     from wmr_cosim.components.disturbances import paper_disturbance
@@ -240,6 +240,106 @@ def beyond_figure(out: Path, names: list[str], rows: list[dict]) -> Path:
     return p
 
 
+# -- Convergence in the step, under both timings (issue 14) -----------------------------------
+
+CONVERGENCE_STEPS = (2e-3, 1e-3, 5e-4, 2.5e-4)   # s
+SAMPLINGS = ("sampled", "newest")
+
+
+def convergence(stop: float, steps=CONVERGENCE_STEPS) -> dict:
+    """Table 1's average % deviation of IAFC, AFC and F&L at each step ``h`` in ``steps``,
+    with sampled-data timing (the default) and with the earlier "newest" timing (Gauss-Seidel's
+    one-step preview of the reference and the disturbance); the in-process loop, which the test
+    suite shows equal to the master under both timings. Returns {(sampling, ctrl, cond, h): avg %}."""
+    from wmr_cosim.components.closed_loop import plant_params_on_reference, simulate, table1_metrics
+    from wmr_cosim.components.controllers import CONTROLLERS
+    from wmr_cosim.components.disturbances import NoDisturbance, paper_disturbance
+    from wmr_cosim.components.plant import WmrPlant
+    from wmr_cosim.components.trajectories import TrajectoryParams
+
+    traj = TrajectoryParams().build()
+    out = {}
+    for sampling in SAMPLINGS:
+        for ctrl in SYSTEM_OF:
+            for cond in ("without", "with"):
+                for h in steps:
+                    dist = paper_disturbance() if cond == "with" else NoDisturbance()
+                    res = simulate(traj, CONTROLLERS[ctrl](), WmrPlant(plant_params_on_reference(traj)), dist,
+                                   h=h, stop_time=stop, sampling=sampling)
+                    out[(sampling, ctrl, cond, h)] = table1_metrics(res)["avg_pct"]
+    return out
+
+
+def agreeing_digits(a: float, b: float, most: int = 6) -> int:
+    """How many significant digits of ``b`` the value ``a`` settles: the largest n <= most with
+    |a - b| <= half a unit in the n-th significant digit of b (0 if not even the first)."""
+    if a == b:
+        return most
+    e = math.floor(math.log10(abs(b))) if b else 0
+    n = 0
+    while n < most and abs(a - b) <= 0.5 * 10.0 ** (e - n):
+        n += 1
+    return n
+
+
+def claims_at(values: dict, sampling: str, h: float) -> dict:
+    """The paper's three claims on the averages of one timing and step."""
+    v = {(c, k): values[(sampling, c, k, h)] for c in SYSTEM_OF for k in ("without", "with")}
+    return {"F&L ratio": v[("F&L", "with")] / v[("F&L", "without")],
+            "AFC ratio": v[("AFC", "with")] / v[("AFC", "without")],
+            "IAFC ratio": v[("IAFC", "with")] / v[("IAFC", "without")],
+            "IAFC - AFC with": v[("IAFC", "with")] - v[("AFC", "with")]}
+
+
+def convergence_lines(values: dict, stop: float, steps=CONVERGENCE_STEPS, reported_h: float = 1e-3) -> list[str]:
+    """The report's section on the step and the timing (markdown lines)."""
+    fine, head = steps[-1], steps
+    cols = " | ".join(f"h = {h * 1e3:g} ms" for h in head)
+    lines = ["## Convergence in the step, and the co-simulation timing", "",
+             "Table 1's average % at four communication steps, in-process loop (equal to the master to 1e-9 "
+             f"under both timings, tested), {stop:g} s. **sampled** (the default): every block's inputs over "
+             "[t_k, t_k+1] are the outputs at t_k, except the controller's command u_k, computed from y(t_k) and "
+             "r(t_k) and applied over the same interval (`controller => plant`). **newest** (the earlier default, "
+             "`sampling = \"newest\"`): Gauss-Seidel in the order trajectory, disturbance, controller, plant gives "
+             "the controller r(t_k+1) and the plant d(t_k+1), a one-step preview. \"digits\": significant digits "
+             f"of the h = {fine * 1e3:g} ms value that the h = {reported_h * 1e3:g} ms value (the reported Table 1) "
+             "settles.", ""]
+    for sampling in SAMPLINGS:
+        lines += [f"### {sampling}", "", f"| controller | condition | {cols} | digits at {reported_h * 1e3:g} ms |",
+                  "|---|---|" + "---|" * len(head) + "---|"]
+        for ctrl in SYSTEM_OF:
+            for cond in ("without", "with"):
+                row = [values[(sampling, ctrl, cond, h)] for h in head]
+                d = agreeing_digits(values[(sampling, ctrl, cond, reported_h)], values[(sampling, ctrl, cond, fine)])
+                lines.append(f"| {ctrl} | {cond} | " + " | ".join(f"{v:.4g}" for v in row) + f" | {d} |")
+        lines += ["", "| h | F&L with / without (paper: 48x, claim >= 10x) | AFC with / without (claim <= 2x) | "
+                  "IAFC with / without | IAFC - AFC with [% points] (paper: -0.47) |", "|---|---|---|---|---|"]
+        for h in head:
+            c = claims_at(values, sampling, h)
+            lines.append(f"| {h * 1e3:g} ms | {c['F&L ratio']:.3g}x | {c['AFC ratio']:.3f}x | {c['IAFC ratio']:.3f}x | "
+                         f"{c['IAFC - AFC with']:+.1e} |")
+        lines.append("")
+    s_fl = [values[("sampled", "F&L", "without", h)] for h in head]
+    n_fl = [values[("newest", "F&L", "without", h)] for h in head]
+    lines += [
+        "What this shows:",
+        "",
+        f"- With sampled timing every figure settles as h shrinks; the reported h = {reported_h * 1e3:g} ms agrees "
+        f"with h = {fine * 1e3:g} ms to the digits listed (at least 2 where the table says so). The undisturbed "
+        "AFC/IAFC error is the controllers' own (RAC's lag of the moving reference), not the schedule's.",
+        f"- With newest timing the undisturbed F&L error is proportional to h ({n_fl[0]:.3g} % at 2 ms, "
+        f"{n_fl[-1]:.3g} % at 0.25 ms): it is the preview itself (the reference one step ahead, v h = 0.5 mm at "
+        "1 ms), a discretisation effect; so is the F&L degradation ratio built on it. With sampled timing the "
+        f"computed-torque F&L on the exact nominal model tracks to {s_fl[-1]:.2g} % without disturbance, and its "
+        "degradation ratio only says that the disturbance is the whole error.",
+        "- The undisturbed AFC/IAFC figures under newest timing move non-monotonically with h (preview and lag "
+        "partly cancel): only their first digit means anything.",
+        "- Under both timings and at every step: F&L degrades far more than 10x, AFC and IAFC stay within 2x; "
+        "IAFC and AFC agree to about 1e-5 % points, so the paper's IAFC advantage does not appear.",
+        ""]
+    return lines
+
+
 def plant_params_default(**changes):
     from wmr_cosim.components.plant import WmrParams
 
@@ -252,7 +352,7 @@ def _fmt(v: float) -> str:
 
 def write_report(out: Path, metrics: dict, ablation_rows: list[dict], timings: dict, stop: float,
                  beyond: tuple[list[str], list[dict]] | None = None,
-                 delay_rows: list[dict] | None = None) -> tuple[Path, Path]:
+                 delay_rows: list[dict] | None = None, convergence_values: dict | None = None) -> tuple[Path, Path]:
     lines = ["# Reproduction of Tang, Mailah & Jalil (2006), Table 1 and Figures 5-8", ""]
     lines += [f"Runs: the master over the FMUs, systems/*_circle.toml, {stop:g} s at h = 1 ms.", ""]
     lines += ["## Table 1: percentage deviation from the reference trajectory", "",
@@ -271,7 +371,7 @@ def write_report(out: Path, metrics: dict, ablation_rows: list[dict], timings: d
               f"- IAFC beats AFC with the disturbance (paper: 0.56 % against 1.03 %): here "
               f"{metrics[('IAFC', 'with')]['avg_pct']:.4f} % against {metrics[('AFC', 'with')]['avg_pct']:.4f} %. "
               "**Does not hold under ideal sensors**: the discrete AFC loop cancels the disturbance for any IN in "
-              "(0, 2 J) and the fuzzy IN hardly leaves 0.24 kg m^2 when the heading error is a few mrad. "
+              "(0, 2 lambda_min(M_bar)) = (0, 0.659 kg m^2) and the fuzzy IN hardly leaves 0.24 kg m^2 when the heading error is a few mrad. "
               "The ablation below shows where IN matters.",
               "- Our absolute errors are about 10x below the paper's without disturbance: the paper's metric, circle "
               "and initial conditions are unknown, and our reference heading is the constraint-consistent one "
@@ -291,7 +391,7 @@ def write_report(out: Path, metrics: dict, ablation_rows: list[dict], timings: d
     if delay_rows:
         cols = [k for k in delay_rows[0] if k != "delay"]
         lines += ["", "## Where IN matters: acceleration-sensor latency (average %, with disturbance)", "",
-                  "With ideal sensors any IN in (0, 2 J) cancels the disturbance, so IN hardly matters. A late "
+                  "With ideal sensors any IN in (0, 2 lambda_min(M_bar)) cancels the disturbance, so IN hardly matters. A late "
                   "acceleration reading shrinks the stable range of IN: then a fixed IN chosen too large "
                   "diverges, and the fuzzy IN, centred on the band's middle (0.24 kg m^2), diverges with it. "
                   "Neither is an advantage of the fuzzy estimate; a smaller IN is.", "",
@@ -307,6 +407,8 @@ def write_report(out: Path, metrics: dict, ablation_rows: list[dict], timings: d
         for row in brows:
             lines.append(f"| {row['condition']} | " + " | ".join(_fmt(row[n]) for n in names) + " |")
         lines += ["", "![beyond_paper.png](beyond_paper.png)"]
+    if convergence_values is not None:
+        lines += [""] + convergence_lines(convergence_values, stop)
     lines += ["", "## Figures", ""]
     for name in ("fig5_trajectory.png", "fig6_x_error.png", "fig7_y_error.png", "fig8_heading_error.png"):
         lines.append(f"![{name}]({name})")
@@ -366,8 +468,11 @@ def run_paper(out: Path, quick: bool = False) -> tuple[list[Path], dict[str, flo
     beyond = beyond_paper(stop)
     timings["beyond the paper (in-process)"] = time.perf_counter() - t0
     t0 = time.perf_counter()
+    conv = convergence(stop)
+    timings["convergence in h, both timings (in-process)"] = time.perf_counter() - t0
+    t0 = time.perf_counter()
     files = [write_table1(out, metrics)] + figures(out, results) + [beyond_figure(out, *beyond)]
     timings["figures"] = time.perf_counter() - t0
     timings["total"] = sum(timings.values())
-    files += list(write_report(out, metrics, rows, timings, stop, beyond, delay_rows))
+    files += list(write_report(out, metrics, rows, timings, stop, beyond, delay_rows, convergence_values=conv))
     return files, timings
