@@ -320,6 +320,7 @@ def convergence_lines(values: dict, stop: float, steps=CONVERGENCE_STEPS, report
                          f"{c['IAFC - AFC with']:+.1e} |")
         lines.append("")
     s_fl = [values[("sampled", "F&L", "without", h)] for h in head]
+    gap = max(abs(claims_at(values, s, h)["IAFC - AFC with"]) for s in SAMPLINGS for h in head)
     n_fl = [values[("newest", "F&L", "without", h)] for h in head]
     lines += [
         "What this shows:",
@@ -335,7 +336,7 @@ def convergence_lines(values: dict, stop: float, steps=CONVERGENCE_STEPS, report
         "- The undisturbed AFC/IAFC figures under newest timing move non-monotonically with h (preview and lag "
         "partly cancel): only their first digit means anything.",
         "- Under both timings and at every step: F&L degrades far more than 10x, AFC and IAFC stay within 2x; "
-        "IAFC and AFC agree to about 1e-5 % points, so the paper's IAFC advantage does not appear.",
+        f"IAFC and AFC agree to {gap:.1g} % points or better, so the paper's IAFC advantage does not appear.",
         ""]
     return lines
 
