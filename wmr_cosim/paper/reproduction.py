@@ -291,12 +291,14 @@ def claims_at(values: dict, sampling: str, h: float) -> dict:
             "IAFC - AFC with": v[("IAFC", "with")] - v[("AFC", "with")]}
 
 
-def convergence_lines(values: dict, stop: float, steps=CONVERGENCE_STEPS, reported_h: float = 1e-3) -> list[str]:
-    """The report's section on the step and the timing (markdown lines)."""
+def convergence_lines(values: dict, stop: float, reported_h: float = 1e-3) -> list[str]:
+    """The report's section on the step and the timing (markdown lines), over the steps of
+    ``values`` (from :func:`convergence`)."""
+    steps = sorted({key[3] for key in values}, reverse=True)
     fine, head = steps[-1], steps
     cols = " | ".join(f"h = {h * 1e3:g} ms" for h in head)
     lines = ["## Convergence in the step, and the co-simulation timing", "",
-             "Table 1's average % at four communication steps, in-process loop (equal to the master to 1e-9 "
+             f"Table 1's average % at {len(steps)} communication steps, in-process loop (equal to the master to 1e-9 "
              f"under both timings, tested), {stop:g} s. **sampled** (the default): every block's inputs over "
              "[t_k, t_k+1] are the outputs at t_k, except the controller's command u_k, computed from y(t_k) and "
              "r(t_k) and applied over the same interval (`controller => plant`). **newest** (the earlier default, "
@@ -341,6 +343,81 @@ def convergence_lines(values: dict, stop: float, steps=CONVERGENCE_STEPS, report
     return lines
 
 
+# -- Which reading of the paper gives its magnitudes (issue 14) -------------------------------
+
+ASSUMPTIONS = [  # (label, trajectory changes, RAC changes (IAFC, AFC), start offset [m] along x, sampling)
+    ("ours: constraint heading, alpha on feedback, on the reference, sampled", {}, {}, 0.0, "sampled"),
+    ("tangent reference heading", {"heading_mode": "tangent"}, {}, 0.0, "sampled"),
+    ("eq. (13) printed literally (alpha on the reference acceleration too)", {}, {"alpha_on_feedforward": True}, 0.0, "sampled"),
+    ("tangent heading + eq. (13) literal", {"heading_mode": "tangent"}, {"alpha_on_feedforward": True}, 0.0, "sampled"),
+    ("start 0.1 m off the circle (outward)", {}, {}, 0.1, "sampled"),
+    ("newest timing (one-step preview of r and d)", {}, {}, 0.0, "newest"),
+]
+
+
+def assumptions(stop: float) -> list[dict]:
+    """Table 1's averages (IAFC, AFC, F&L; without and with disturbance) under other readings of
+    the paper, one change at a time (and one pair), in-process loop at h = 1 ms."""
+    from wmr_cosim.components.closed_loop import plant_params_on_reference, simulate, table1_metrics
+    from wmr_cosim.components.controllers import (AfcController, AfcParams, FlController, IafcController,
+                                                  IafcParams)
+    from wmr_cosim.components.disturbances import NoDisturbance, paper_disturbance
+    from wmr_cosim.components.plant import WmrPlant
+    from wmr_cosim.components.trajectories import TrajectoryParams
+
+    rows = []
+    for label, traj_changes, rac_changes, offset, sampling in ASSUMPTIONS:
+        traj = TrajectoryParams(**traj_changes).build()
+        row = {"assumption": label}
+        makers = {"IAFC": lambda: IafcController(IafcParams(**rac_changes)),
+                  "AFC": lambda: AfcController(AfcParams(**rac_changes)), "F&L": FlController}
+        for ctrl, make in makers.items():
+            for cond in ("without", "with"):
+                params = plant_params_on_reference(traj)
+                params = params.replace(x0=params.x0 + offset)
+                dist = paper_disturbance() if cond == "with" else NoDisturbance()
+                try:
+                    res = simulate(traj, make(), WmrPlant(params), dist, h=1e-3, stop_time=stop, sampling=sampling)
+                    v = table1_metrics(res)["avg_pct"] if np.all(np.isfinite(res.x)) else math.inf
+                except (ValueError, OverflowError):
+                    v = math.inf
+                row[(ctrl, cond)] = v
+        rows.append(row)
+    return rows
+
+
+def _fmt_sig(v: float) -> str:
+    return "diverged" if not math.isfinite(v) else (f"{v:.3f}" if abs(v) >= 0.01 else f"{v:.2g}")
+
+
+def assumptions_lines(rows: list[dict]) -> list[str]:
+    """The report's table of readings of the paper (markdown lines)."""
+    keys = [(c, k) for c in SYSTEM_OF for k in ("without", "with")]
+    paper = " | ".join(f"{PAPER_TABLE1[key][3]:.2f}" for key in keys)
+    lines = ["## Which reading of the paper gives its magnitudes? (average %, h = 1 ms, in-process loop)", "",
+             "The paper's undisturbed errors are about 0.3 %; ours are 0.04 % (AFC, IAFC). One change at a time "
+             "from our defaults (README, model decisions), measured:", "",
+             "| assumption | " + " | ".join(f"{c} {k}" for c, k in keys) + " |", "|---" * (len(keys) + 1) + "|",
+             f"| **the paper's Table 1** | {paper} |"]
+    for row in rows:
+        lines.append(f"| {row['assumption']} | " + " | ".join(_fmt_sig(row[key]) for key in keys) + " |")
+    target = PAPER_TABLE1[("AFC", "without")][3]
+    near = min(rows, key=lambda r: abs(math.log(max(r[("AFC", "without")], 1e-12) / target)))
+    fl = [r for r in rows if math.isfinite(r[("F&L", "without")]) and r[("F&L", "without")] > 0]
+    fl_near = min(fl, key=lambda r: abs(math.log(r[("F&L", "without")] / PAPER_TABLE1[("F&L", "without")][3])))
+    lines += ["", f"Nearest the paper's undisturbed AFC/IAFC ({target:.2f} %): {near['assumption']} "
+              f"({near[('AFC', 'without')]:.3g} %); nearest its undisturbed F&L "
+              f"({PAPER_TABLE1[('F&L', 'without')][3]:.2f} %): {fl_near['assumption']} ({fl_near[('F&L', 'without')]:.3g} %). "
+              "No single reading gives all of the paper's magnitudes; its undisturbed errors are of the size a "
+              "tangent reference heading or the literal eq. (13) produces, not of the size our consistent model "
+              "leaves, and none of them changes the disturbed AFC/IAFC figures, which stay equal to the "
+              "undisturbed ones.", "",
+              "Not measured: the printed M(q) of eq. (8) (its reference point P_o mixed with the P_c of "
+              "A(q), S(q)) has no switch in the plant; docs/model.md, departure 2, says why it is not the robot's "
+              "model.", ""]
+    return lines
+
+
 def plant_params_default(**changes):
     from wmr_cosim.components.plant import WmrParams
 
@@ -353,7 +430,8 @@ def _fmt(v: float) -> str:
 
 def write_report(out: Path, metrics: dict, ablation_rows: list[dict], timings: dict, stop: float,
                  beyond: tuple[list[str], list[dict]] | None = None,
-                 delay_rows: list[dict] | None = None, convergence_values: dict | None = None) -> tuple[Path, Path]:
+                 delay_rows: list[dict] | None = None, convergence_values: dict | None = None,
+                 assumption_rows: list[dict] | None = None) -> tuple[Path, Path]:
     lines = ["# Reproduction of Tang, Mailah & Jalil (2006), Table 1 and Figures 5-8", ""]
     lines += [f"Runs: the master over the FMUs, systems/*_circle.toml, {stop:g} s at h = 1 ms.", ""]
     lines += ["## Table 1: percentage deviation from the reference trajectory", "",
@@ -410,6 +488,8 @@ def write_report(out: Path, metrics: dict, ablation_rows: list[dict], timings: d
         lines += ["", "![beyond_paper.png](beyond_paper.png)"]
     if convergence_values is not None:
         lines += [""] + convergence_lines(convergence_values, stop)
+    if assumption_rows is not None:
+        lines += [""] + assumptions_lines(assumption_rows)
     lines += ["", "## Figures", ""]
     for name in ("fig5_trajectory.png", "fig6_x_error.png", "fig7_y_error.png", "fig8_heading_error.png"):
         lines.append(f"![{name}]({name})")
@@ -469,11 +549,15 @@ def run_paper(out: Path, quick: bool = False) -> tuple[list[Path], dict[str, flo
     beyond = beyond_paper(stop)
     timings["beyond the paper (in-process)"] = time.perf_counter() - t0
     t0 = time.perf_counter()
-    conv = convergence(stop)
+    conv = convergence(stop, CONVERGENCE_STEPS[:3] if quick else CONVERGENCE_STEPS)
     timings["convergence in h, both timings (in-process)"] = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    assumption_rows = assumptions(stop)
+    timings["readings of the paper (in-process)"] = time.perf_counter() - t0
     t0 = time.perf_counter()
     files = [write_table1(out, metrics)] + figures(out, results) + [beyond_figure(out, *beyond)]
     timings["figures"] = time.perf_counter() - t0
     timings["total"] = sum(timings.values())
-    files += list(write_report(out, metrics, rows, timings, stop, beyond, delay_rows, convergence_values=conv))
+    files += list(write_report(out, metrics, rows, timings, stop, beyond, delay_rows, convergence_values=conv,
+                                 assumption_rows=assumption_rows))
     return files, timings
