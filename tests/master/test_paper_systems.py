@@ -82,3 +82,30 @@ def test_fig2_split_equals_iafc_through_the_master(systems_dir):
     b = load_system(systems_dir / "iafc_circle.toml").run(stop_time=1.0, progress=False)
     for var in ("x", "y", "phi", "dtheta_r", "dtheta_l"):
         np.testing.assert_allclose(a[f"plant.{var}"], b[f"plant.{var}"], rtol=0, atol=1e-12)
+
+
+def test_agreeing_digits():
+    from wmr_cosim.paper.reproduction import agreeing_digits
+
+    assert agreeing_digits(0.040516, 0.040393) == 2
+    assert agreeing_digits(0.040345, 0.040358) == 3
+    assert agreeing_digits(0.02642, 0.006605) == 0
+    assert agreeing_digits(2.0, 2.0) == 6
+
+
+@pytest.mark.slow
+def test_sampled_table1_settles_in_h_and_newest_does_not():
+    """The report's convergence table on a shorter run (8 s; the 20 s table is in the report):
+    with sampled timing 1 ms and 0.5 ms agree within 1.5 %; with newest timing the undisturbed
+    F&L error halves with h."""
+    from wmr_cosim.paper.reproduction import SYSTEM_OF, agreeing_digits, claims_at, convergence
+
+    v = convergence(8.0, (1e-3, 5e-4))
+    for ctrl in SYSTEM_OF:
+        for cond in ("without", "with"):
+            a, b = v[("sampled", ctrl, cond, 1e-3)], v[("sampled", ctrl, cond, 5e-4)]
+            assert a == pytest.approx(b, rel=0.015) and agreeing_digits(a, b) >= 1
+    assert v[("newest", "F&L", "without", 1e-3)] == pytest.approx(2 * v[("newest", "F&L", "without", 5e-4)], rel=0.02)
+    for sampling in ("sampled", "newest"):
+        c = claims_at(v, sampling, 1e-3)
+        assert c["F&L ratio"] >= 10 and c["AFC ratio"] <= 2 and c["IAFC ratio"] <= 2
