@@ -32,6 +32,9 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument("system", type=Path, metavar="SYSTEM.toml")
     r.add_argument("--stop-time", type=float, metavar="T", help="stop time [s]")
     r.add_argument("--step", type=float, metavar="H", help="base communication step [s]")
+    r.add_argument("--sampling", choices=("sampled", "newest"), default=None,
+                   help="override the system file's timing: 'sampled' (inputs held at t_k, '=>' within "
+                        "the step) or 'newest' (the earlier schedule, Gauss-Seidel's preview)")
     r.add_argument("--set", action="append", default=[], metavar="INST.VAR=VALUE",
                    help="set a parameter or unconnected input (repeatable)")
     r.add_argument("--out", type=Path, metavar="FILE", help="results CSV (default from the system file)")
@@ -170,6 +173,8 @@ def _load(path: Path, values=None, fmu_dirs=()):
 
 def _cmd_run(args) -> int:
     system = _load(args.system, _parse_sets(args.set), args.fmus)
+    if args.sampling is not None:
+        system = system.with_timing(sampling=args.sampling)
     progress = False if args.quiet else None
     try:
         system.run(stop_time=args.stop_time, step=args.step, out=args.out, mat=args.mat,
