@@ -26,7 +26,7 @@ SYSTEM = """
 connections = [
     "trajectory -> controller",
     "plant -> controller",
-    "controller -> plant",
+    "controller => plant",
     "disturbance -> plant",
 ]
 [system]
