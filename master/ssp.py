@@ -1722,4 +1722,7 @@ def _import(imp: _Importer, out_dir: Path, step_arg, stop_arg, default_step) -> 
         for gname, gspec in before.get(comp.path, []):
             instances[gname] = gspec
         instances[names[comp.path]] = instances_of[comp.path]
-    return {"instances": instances, "connections": flat, "start": start, "stop": stop, "step": step}
+    # Other tools step an SSP with every input from the newest outputs (or, Jacobi, the previous
+    # step's): "newest" keeps that meaning; set sampling = "sampled" for sampled-data timing.
+    return {"instances": instances, "connections": flat, "start": start, "stop": stop, "step": step,
+            "sampling": "newest"}

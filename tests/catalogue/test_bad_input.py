@@ -205,7 +205,7 @@ doc_case("conn-unknown-instance", _conn("trajectory -> controller", "plant -> co
                                         "noise -> plant"), r"noise")
 doc_case("conn-unknown-variable", _conn("trajectory -> controller", "plant -> controller", "controller -> plant",
                                         "disturbance.tau -> plant.tau_d_r"), r"disturbance.*'tau'")
-doc_case("conn-malformed", _conn("trajectory => controller"), r"connection")
+doc_case("conn-malformed", _conn("trajectory ~> controller"), r"connection")
 doc_case("conn-not-string", _conn(3), r"connection")
 doc_case("conn-into-output", _conn("trajectory -> controller", "plant -> controller", "controller -> plant",
                                    "disturbance.tau_d_r -> plant.x"), r"plant.*'x'")

@@ -65,7 +65,7 @@ def fmu_loop(run, controller_names, n, disturbance=True, controller_params=None)
 def component_loop(name, n, disturbance=True):
     traj = TrajectoryParams().build()
     r = simulate(traj, CONTROLLERS[name](), WmrPlant(plant_params_on_reference(traj)),
-                 paper_disturbance() if disturbance else None, h=H, stop_time=n * H)
+                 paper_disturbance() if disturbance else None, h=H, stop_time=n * H, sampling="newest")
     cols = [getattr(r, c)[1:] for c in PLANT_OUTPUTS + ("tau_r", "tau_l", "IN_r")]
     return np.stack(cols, axis=1)
 

@@ -103,7 +103,7 @@ def test_shipped_system_as_ssp_equals_our_master(host, project_fmus, tmp_path):
     root = Path(__file__).resolve().parents[2]
     text = (root / "systems" / "iafc_circle.toml").read_text()
     fmu_dir = next(iter(project_fmus.values())).parent.as_posix()
-    text = text.replace('"../build/fmus/', f'"{fmu_dir}/').replace('algorithm = "gauss-seidel"', 'algorithm = "jacobi"')
+    text = text.replace('"../build/fmus/', f'"{fmu_dir}/').replace('algorithm = "gauss-seidel"', 'algorithm = "jacobi"\nsampling = "newest"')
     text = text.replace("stop = 20.0", "stop = 0.5").replace('output = "../results/', f'output = "{tmp_path.as_posix()}/')
     (tmp_path / "iafc_jacobi.toml").write_text(text)
     system = load_system(tmp_path / "iafc_jacobi.toml")

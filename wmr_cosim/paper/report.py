@@ -114,8 +114,10 @@ def _diff_text(results: dict, kind: str) -> str:
 def build_markdown(metrics: dict, ablation_rows: list[dict], stop: float,
                    beyond: tuple[list[str], list[dict]] | None = None,
                    delay_rows: list[dict] | None = None, results: dict | None = None,
-                   runs: list[Path] | None = None, total_time: float | None = None) -> str:
-    """The report's Markdown text."""
+                   runs: list[Path] | None = None, total_time: float | None = None,
+                   extra_sections: list[str] | None = None) -> str:
+    """The report's Markdown text; ``extra_sections``: Markdown lines put before the assumptions
+    (the convergence in the step and the readings of the paper)."""
     from wmr_cosim import __version__
 
     lines = ["# Reproduction of Tang, Mailah & Jalil (2006): Table 1 and Figures 5–8", ""]
@@ -134,16 +136,17 @@ def build_markdown(metrics: dict, ablation_rows: list[dict], stop: float,
     afc = metrics[("AFC", "with")]["avg_pct"] / metrics[("AFC", "without")]["avg_pct"]
     iafc = metrics[("IAFC", "with")]["avg_pct"] / metrics[("IAFC", "without")]["avg_pct"]
     lines += ["", "## The paper's claims against ours", "",
-              f"- F&L degrades with the disturbance: {fl:.0f}× here (paper: about 48×). **Holds.**",
+              f"- F&L degrades with the disturbance: {fl:.3g}× here (paper: about 48×). **Holds.**",
               f"- AFC and IAFC keep their undisturbed error: ×{afc:.2f} and ×{iafc:.2f}. **Holds.**",
               f"- IAFC beats AFC with the disturbance (paper: 0.56 % against 1.03 %): here "
               f"{metrics[('IAFC', 'with')]['avg_pct']:.4f} % against {metrics[('AFC', 'with')]['avg_pct']:.4f} %. "
               "**Does not hold under ideal sensors**: the discrete AFC loop cancels the disturbance for any IN in "
-              "(0, 2 J) and the fuzzy IN hardly leaves 0.24 kg·m² when the heading error is a few mrad "
+              "(0, 2 λ<sub>min</sub>(M̄)) = (0, 0.659 kg·m²) and the fuzzy IN hardly leaves 0.24 kg·m² when the heading error is a few mrad "
               "(Figures 9 and 10). The ablation below shows where IN matters.",
-              "- Our absolute errors are about 10× below the paper's without disturbance: the paper's metric, circle "
-              "and initial conditions are unknown, and our reference heading is the constraint-consistent one "
-              "(README, model decisions 4 and 5).", ""]
+              "- Our absolute errors without disturbance are well below the paper's (AFC and IAFC about 10×, F&L "
+              "far more): the paper's metric, circle and initial conditions are unknown, and our reference heading "
+              "is the constraint-consistent one (README, model decisions 4 and 5; the section \"Which reading of "
+              "the paper gives its magnitudes?\" below measures the alternatives).", ""]
     if results is not None:
         lines += ["## Figures 5–8: tracking", "",
                   "IAFC and AFC coincide to micrometres, so each is drawn to show through the other (AFC a wide "
@@ -169,7 +172,7 @@ def build_markdown(metrics: dict, ablation_rows: list[dict], stop: float,
     if delay_rows:
         cols = [k for k in delay_rows[0] if k != "delay"]
         lines += ["", "## Where IN matters: acceleration-sensor latency (average %, with disturbance)", "",
-                  "With ideal sensors any IN in (0, 2 J) cancels the disturbance, so IN hardly matters. A late "
+                  "With ideal sensors any IN in (0, 2 λ<sub>min</sub>(M̄)) cancels the disturbance, so IN hardly matters. A late "
                   "acceleration reading shrinks the stable range of IN: then a fixed IN chosen too large "
                   "diverges, and the fuzzy IN, centred on the band's middle (0.24 kg·m²), diverges with it. "
                   "Neither is an advantage of the fuzzy estimate; a smaller IN is.", "",
@@ -189,6 +192,8 @@ def build_markdown(metrics: dict, ablation_rows: list[dict], stop: float,
         for row in brows:
             lines.append(f"| {row['condition']} | " + " | ".join(_fmt(row[n]) for n in names) + " |")
         _figure(lines, "beyond_paper", "every controller under other conditions")
+    if extra_sections:
+        lines += extra_sections + [""]
     lines += ["## Assumptions", "",
               "- Circle of radius 1 m about the origin at 0.5 rad/s (v = 0.5 m/s), robot at rest on the reference "
               "posture; heading consistent with the nonholonomic constraint (lags the tangent by asin(d/R)).",
@@ -300,9 +305,11 @@ def markdown_to_html(md_text: str) -> str:
 def write_report(out: Path, metrics: dict, ablation_rows: list[dict], stop: float,
                  beyond: tuple[list[str], list[dict]] | None = None,
                  delay_rows: list[dict] | None = None, results: dict | None = None,
-                 runs: list[Path] | None = None, total_time: float | None = None) -> tuple[Path, Path]:
+                 runs: list[Path] | None = None, total_time: float | None = None,
+                 extra_sections: list[str] | None = None) -> tuple[Path, Path]:
     """Write report.md and report.html into ``out``; returns both paths."""
-    md = build_markdown(metrics, ablation_rows, stop, beyond, delay_rows, results, runs, total_time)
+    md = build_markdown(metrics, ablation_rows, stop, beyond, delay_rows, results, runs, total_time,
+                        extra_sections)
     md_path = out / "report.md"
     md_path.write_text(md, encoding="utf-8")
     html_path = out / "report.html"

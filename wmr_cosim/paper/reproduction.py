@@ -139,8 +139,8 @@ def in_against_delay(stop: float, tick: Callable[[], None] | None = None) -> lis
     """Where the choice of IN matters: the AFC loop under acceleration-sensor latency.
 
     With the reading n samples late, the loop tau_k = IN a_k + tau_k-1 - IN ddtheta_k-1-n is
-    stable only for IN well below 2 J, and the bound shrinks as n grows. ``tick()`` after each
-    run."""
+    stable only for IN well below 2 lambda_min(M_bar) (0.659 kg m^2), and the bound shrinks as n grows.
+    ``tick()`` after each run."""
     from wmr_cosim.components.closed_loop import plant_params_on_reference
     from wmr_cosim.components.controllers import AfcController, AfcParams, IafcController
     from wmr_cosim.components.disturbances import paper_disturbance
@@ -197,6 +197,184 @@ def beyond_paper(stop: float, tick: Callable[[], None] | None = None) -> tuple[l
                 tick()
         rows.append(row)
     return list(CONTROLLERS), rows
+
+
+# -- Convergence in the step, under both timings (issue 14) -----------------------------------
+
+CONVERGENCE_STEPS = (2e-3, 1e-3, 5e-4, 2.5e-4)   # s
+SAMPLINGS = ("sampled", "newest")
+
+
+def convergence(stop: float, steps=CONVERGENCE_STEPS) -> dict:
+    """Table 1's average % deviation of IAFC, AFC and F&L at each step ``h`` in ``steps``,
+    with sampled-data timing (the default) and with the earlier "newest" timing (Gauss-Seidel's
+    one-step preview of the reference and the disturbance); the in-process loop, which the test
+    suite shows equal to the master under both timings. Returns {(sampling, ctrl, cond, h): avg %}."""
+    from wmr_cosim.components.closed_loop import plant_params_on_reference, simulate, table1_metrics
+    from wmr_cosim.components.controllers import CONTROLLERS
+    from wmr_cosim.components.disturbances import NoDisturbance, paper_disturbance
+    from wmr_cosim.components.plant import WmrPlant
+    from wmr_cosim.components.trajectories import TrajectoryParams
+
+    traj = TrajectoryParams().build()
+    out = {}
+    for sampling in SAMPLINGS:
+        for ctrl in SYSTEM_OF:
+            for cond in ("without", "with"):
+                for h in steps:
+                    dist = paper_disturbance() if cond == "with" else NoDisturbance()
+                    res = simulate(traj, CONTROLLERS[ctrl](), WmrPlant(plant_params_on_reference(traj)), dist,
+                                   h=h, stop_time=stop, sampling=sampling)
+                    out[(sampling, ctrl, cond, h)] = table1_metrics(res)["avg_pct"]
+    return out
+
+
+def agreeing_digits(a: float, b: float, most: int = 6) -> int:
+    """How many significant digits of ``b`` the value ``a`` settles: the largest n <= most with
+    |a - b| <= half a unit in the n-th significant digit of b (0 if not even the first)."""
+    if a == b:
+        return most
+    e = math.floor(math.log10(abs(b))) if b else 0
+    n = 0
+    while n < most and abs(a - b) <= 0.5 * 10.0 ** (e - n):
+        n += 1
+    return n
+
+
+def claims_at(values: dict, sampling: str, h: float) -> dict:
+    """The paper's three claims on the averages of one timing and step."""
+    v = {(c, k): values[(sampling, c, k, h)] for c in SYSTEM_OF for k in ("without", "with")}
+    return {"F&L ratio": v[("F&L", "with")] / v[("F&L", "without")],
+            "AFC ratio": v[("AFC", "with")] / v[("AFC", "without")],
+            "IAFC ratio": v[("IAFC", "with")] / v[("IAFC", "without")],
+            "IAFC - AFC with": v[("IAFC", "with")] - v[("AFC", "with")]}
+
+
+def convergence_lines(values: dict, stop: float, reported_h: float = 1e-3) -> list[str]:
+    """The report's section on the step and the timing (markdown lines), over the steps of
+    ``values`` (from :func:`convergence`)."""
+    steps = sorted({key[3] for key in values}, reverse=True)
+    fine, head = steps[-1], steps
+    cols = " | ".join(f"h = {h * 1e3:g} ms" for h in head)
+    lines = ["## Convergence in the step, and the co-simulation timing", "",
+             f"Table 1's average % at {len(steps)} communication steps, in-process loop (equal to the master to 1e-9 "
+             f"under both timings, tested), {stop:g} s. **sampled** (the default): every block's inputs over "
+             "[t_k, t_k+1] are the outputs at t_k, except the controller's command u_k, computed from y(t_k) and "
+             "r(t_k) and applied over the same interval (`controller => plant`). **newest** (the earlier default, "
+             "`sampling = \"newest\"`): Gauss-Seidel in the order trajectory, disturbance, controller, plant gives "
+             "the controller r(t_k+1) and the plant d(t_k+1), a one-step preview. \"digits\": significant digits "
+             f"of the h = {fine * 1e3:g} ms value that the h = {reported_h * 1e3:g} ms value (the reported Table 1) "
+             "settles.", ""]
+    for sampling in SAMPLINGS:
+        lines += [f"### {sampling}", "", f"| controller | condition | {cols} | digits at {reported_h * 1e3:g} ms |",
+                  "|---|---|" + "---|" * len(head) + "---|"]
+        for ctrl in SYSTEM_OF:
+            for cond in ("without", "with"):
+                row = [values[(sampling, ctrl, cond, h)] for h in head]
+                d = agreeing_digits(values[(sampling, ctrl, cond, reported_h)], values[(sampling, ctrl, cond, fine)])
+                lines.append(f"| {ctrl} | {cond} | " + " | ".join(f"{v:.4g}" for v in row) + f" | {d} |")
+        lines += ["", "| h | F&L with / without (paper: 48x, claim >= 10x) | AFC with / without (claim <= 2x) | "
+                  "IAFC with / without | IAFC - AFC with [% points] (paper: -0.47) |", "|---|---|---|---|---|"]
+        for h in head:
+            c = claims_at(values, sampling, h)
+            lines.append(f"| {h * 1e3:g} ms | {c['F&L ratio']:.3g}x | {c['AFC ratio']:.3f}x | {c['IAFC ratio']:.3f}x | "
+                         f"{c['IAFC - AFC with']:+.1e} |")
+        lines.append("")
+    s_fl = [values[("sampled", "F&L", "without", h)] for h in head]
+    gap = max(abs(claims_at(values, s, h)["IAFC - AFC with"]) for s in SAMPLINGS for h in head)
+    n_fl = [values[("newest", "F&L", "without", h)] for h in head]
+    lines += [
+        "What this shows:",
+        "",
+        f"- With sampled timing every figure settles as h shrinks; the reported h = {reported_h * 1e3:g} ms agrees "
+        f"with h = {fine * 1e3:g} ms to the digits listed (at least 2 where the table says so). The undisturbed "
+        "AFC/IAFC error is the controllers' own (RAC's lag of the moving reference), not the schedule's.",
+        f"- With newest timing the undisturbed F&L error is proportional to h ({n_fl[0]:.3g} % at 2 ms, "
+        f"{n_fl[-1]:.3g} % at 0.25 ms): it is the preview itself (the reference one step ahead, v h = 0.5 mm at "
+        "1 ms), a discretisation effect; so is the F&L degradation ratio built on it. With sampled timing the "
+        f"computed-torque F&L on the exact nominal model tracks to {s_fl[-1]:.2g} % without disturbance, and its "
+        "degradation ratio only says that the disturbance is the whole error.",
+        "- The undisturbed AFC/IAFC figures under newest timing move non-monotonically with h (preview and lag "
+        "partly cancel): only their first digit means anything.",
+        "- Under both timings and at every step: F&L degrades far more than 10x, AFC and IAFC stay within 2x; "
+        f"IAFC and AFC agree to {gap:.1g} % points or better, so the paper's IAFC advantage does not appear.",
+        ""]
+    return lines
+
+
+# -- Which reading of the paper gives its magnitudes (issue 14) -------------------------------
+
+ASSUMPTIONS = [  # (label, trajectory changes, RAC changes (IAFC, AFC), start offset [m] along x, sampling)
+    ("ours: constraint heading, alpha on feedback, on the reference, sampled", {}, {}, 0.0, "sampled"),
+    ("tangent reference heading", {"heading_mode": "tangent"}, {}, 0.0, "sampled"),
+    ("eq. (13) printed literally (alpha on the reference acceleration too)", {}, {"alpha_on_feedforward": True}, 0.0, "sampled"),
+    ("tangent heading + eq. (13) literal", {"heading_mode": "tangent"}, {"alpha_on_feedforward": True}, 0.0, "sampled"),
+    ("start 0.1 m off the circle (outward)", {}, {}, 0.1, "sampled"),
+    ("newest timing (one-step preview of r and d)", {}, {}, 0.0, "newest"),
+]
+
+
+def assumptions(stop: float) -> list[dict]:
+    """Table 1's averages (IAFC, AFC, F&L; without and with disturbance) under other readings of
+    the paper, one change at a time (and one pair), in-process loop at h = 1 ms."""
+    from wmr_cosim.components.closed_loop import plant_params_on_reference, simulate, table1_metrics
+    from wmr_cosim.components.controllers import (AfcController, AfcParams, FlController, IafcController,
+                                                  IafcParams)
+    from wmr_cosim.components.disturbances import NoDisturbance, paper_disturbance
+    from wmr_cosim.components.plant import WmrPlant
+    from wmr_cosim.components.trajectories import TrajectoryParams
+
+    rows = []
+    for label, traj_changes, rac_changes, offset, sampling in ASSUMPTIONS:
+        traj = TrajectoryParams(**traj_changes).build()
+        row = {"assumption": label}
+        makers = {"IAFC": lambda: IafcController(IafcParams(**rac_changes)),
+                  "AFC": lambda: AfcController(AfcParams(**rac_changes)), "F&L": FlController}
+        for ctrl, make in makers.items():
+            for cond in ("without", "with"):
+                params = plant_params_on_reference(traj)
+                params = params.replace(x0=params.x0 + offset)
+                dist = paper_disturbance() if cond == "with" else NoDisturbance()
+                try:
+                    res = simulate(traj, make(), WmrPlant(params), dist, h=1e-3, stop_time=stop, sampling=sampling)
+                    v = table1_metrics(res)["avg_pct"] if np.all(np.isfinite(res.x)) else math.inf
+                except (ValueError, OverflowError):
+                    v = math.inf
+                row[(ctrl, cond)] = v
+        rows.append(row)
+    return rows
+
+
+def _fmt_sig(v: float) -> str:
+    return "diverged" if not math.isfinite(v) else (f"{v:.3f}" if abs(v) >= 0.01 else f"{v:.2g}")
+
+
+def assumptions_lines(rows: list[dict]) -> list[str]:
+    """The report's table of readings of the paper (markdown lines)."""
+    keys = [(c, k) for c in SYSTEM_OF for k in ("without", "with")]
+    paper = " | ".join(f"{PAPER_TABLE1[key][3]:.2f}" for key in keys)
+    lines = ["## Which reading of the paper gives its magnitudes? (average %, h = 1 ms, in-process loop)", "",
+             "The paper's undisturbed errors are about 0.3 %; ours are 0.04 % (AFC, IAFC). One change at a time "
+             "from our defaults (README, model decisions), measured:", "",
+             "| assumption | " + " | ".join(f"{c} {k}" for c, k in keys) + " |", "|---" * (len(keys) + 1) + "|",
+             f"| **the paper's Table 1** | {paper} |"]
+    for row in rows:
+        lines.append(f"| {row['assumption']} | " + " | ".join(_fmt_sig(row[key]) for key in keys) + " |")
+    target = PAPER_TABLE1[("AFC", "without")][3]
+    near = min(rows, key=lambda r: abs(math.log(max(r[("AFC", "without")], 1e-12) / target)))
+    fl = [r for r in rows if math.isfinite(r[("F&L", "without")]) and r[("F&L", "without")] > 0]
+    fl_near = min(fl, key=lambda r: abs(math.log(r[("F&L", "without")] / PAPER_TABLE1[("F&L", "without")][3])))
+    lines += ["", f"Nearest the paper's undisturbed AFC/IAFC ({target:.2f} %): {near['assumption']} "
+              f"({near[('AFC', 'without')]:.3g} %); nearest its undisturbed F&L "
+              f"({PAPER_TABLE1[('F&L', 'without')][3]:.2f} %): {fl_near['assumption']} ({fl_near[('F&L', 'without')]:.3g} %). "
+              "No single reading gives all of the paper's magnitudes; its undisturbed errors are of the size a "
+              "tangent reference heading or the literal eq. (13) produces, not of the size our consistent model "
+              "leaves, and none of them changes the disturbed AFC/IAFC figures, which stay equal to the "
+              "undisturbed ones.", "",
+              "Not measured: the printed M(q) of eq. (8) (its reference point P_o mixed with the P_c of "
+              "A(q), S(q)) has no switch in the plant; docs/model.md, departure 2, says why it is not the robot's "
+              "model.", ""]
+    return lines
 
 
 def plant_params_default(**changes):
@@ -271,7 +449,7 @@ def run_paper(out: Path, quick: bool = False, progress: bool | None = None,
     if screenshot and chromium is None:
         raise RuntimeError("no Chromium found for the report screenshot (install Debian's chromium)")
     n_runs = 6 + 2 * len(ABLATION_CASES) + len(DELAYS) * (1 + len(FIXED_IN)) + len(BEYOND) * 5
-    bar = _Progress(1 + n_runs + n_figure_jobs(True, True) + 1 + (chromium is not None), progress)
+    bar = _Progress(1 + n_runs + 2 + n_figure_jobs(True, True) + 1 + (chromium is not None), progress)
     t_all = time.perf_counter()
     try:
         out.mkdir(parents=True, exist_ok=True)
@@ -298,6 +476,16 @@ def run_paper(out: Path, quick: bool = False, progress: bool | None = None,
         beyond = beyond_paper(stop, tick=bar.step)
         timings["beyond the paper (in-process)"] = time.perf_counter() - t0
         t0 = time.perf_counter()
+        bar.part("convergence in the step, both timings (in-process)")
+        conv = convergence(stop, CONVERGENCE_STEPS[:3] if quick else CONVERGENCE_STEPS)
+        bar.step()
+        timings["convergence in h, both timings (in-process)"] = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        bar.part("readings of the paper (in-process)")
+        assumption_rows = assumptions(stop)
+        bar.step()
+        timings["readings of the paper (in-process)"] = time.perf_counter() - t0
+        t0 = time.perf_counter()
         files = [write_table1(out, metrics)]
 
         def figure_part(name):
@@ -309,7 +497,8 @@ def run_paper(out: Path, quick: bool = False, progress: bool | None = None,
         bar.part("report")
         runs = run_csvs(out)
         files += list(write_report(out, metrics, rows, stop, beyond, delay_rows, results=results,
-                                   runs=runs, total_time=time.perf_counter() - t_all))
+                                   runs=runs, total_time=time.perf_counter() - t_all,
+                                   extra_sections=convergence_lines(conv, stop) + [""] + assumptions_lines(assumption_rows)))
         bar.step()
         timings["report"] = time.perf_counter() - t0
         if chromium is not None:
