@@ -253,6 +253,8 @@ def _cmd_import_ssp(args) -> int:
                       parameter_set=args.parameter_set, notes=notes)
     for note in notes:
         print(f"wmr-cosim: note: {note}", file=sys.stderr)
+    # The default sampled timing: every input holds its producer's output at t_k, as libcosim and
+    # ecos step an SSP (an SSP has no notion of a value passed within the macro step).
     print(write_system_toml(spec, args.toml, name=args.toml.stem))
     return 0
 

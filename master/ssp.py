@@ -1722,7 +1722,4 @@ def _import(imp: _Importer, out_dir: Path, step_arg, stop_arg, default_step) -> 
         for gname, gspec in before.get(comp.path, []):
             instances[gname] = gspec
         instances[names[comp.path]] = instances_of[comp.path]
-    # Other tools step an SSP with every input from the newest outputs (or, Jacobi, the previous
-    # step's): "newest" keeps that meaning; set sampling = "sampled" for sampled-data timing.
-    return {"instances": instances, "connections": flat, "start": start, "stop": stop, "step": step,
-            "sampling": "newest"}
+    return {"instances": instances, "connections": flat, "start": start, "stop": stop, "step": step}

@@ -154,14 +154,19 @@ def test_system_level_bindings_inline_and_ssv(archive, tmp_path):
     assert spec["instances"]["g"]["parameters"] == {"c": 0.25, "k": 3.0}
     assert spec["instances"]["integ"]["parameters"] == {"x0": -1.0}
     res = run(spec, tmp_path)
-    # src.x_n = 0.5 + 2 h n; g.y_n = 3 src.x_n + 0.25 (g steps after src in the same step);
-    # integ.x_N = -1 + h * sum_{m=1..N} g.y_m = -1 + h (1.75 N + 6 h N (N + 1) / 2)
+    # Sampled-data timing (the default; an SSP passes nothing within a macro step): over
+    # [t_n, t_n+1] each input holds its producer's output at t_n.
+    # src.x_n = 0.5 + 2 h n; g.y_0 = 3 src.x_0 + 0.25 (initialization), g.y_n = 3 src.x_n-1 + 0.25;
+    # g's output feeds through (its FMU declares y depends on u), so it is passed within the step:
+    # integ.x_N = -1 + h * sum_{m=1..N} g.y_m.
     n = np.arange(N + 1)
-    np.testing.assert_allclose(res["src.x"], 0.5 + 2 * H * n, rtol=0, atol=1e-12)
-    np.testing.assert_allclose(res["g.y"], 3 * (0.5 + 2 * H * n) + 0.25, rtol=0, atol=1e-12)
-    expected = -1 + H * (1.75 * n + 6 * H * n * (n + 1) / 2)
+    src = 0.5 + 2 * H * n
+    np.testing.assert_allclose(res["src.x"], src, rtol=0, atol=1e-12)
+    g = 3 * np.concatenate([[src[0]], src[:-1]]) + 0.25
+    np.testing.assert_allclose(res["g.y"], g, rtol=0, atol=1e-12)
+    expected = -1 + H * np.concatenate([[0.0], np.cumsum(g[1:])])
     np.testing.assert_allclose(res["integ.x"], expected, rtol=0, atol=1e-12)
-    assert res["integ.x"][-1] == pytest.approx(0.775, abs=1e-12)
+    assert res["integ.x"][-1] == pytest.approx(0.475, abs=1e-12)   # -1 + 0.1 (1.75 + 2.35 + 2.95 + 3.55 + 4.15)
 
 
 def test_later_bindings_win_and_every_binding_is_applied(archive, tmp_path):
