@@ -95,7 +95,12 @@ def test_report_has_captions_headers_units_and_no_timings_in_the_text(report):
         assert f"({stem}.png)" in md and f'src="{stem}.png"' in page, stem
         assert f'href="{stem}.pdf"' in page, stem
     assert page.count("<figure>") == len(FIGURES) and page.count("<figcaption>") == len(FIGURES)
-    assert page.count("<thead>") == 4 and "<th>controller</th>" in page   # Table 1, ablation, latency, beyond
+    # Table 1, ablation, latency, beyond; then the convergence section's tables and the readings'
+    sections = md.split("\n## ")
+    tables = sum(1 for sec in sections for line in sec.splitlines() if line.startswith("|---"))
+    assert page.count("<thead>") == tables >= 6 and "<th>controller</th>" in page
+    assert "Convergence in the step, and the co-simulation timing" in page
+    assert "Which reading of the paper gives its magnitudes?" in page
     assert '<th style="text-align: right;">average [%]</th>' in page
     for text in (md, page):
         assert "kg·m²" in text and "kg m^2" not in text and "rad/s^2" not in text
