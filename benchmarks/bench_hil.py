@@ -1,20 +1,36 @@
-"""Benchmark of hardware in the loop: round trip per step and real-time overruns.
+"""Benchmark of hardware in the loop and real-time pacing: deadlines kept, round trips, stale replies.
 
-The paper's IAFC loop (systems/iafc_circle_hil.toml) with RemotePlant against
-`wmr-cosim emulate-hardware` in a separate process on loopback:
+Every run is `wmr-cosim run ... --summary FILE.json` in a fresh process (what a user runs), the
+emulator a `wmr-cosim emulate-hardware ... --summary` process on loopback; the numbers are read
+from the two summaries. Cases (``--cases``, default all):
 
-1. lockstep, unpaced: round trip per step (command out -> emulator steps -> measurement back);
-2. real time at 1 kHz (``System.run(realtime=1.0)``), 10,000 steps: round trip of the
-   acknowledged commands (includes waiting for the emulator's next 1 ms tick), master
-   overruns per 10,000 steps and worst lateness, stale steps; and the same pacing with the
-   all-FMU system (WmrPlant) as the baseline of the master's own pacing.
+- ``lockstep``: RemotePlant against the lockstep emulator, unpaced: round trip per step
+  (command sent -> emulator steps the plant -> measurement back), from the link's histogram;
+- ``lockstep-rt``: the same paced at 1 kHz: round trip and the master's overruns;
+- ``fmu-rt``: the all-FMU system (WmrPlant) paced at 1 kHz: overruns and lateness percentiles;
+- ``realtime-rt``: RemotePlant in real-time mode against the emulator's own 1 kHz clock, paced
+  at 1 kHz: overruns, stale steps, round trip of the acknowledged commands.
 
-Prints numbers, asserts nothing. Usage: .venv/bin/python benchmarks/bench_hil.py [--steps N] [--loss PCT]
+Targets (issue 17, on a quiet 2-core machine): fmu-rt at most 5 overruns (lateness > 50 us) per
+10,000 steps; realtime-rt at most 20 overruns and at most 1 % stale steps per 10,000 steps;
+lockstep round trip p99 under 400 us. Each line carries the load average when the run ended: on a
+shared machine the figures are noisy; ``--repeat`` runs each case several times and prints medians.
+
+``--plain`` runs the master and the emulator the way they paced before issue 17 (sleep only, normal
+scheduling, the garbage collector untouched: ``WMR_COSIM_RT_SPIN=0 WMR_COSIM_RT_PRIORITY=0
+WMR_COSIM_RT_GC=0``, emulator ``--priority 0 --spin 0``), with the same figures, for a before/after
+in one session. Prints numbers, asserts nothing.
+
+Usage: .venv/bin/python benchmarks/bench_hil.py [--steps N] [--repeat N] [--cases a,b] [--plain]
+       [--loss PCT] [--master-cpu N] [--emulator-cpu N] [--json FILE]
 """
 from __future__ import annotations
 
 import argparse
+import json
+import os
 import select
+import statistics
 import subprocess
 import sys
 import tempfile
@@ -22,99 +38,195 @@ import time
 import tomllib
 from pathlib import Path
 
-import numpy as np
-
 ROOT = Path(__file__).resolve().parents[1]
+FMUS = ["Trajectory", "Disturbance", "IafcController", "WmrPlant", "RemotePlant"]
+CASES = ("lockstep", "lockstep-rt", "fmu-rt", "realtime-rt")
+PLAIN_ENV = {"WMR_COSIM_RT_SPIN": "0", "WMR_COSIM_RT_PRIORITY": "0", "WMR_COSIM_RT_GC": "0"}
+CLI = [sys.executable, "-m", "wmr_cosim.master.cli"]
 
 
-from wmr_cosim.components import hil  # noqa: E402
-from wmr_cosim.components.plant import PLANT_OUTPUTS  # noqa: E402
-from tests.hil.conftest import HIL_FMUS, _write_toml  # noqa: E402
+def load() -> str:
+    one, five, _ = os.getloadavg()
+    return f"load {one:.2f}/{five:.2f}"
 
 
-def emulator(*args):
-    proc = subprocess.Popen([sys.executable, "-m", "wmr_cosim.master.cli", "emulate-hardware", "--port", "0",
-                             "--duration", "600", "--params-from", str(ROOT / "systems" / "iafc_circle.toml"),
-                             *args], cwd=ROOT, stdout=subprocess.PIPE, text=True)
-    ready, _, _ = select.select([proc.stdout], [], [], 30.0)
-    line = proc.stdout.readline() if ready else ""
-    if "udp://127.0.0.1:" not in line:
-        proc.kill()
-        raise SystemExit(f"emulator did not start: {line!r}")
-    return proc, int(line.split("udp://127.0.0.1:")[1].split(" ")[0])
+def write_system(tmp: Path, fmus: Path, source: str, steps: int, plant: dict | None, tag: str) -> Path:
+    import tomli_w
 
-
-def system(tmp: Path, fmus: Path, source: str, steps: int, plant: dict | None = None) -> Path:
     with open(ROOT / "systems" / source, "rb") as f:
         doc = tomllib.load(f)
     for inst in doc["instances"].values():
         inst["fmu"] = str(fmus / Path(inst["fmu"]).name)
-    doc["system"]["output"] = str(tmp / (Path(source).stem + ".csv"))
+    doc["system"]["output"] = str(tmp / f"{tag}.csv")
     doc["system"]["stop"] = steps * doc["system"]["step"]
-    if plant is not None:
+    if plant:
         doc["instances"]["plant"]["parameters"].update(plant)
-        doc["instances"]["plant"]["record"] = list(PLANT_OUTPUTS) + [f"hil_{c}" for c in hil.COUNTERS] + ["hil_rtt"]
-    path = tmp / f"bench_{Path(source).stem}.toml"
-    _write_toml(doc, path)
+    path = tmp / f"{tag}.toml"
+    path.write_text(tomli_w.dumps(doc))
     return path
 
 
-def stop(proc):
-    proc.terminate()
-    proc.wait(10)
-    proc.stdout.close()
+class Emulator:
+    def __init__(self, tmp: Path, tag: str, args, *extra: str):
+        self.summary = tmp / f"{tag}.emulator.json"
+        cmd = CLI + ["emulate-hardware", "--port", "0", "--duration", "900",
+                     "--params-from", str(ROOT / "systems" / "iafc_circle.toml"), "--summary", str(self.summary),
+                     *extra]
+        if args.plain:
+            cmd += ["--priority", "0", "--spin", "0"]
+        if args.emulator_cpu is not None:
+            cmd += ["--cpu", str(args.emulator_cpu)]
+        self.proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, text=True)
+        self.lines = []
+        deadline = time.monotonic() + 30.0
+        while time.monotonic() < deadline:
+            ready, _, _ = select.select([self.proc.stdout], [], [], 1.0)
+            if not ready:
+                continue
+            line = self.proc.stdout.readline()
+            self.lines.append(line.strip())
+            if "udp://127.0.0.1:" in line:
+                self.port = int(line.split("udp://127.0.0.1:")[1].split()[0])
+                self.lines.append(self.proc.stdout.readline().strip())   # its timing settings
+                return
+            if not line:
+                break
+        self.proc.kill()
+        raise SystemExit(f"emulator did not start: {self.lines}")
+
+    def stop(self) -> dict:
+        self.proc.terminate()    # SIGTERM: it writes its summary and exits
+        out, _ = self.proc.communicate(timeout=20)
+        self.lines += out.strip().splitlines()
+        return json.loads(self.summary.read_text())
+
+
+def run(tmp: Path, system: Path, tag: str, args, realtime: bool) -> dict:
+    summary = tmp / f"{tag}.json"
+    cmd = CLI + ["run", str(system), "--quiet", "--summary", str(summary)]
+    if realtime:
+        cmd.append("--realtime")
+    env = dict(os.environ)
+    if args.plain:
+        env.update(PLAIN_ENV)
+    if args.master_cpu is not None:
+        env["WMR_COSIM_RT_CPU"] = str(args.master_cpu)
+    p = subprocess.run(cmd, cwd=ROOT, env=env, capture_output=True, text=True)
+    done = json.loads(summary.read_text()) if summary.exists() else None
+    if p.returncode != 0:
+        if p.returncode == -6 and done is not None and done["ended"] == "completed":
+            # pythonfmu 0.7.0's library destructor (finalizePythonInterpreter) reads freed memory
+            # at process exit and glibc may abort there, after the run and its summary are complete
+            # (docs/hil.md, "Known crash at exit"); the figures stand.
+            print(f"  (note: {tag} aborted at exit after completing: {p.stderr.strip()[-60:]})", flush=True)
+            return done
+        raise SystemExit(f"{' '.join(cmd)} failed ({p.returncode}): {p.stderr.strip()}")
+    return done
+
+
+def us(x) -> str:
+    return "-" if x is None else f"{1e6 * x:.0f}"
+
+
+def figs(f: dict) -> str:
+    return f"p50 {us(f['p50'])}, p99 {us(f['p99'])}, p99.9 {us(f['p99.9'])}, max {us(f['max'])} us"
+
+
+def one_case(case: str, tmp: Path, fmus: Path, args, i: int) -> dict:
+    n = args.steps
+    tag = f"{case}-{i}"
+    res: dict = {"case": case}
+    emu = None
+    try:
+        if case == "fmu-rt":
+            s = run(tmp, write_system(tmp, fmus, "iafc_circle.toml", n, None, tag), tag, args, True)
+        else:
+            mode = "realtime" if case == "realtime-rt" else "lockstep"
+            extra = ("--lockstep",) if mode == "lockstep" else ()
+            if args.loss and mode == "realtime":
+                extra += ("--loss", str(args.loss))
+            emu = Emulator(tmp, tag, args, *extra)
+            path = write_system(tmp, fmus, "iafc_circle_hil.toml", n, {"port": emu.port, "mode": mode}, tag)
+            s = run(tmp, path, tag, args, case != "lockstep")
+    finally:
+        e = emu.stop() if emu is not None else None
+    res["load"] = load()
+    res["summary"] = s
+    res["emulator"] = e
+    p, links = s["pacing"], s["links"]
+    line = f"{case:12s} {n} steps: {s['realtime_ratio']:.2f}x real time"
+    if p is not None:
+        res["overruns"] = p["overruns_per_10000"]
+        sched = p["scheduling"]
+        line += (f"; {p['overruns_per_10000']:.0f} overruns per 10,000 steps; lateness {figs(p['lateness'])}; "
+                 f"{sched['policy']}" + (f" ({'; '.join(sched['notes'])})" if sched["notes"] else ""))
+    if links:
+        link = links["plant"]
+        c, rtt = link["counters"], link["rtt"]
+        res["rtt_p99"] = rtt["p99"]
+        res["rtt_p50"] = rtt["p50"]
+        res["stale_pct"] = 100 * link["stale_fraction"]
+        line += (f"; round trip {figs(rtt)}; stale {c['stale']} ({100 * link['stale_fraction']:.2f} %), "
+                 f"lost {c['lost']}, retries {c['retries']}")
+    if e is not None:
+        f = e["turnaround"] if e["mode"] == "lockstep" else e["tick_lateness"]
+        what = "turnaround" if e["mode"] == "lockstep" else "tick lateness"
+        line += (f"; emulator {what} {figs(f)}, caught spinning {e['counters']['caught_spinning']} of "
+                 f"{e['counters']['received']}")
+    print(f"{line}  [{res['load']}]", flush=True)
+    return res
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser()
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--steps", type=int, default=10000)
-    ap.add_argument("--loss", type=float, default=0.0, help="emulator packet loss in percent (real-time run)")
+    ap.add_argument("--repeat", type=int, default=1)
+    ap.add_argument("--cases", default=",".join(CASES), help=f"comma-separated, of {', '.join(CASES)}")
+    ap.add_argument("--plain", action="store_true", help="pace as before issue 17 (sleep only, normal "
+                    "scheduling, collector untouched), master and emulator")
+    ap.add_argument("--loss", type=float, default=0.0, help="emulator packet loss in percent (realtime-rt)")
+    ap.add_argument("--master-cpu", type=int, default=None)
+    ap.add_argument("--emulator-cpu", type=int, default=None)
+    ap.add_argument("--json", type=Path, default=None, help="also write every run's figures here")
     args = ap.parse_args()
+    cases = [c.strip() for c in args.cases.split(",") if c.strip()]
+    for c in cases:
+        if c not in CASES:
+            raise SystemExit(f"unknown case {c!r} (known: {', '.join(CASES)})")
     from wmr_cosim.fmus.build import build_all
-    from wmr_cosim.master.system import load_system
 
+    print(f"bench_hil: {args.steps} steps per run, {args.repeat} run(s) per case"
+          f"{', plain pacing (as before issue 17)' if args.plain else ''}; {os.cpu_count()} CPUs; {load()}", flush=True)
+    results = []
     with tempfile.TemporaryDirectory() as d:
         tmp = Path(d)
         fmus = tmp / "fmus"
-        build_all(fmus, HIL_FMUS)
-        n = args.steps
-
-        proc, port = emulator("--lockstep")
-        try:
-            s = load_system(system(tmp, fmus, "iafc_circle_hil.toml", n, {"port": port}))
-            res = s.run(progress=False)
-        finally:
-            stop(proc)
-        rtt = res["plant.hil_rtt"][1:]
-        print(f"lockstep, unpaced, {n} steps: {s.stats.loop_time:.2f} s wall ({s.stats.realtime_ratio:.1f}x real time); "
-              f"round trip mean {1e6 * rtt.mean():.0f} us, median {1e6 * np.median(rtt):.0f} us, "
-              f"p99 {1e6 * np.percentile(rtt, 99):.0f} us, max {1e6 * rtt.max():.0f} us; "
-              f"plant FMU {1e6 * s.stats.fmu_time_by_instance['plant'] / n:.0f} us/step")
-
-        base = load_system(system(tmp, fmus, "iafc_circle.toml", n))
-        base.run(progress=False, realtime=1.0)
-        st = base.stats
-        print(f"baseline all-FMU, real time 1 kHz, {n} steps: {st.overruns * 10000 / n:.0f} overruns per "
-              f"10,000 steps, worst lateness {1e3 * st.worst_lateness:.2f} ms")
-
-        extra = ("--loss", str(args.loss)) if args.loss else ()
-        proc, port = emulator(*extra)
-        try:
-            s = load_system(system(tmp, fmus, "iafc_circle_hil.toml", n, {"port": port, "mode": "realtime"}))
-            res = s.run(progress=False, realtime=1.0)
-        finally:
-            stop(proc)
-        st = s.stats
-        rtt = res["plant.hil_rtt"][res["plant.hil_rtt"] > 0]
-        last = res[-1]
-        counts = ", ".join(f"{c} {int(last['plant.hil_' + c])}" for c in hil.COUNTERS)
-        err = np.hypot(res["controller.e_x"], res["controller.e_y"])[res["time"] >= 1.0]
-        print(f"RemotePlant, real time 1 kHz{f', {args.loss:g} % loss' if args.loss else ''}, {n} steps: "
-              f"{st.overruns * 10000 / n:.0f} overruns per 10,000 steps, worst lateness "
-              f"{1e3 * st.worst_lateness:.2f} ms; round trip mean {1e6 * rtt.mean():.0f} us, median "
-              f"{1e6 * np.median(rtt):.0f} us, p99 {1e6 * np.percentile(rtt, 99):.0f} us, max "
-              f"{1e6 * rtt.max():.0f} us; plant FMU {1e6 * st.fmu_time_by_instance['plant'] / n:.0f} us/step; "
-              f"position error after 1 s mean {1e3 * err.mean():.2f} mm; counts: {counts}")
+        build_all(fmus, FMUS)
+        for i in range(args.repeat):
+            for case in cases:
+                results.append(one_case(case, tmp, fmus, args, i))
+    if args.repeat > 1:
+        print("medians:")
+    targets = {"fmu-rt": [("overruns", 5, "overruns per 10,000")],
+               "realtime-rt": [("overruns", 20, "overruns per 10,000"), ("stale_pct", 1.0, "% stale")],
+               "lockstep": [("rtt_p99", 400e-6, "round trip p99 [s]")]}
+    for case in cases:
+        runs = [r for r in results if r["case"] == case]
+        parts = []
+        for key in ("overruns", "stale_pct", "rtt_p50", "rtt_p99"):
+            vals = [r[key] for r in runs if key in r]
+            if vals:
+                m = statistics.median(vals)
+                parts.append(f"{key} {1e6 * m:.0f} us" if key.startswith("rtt") else f"{key} {m:.2f}")
+        verdict = []
+        for key, limit, what in targets.get(case, []):
+            vals = [r[key] for r in runs if key in r]
+            if vals:
+                m = statistics.median(vals)
+                verdict.append(f"{what} {'met' if m <= limit else 'NOT met'} (target {limit:g})")
+        print(f"  {case:12s} {', '.join(parts)}" + (f"; {'; '.join(verdict)}" if verdict else ""), flush=True)
+    if args.json:
+        args.json.write_text(json.dumps(results, indent=1))
 
 
 if __name__ == "__main__":

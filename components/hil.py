@@ -124,6 +124,84 @@ def is_loopback(host: str) -> bool:
         return False
 
 
+class LatencyHistogram:
+    """Durations counted in bins: 1 us wide below 1 ms, 10 us below 10 ms, 100 us below 100 ms;
+    longer ones kept exactly (the first :data:`OVER_KEEP`, then only counted). Percentiles to
+    the bin width (upper edge), the exact maximum and mean, O(1) time per value and memory that
+    does not grow with the run (a one-hour run at 1 kHz is 3.6 million values).
+
+    Used for the link's round trips, the master's pacing lateness and the emulator's timing.
+    """
+
+    __slots__ = ("counts", "over", "n_over", "n", "max", "sum")
+    OVER_KEEP = 10000
+    _EDGES = ((1000, 1), (1900, 10), (2800, 100))   # (end index, bin width in us)
+
+    def __init__(self):
+        self.counts = [0] * 2800
+        self.over: list[float] = []
+        self.n_over = 0
+        self.n = 0
+        self.max = 0.0
+        self.sum = 0.0
+
+    def add(self, v: float) -> None:
+        us = v * 1e6
+        if us < 1000.0:
+            self.counts[int(us) if us > 0.0 else 0] += 1
+        elif us < 10000.0:
+            self.counts[900 + int(us * 0.1)] += 1
+        elif us < 100000.0:
+            self.counts[1800 + int(us * 0.01)] += 1
+        else:
+            self.n_over += 1
+            if len(self.over) < self.OVER_KEEP:
+                self.over.append(v)
+        self.n += 1
+        self.sum += v
+        if v > self.max:
+            self.max = v
+
+    @staticmethod
+    def _upper_edge(i: int) -> float:
+        """The upper edge of bin i [s]."""
+        if i < 1000:
+            return (i + 1) * 1e-6
+        if i < 1900:
+            return (i - 899) * 1e-5
+        return (i - 1799) * 1e-4
+
+    def percentile(self, q: float) -> float:
+        """The q-th percentile (nearest rank) [s]: the upper edge of its bin, at most the max."""
+        if self.n == 0:
+            return 0.0
+        rank = max(1, math.ceil(q / 100.0 * self.n))
+        seen = 0
+        for i, c in enumerate(self.counts):
+            if c:
+                seen += c
+                if seen >= rank:
+                    return min(self._upper_edge(i), self.max)
+        over = sorted(self.over)
+        k = rank - seen
+        return over[k - 1] if k <= len(over) else self.max
+
+    @property
+    def mean(self) -> float:
+        return self.sum / self.n if self.n else 0.0
+
+    def figures(self) -> dict[str, float]:
+        """``{"p50", "p99", "p99.9", "max", "mean", "n"}`` in seconds (all 0 when empty)."""
+        return {"p50": self.percentile(50.0), "p99": self.percentile(99.0), "p99.9": self.percentile(99.9),
+                "max": self.max, "mean": self.mean, "n": self.n}
+
+
+def format_us(seconds: float) -> str:
+    """A duration for a summary line: "12 us", "1.23 ms"."""
+    us = 1e6 * seconds
+    return f"{us:.0f} us" if us < 1000 else f"{us / 1000:.3g} ms"
+
+
 MODES = ("lockstep", "realtime")
 
 
@@ -170,6 +248,11 @@ COUNTER_DESCRIPTIONS = {
     "foreign": "datagrams dropped: from another host than the endpoint, or not a MEASUREMENT",
 }
 _RTT_RING = 4096
+#: Waiting for a reply, poll the socket without sleeping this long before blocking in select [s].
+#: A reply usually comes within 20-100 us; a thread that blocked is woken late by the scheduler
+#: (on a virtual machine an idle CPU is halted and takes 50-100 us to wake), and that wake-up
+#: was most of the lockstep round trip.
+REPLY_SPIN = 5e-4
 
 
 class HilLink:
@@ -190,6 +273,7 @@ class HilLink:
         self.rtt_sum = 0.0
         self.rtt_n = 0
         self.rtt_max = 0.0
+        self.rtt_hist = LatencyHistogram()   # every acknowledged command's round trip
         self.messages: list[tuple[str, str]] = []
         self.lost_reason: str | None = None
         self.seq = 0                       # last command seq sent
@@ -339,12 +423,20 @@ class HilLink:
         return fresh
 
     def _wait(self, timeout: float, ack: int | None):
-        """Wait up to ``timeout`` for an acceptable measurement (answering ``ack`` if given)."""
-        deadline = time.perf_counter() + timeout
+        """Wait up to ``timeout`` for an acceptable measurement (answering ``ack`` if given):
+        polling for the first :data:`REPLY_SPIN`, then blocking in select."""
+        perf = time.perf_counter
+        start = perf()
+        deadline = start + timeout
+        spin_until = start + min(timeout, REPLY_SPIN)
+        recv = self._recv
         for _ in range(100000):
-            got = self._recv()
+            got = recv()
             if got is None:
-                remaining = deadline - time.perf_counter()
+                now = perf()
+                if now < spin_until:
+                    continue
+                remaining = deadline - now
                 if remaining <= 0.0:
                     return None
                 select.select([self.sock], [], [], remaining)
@@ -389,6 +481,7 @@ class HilLink:
             self.rtt_n += 1
             if rtt > self.rtt_max:
                 self.rtt_max = rtt
+            self.rtt_hist.add(rtt)
         self.last_ack = m.ack
         self.measurement = m.values
         self.hw_time = m.time
@@ -412,10 +505,16 @@ class HilLink:
     def rtt_mean(self) -> float:
         return self.rtt_sum / self.rtt_n if self.rtt_n else 0.0
 
+    def rtt_percentile(self, q: float) -> float:
+        """The q-th percentile of the acknowledged commands' round trips [s] (0 before any)."""
+        return self.rtt_hist.percentile(q)
+
     def summary(self) -> str:
         parts = [f"{k} {v}" for k, v in self.counts.items()]
         if self.rtt_n:
-            parts.append(f"round trip mean {1e3 * self.rtt_mean:.3f} ms, max {1e3 * self.rtt_max:.3f} ms")
+            h = self.rtt_hist
+            parts.append(f"round trip p50 {format_us(h.percentile(50))}, p99 {format_us(h.percentile(99))}, "
+                         f"max {format_us(self.rtt_max)}, mean {format_us(self.rtt_mean)}")
         return ", ".join(parts)
 
     def take_messages(self) -> list[tuple[str, str]]:

@@ -7,7 +7,8 @@ the torque commands to the hardware and returns the measured outputs (``docs/hil
 the message layout). Link diagnostics are *local* variables (not part of the interface,
 recordable by the master with ``record = [...]``): ``hil_<counter>`` for every counter of
 ``wmr_cosim.components.hil.COUNTERS``, ``hil_local_port``, ``hil_rtt``, ``hil_rtt_mean``,
-``hil_rtt_max`` and ``hil_hw_time``.
+``hil_rtt_max``, ``hil_rtt_p50``, ``hil_rtt_p99``, ``hil_rtt_p999`` and ``hil_hw_time``; the
+master reads them at the end of every run into its summary (``wmr_cosim.master.observers.links``).
 
 Faults: a lost or late reply holds the last measurement (counted, logged as a warning, rate
 limited); a link silent past ``link_timeout`` commands zero torque, logs an error and makes
@@ -69,6 +70,13 @@ class RemotePlant(ComponentSlave):
                 name, unit=unit, causality=Fmi2Causality.local, variability=Fmi2Variability.continuous,
                 initial=Fmi2Initial.exact, description=desc,
                 getter=(lambda a=attr: float(getattr(link(), a)) if self._online() else 0.0)))
+        for name, q in (("hil_rtt_p50", 50.0), ("hil_rtt_p99", 99.0), ("hil_rtt_p999", 99.9)):
+            self.register_variable(UnitReal(
+                name, unit="s", causality=Fmi2Causality.local, variability=Fmi2Variability.continuous,
+                initial=Fmi2Initial.exact,
+                description=f"{'median' if q == 50 else f'{q:g}th percentile'} round trip of the acknowledged "
+                            f"commands so far (to 1 us)",
+                getter=(lambda q=q: float(link().rtt_percentile(q)) if self._online() else 0.0)))
 
     def _online(self) -> bool:
         return isinstance(self.component, hil.HilLink)

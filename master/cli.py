@@ -40,6 +40,9 @@ def _parser() -> argparse.ArgumentParser:
                    help="pace to the wall clock, F simulated seconds per second (default 1)")
     r.add_argument("--fmus", action="append", default=[], type=Path, metavar="DIR", help=FMUS_HELP)
     r.add_argument("--quiet", action="store_true", help="no progress bar, no summary")
+    r.add_argument("--summary", type=Path, metavar="FILE.json",
+                   help="write the run summary as JSON (steps, times, overhead, pacing, hardware links, "
+                        "how the run ended), also when it fails or is interrupted")
     r.add_argument("--debug", action="store_true", default=argparse.SUPPRESS,
                    help="show tracebacks and FMU log messages")
 
@@ -111,6 +114,14 @@ def _parser() -> argparse.ArgumentParser:
                     help="take the plant parameters of instance 'plant' from a system file")
     eh.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
                     help="set a WmrPlant parameter (repeatable; after --params-from)")
+    eh.add_argument("--priority", type=int, default=10, metavar="P",
+                    help="SCHED_FIFO priority while serving, when the OS allows it (0: normal; default 10)")
+    eh.add_argument("--cpu", type=int, default=None, metavar="N", help="pin the emulator to CPU N")
+    eh.add_argument("--spin", type=float, default=2.5e-4, metavar="S",
+                    help="spin (poll without sleeping) this long before each tick or expected command "
+                         "[s] (default 0.00025; 0: always sleep)")
+    eh.add_argument("--summary", type=Path, metavar="FILE.json", help="write the emulator's counters and "
+                    "timing as JSON when it stops")
     eh.add_argument("--debug", action="store_true", default=argparse.SUPPRESS)
     return p
 
@@ -144,14 +155,35 @@ def _cmd_run(args) -> int:
                    realtime=args.realtime, progress=progress, debug=args.debug)
     except KeyboardInterrupt:
         st = system.stats
+        _write_summary(args, system)
         where = f"; results up to t = {st.t_end:.9g} s are in {st.results_path}" if st else ""
         print(f"wmr-cosim: interrupted{where}", file=sys.stderr)
         return 130
+    except Exception as e:
+        _write_summary(args, system, " ".join(str(e).split()) or type(e).__name__)
+        if not args.quiet and system.stats is not None and system.stats.links:
+            # What the link did up to the failure helps more than anything with a HIL error.
+            for line in system.stats.summary()[-len(system.stats.links):]:
+                print(line, file=sys.stderr)
+        raise
+    _write_summary(args, system)
     if not args.quiet:
         for line in system.stats.summary():
             print(line, file=sys.stderr)
         print(f"results: {system.stats.results_path}", file=sys.stderr)
+        if args.summary:
+            print(f"summary: {args.summary}", file=sys.stderr)
     return 0
+
+
+def _write_summary(args, system, error: str | None = None) -> None:
+    """``--summary FILE.json``: the run's :meth:`RunStats.to_dict`, when a run was started."""
+    if args.summary is None or system.stats is None:
+        return
+    try:
+        system.stats.write_json(args.summary, system=args.system, error=error)
+    except OSError as e:
+        print(f"wmr-cosim: warning: cannot write the summary {args.summary} ({e.strerror or e})", file=sys.stderr)
 
 
 def _cmd_validate(args) -> int:
@@ -244,6 +276,8 @@ def _cmd_sweep(args) -> int:
 
 
 def _cmd_emulate_hardware(args) -> int:
+    import signal
+
     from wmr_cosim.hil.emulator import HardwareEmulator, make_params, plant_params_from
 
     values = plant_params_from(args.params_from) if args.params_from else {}
@@ -255,19 +289,50 @@ def _cmd_emulate_hardware(args) -> int:
     try:
         emu = HardwareEmulator(make_params(values), host=args.host, port=args.port, lockstep=args.lockstep,
                                period=args.period, loss=args.loss, delay=args.delay, jitter=args.jitter,
-                               disconnect_at=args.disconnect_at, seed=args.seed)
+                               disconnect_at=args.disconnect_at, seed=args.seed, priority=args.priority,
+                               cpu=args.cpu, spin=args.spin, freeze_gc=True)
     except OSError as e:
         raise UserError(f"emulate-hardware: cannot bind udp://{args.host}:{args.port} ({e.strerror or e})") from None
     except ValueError as e:
         raise UserError(f"emulate-hardware: {e}") from None
-    with emu:
-        print(f"wmr-cosim: {emu.describe()}; Ctrl-C stops", flush=True)
+    why = ["duration"] if args.duration is not None else ["stop"]
+
+    def on_sigterm(signum, frame):
+        why[0] = "SIGTERM"
+        emu.stop()
+
+    old_term = signal.signal(signal.SIGTERM, on_sigterm)
+    try:
+        with emu:
+            _say(f"wmr-cosim: {emu.describe()}; Ctrl-C stops")
+            _say(f"wmr-cosim: emulator timing: {emu.realtime_setup()}")
+            try:
+                emu.serve(duration=args.duration)
+            except KeyboardInterrupt:
+                why[0] = "Ctrl-C"
+    finally:
+        signal.signal(signal.SIGTERM, old_term)
+    if args.summary is not None:
         try:
-            emu.serve(duration=args.duration)
-        except KeyboardInterrupt:
-            pass
-    print(f"wmr-cosim: emulator stopped: {emu.stats.summary()}", flush=True)
+            emu.write_summary(args.summary, stopped_by=why[0])
+        except OSError as e:
+            print(f"wmr-cosim: warning: cannot write the summary {args.summary} ({e.strerror or e})",
+                  file=sys.stderr)
+    _say(f"wmr-cosim: emulator stopped ({why[0]}): {emu.stats.summary()}")
     return 0
+
+
+def _say(line: str) -> None:
+    """A line on stdout, flushed; a reader that went away (a closed pipe) is not an error."""
+    try:
+        print(line, flush=True)
+    except (BrokenPipeError, ValueError):
+        try:   # no "Exception ignored" when the interpreter flushes stdout at exit
+            import os
+
+            os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        except (OSError, ValueError):
+            pass
 
 
 _COMMANDS = {"sweep": _cmd_sweep, "paper": _cmd_paper, "run": _cmd_run, "validate": _cmd_validate, "plot": _cmd_plot, "build": _cmd_build, "examples": _cmd_examples,

@@ -73,7 +73,7 @@ __all__ = ["run", "RunStats", "Session", "TIMING_STRIDE"]
 def run(system, *, stop_time: float | None = None, step: float | None = None,
         start_time: float | None = None, values: dict[str, Any] | None = None,
         out: str | Path | None = None, mat: bool | str | Path = False,
-        realtime: float | None = None, progress: bool | None = None,
+        realtime: float | None = None, pacing=None, progress: bool | None = None,
         debug: bool = False, session: Session | None = None) -> np.ndarray:
     """Simulate ``system`` and return the recorded results as a structured array.
 
@@ -91,7 +91,12 @@ def run(system, *, stop_time: float | None = None, step: float | None = None,
         Also write a .mat file (True: next to the CSV).
     realtime : float, optional
         Pace the steps to the wall clock, ``realtime`` simulated seconds per wall second
-        (1.0 is real time); overruns are counted in :attr:`System.stats`.
+        (1.0 is real time); lateness percentiles and overruns are in :attr:`System.stats`
+        (``stats.pacing``).
+    pacing : PacingOptions or dict, optional
+        How a paced run keeps its deadlines: spin margin, SCHED_FIFO priority, CPU, garbage
+        collector (:class:`wmr_cosim.master.observers.pacing.PacingOptions`; a dict sets some
+        fields); default from the ``WMR_COSIM_RT_*`` environment variables.
     progress : bool, optional
         Show a tqdm progress bar (after 1 s); default: only if stderr is a terminal.
     debug : bool
@@ -119,7 +124,7 @@ def run(system, *, stop_time: float | None = None, step: float | None = None,
         else:
             out_path = Path(out) if out is not None else system_run.output
         ex = Execution(system_run, stats, out_path, realtime, progress,
-                       session.debug if session is not None else debug, session)
+                       session.debug if session is not None else debug, session, pacing=pacing)
         results = ex.run()
     finally:
         system_run.stats = stats

@@ -31,11 +31,15 @@ class Execution:
     Attributes the algorithms and observers use: ``system``, ``stats``, ``t0``, ``h``,
     ``n_steps``, ``algorithm``, ``layout``, ``recorder``, ``adapters`` (by name), ``ordered``
     (in stepping order, once set up), ``current`` ([instance, FMI call] in progress),
-    ``realtime``, ``progress``, ``block_steps``, ``timer`` and ``finiteness`` (observers).
+    ``realtime``, ``pacing``, ``progress``, ``block_steps``, ``timer`` and ``finiteness``
+    (observers), ``pace`` (the Pacer's wait factory, None unless paced).
     """
 
-    def __init__(self, system, stats, out_path: Path | None, realtime, progress, debug, session):
+    def __init__(self, system, stats, out_path: Path | None, realtime, progress, debug, session,
+                 pacing=None):
         self.system, self.stats, self.session = system, stats, session
+        if realtime is not None:   # a bad option fails here, before any file or process exists
+            pacing = observers.pacing.PacingOptions.resolve(pacing)
         self.t0, self.h, self.n_steps = system.start, system.step, system.n_steps
         stats.n_steps, stats.step, stats.t_end = self.n_steps, self.h, self.t0
         self.algorithm = ALGORITHMS[system.algorithm]()
@@ -54,6 +58,8 @@ class Execution:
         self.ordered: list[InstanceAdapter] = []
         self.current: list = [None, "set-up"]
         self.realtime, self.progress = realtime, progress
+        self.pacing = pacing  # PacingOptions when paced (see observers.pacing)
+        self.pace = None      # set by the Pacer: pace(wall0) -> the wait after each step
         self.block_steps = max(1, min(512, round(0.01 / self.h))) if realtime else 512
         self.k = 0            # the macro step in progress (for messages)
         self.wall0 = None     # wall clock at the first step
@@ -163,6 +169,9 @@ class Execution:
         t_rec = 0.0
         k = 0
         self.wall0 = wall0 = perf()
+        # A paced run waits for the next release last, so the block work is done in the
+        # step's slack, not at the start of the next step.
+        pace = self.pace(wall0) if self.pace is not None else None
         try:
             for k in range(self.n_steps):
                 if stop_flag[0]:
@@ -175,6 +184,8 @@ class Execution:
                     for hook in per_block:
                         hook(k + 2)
                     t_rec += perf() - tr
+                if pace is not None:
+                    pace(k)
             stats.loop_time = perf() - wall0
             for hook in per_block:
                 hook(self.recorder.rows, final=True)

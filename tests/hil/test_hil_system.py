@@ -29,8 +29,13 @@ def test_hil_system_differs_only_in_the_plant_block():
             docs.append(tomllib.load(f))
     plain, hil_doc = docs
     assert hil_doc["instances"]["plant"]["fmu"].endswith("RemotePlant.fmu")
+    # Its own results file: a HIL run never overwrites the all-FMU results.
+    assert hil_doc["system"]["output"] == "../results/iafc_circle_hil.csv"
+    assert plain["system"]["output"] != hil_doc["system"]["output"]
+    assert hil_doc["system"]["name"] == "iafc_circle_hil"
     for doc in docs:
         del doc["instances"]["plant"]
+        del doc["system"]["output"], doc["system"]["name"]
     assert plain == hil_doc
 
 

@@ -29,14 +29,27 @@ import select
 import socket
 import threading
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 from wmr_cosim.components import hil
+from wmr_cosim.components.hil import LatencyHistogram, format_us
 from wmr_cosim.components.plant import WmrParams, WmrPlant
+
+#: Lockstep: commands expected closer together than this are not spun for (they come back to
+#: back; the wait is short and a blocking wake-up cheap) [s].
+PREDICT_MIN_INTERVAL = 4e-4
+#: Idle time needed to run a young-generation collection (collector frozen) [s].
+GC_MIN_IDLE = 3e-4
+#: Steps (ticks or commands) between two collections.
+GC_EVERY = 1000
 
 
 @dataclass
 class EmulatorStats:
+    """The emulator's counters, and its timing: ``turnaround`` (lockstep: a new COMMAND read ->
+    its MEASUREMENT sent), ``tick_lateness`` (real time: how late each tick of the plant's clock
+    ran), ``caught_spinning`` (messages read while polling, not after a blocking wait)."""
+
     received: int = 0
     commands: int = 0
     resent: int = 0            # replies re-sent for a repeated command
@@ -51,10 +64,23 @@ class EmulatorStats:
     bad_version: int = 0
     out_of_order: int = 0
     unexpected: int = 0        # valid messages of a kind the host should not send (MEASUREMENT)
+    caught_spinning: int = 0   # messages read while polling (before a tick or an expected command)
+    gc_collections: int = 0    # young-generation collections run in idle time (collector frozen)
     disconnected: bool = False
+    turnaround: LatencyHistogram = field(default_factory=LatencyHistogram, repr=False)
+    tick_lateness: LatencyHistogram = field(default_factory=LatencyHistogram, repr=False)
+
+    def counters(self) -> dict:
+        return {k: v for k, v in self.__dict__.items() if not isinstance(v, LatencyHistogram)}
 
     def summary(self) -> str:
-        return ", ".join(f"{k} {v}" for k, v in self.__dict__.items())
+        text = ", ".join(f"{k} {v}" for k, v in self.counters().items())
+        for name, hist in (("lockstep turnaround", self.turnaround), ("tick lateness", self.tick_lateness)):
+            if hist.n:
+                f = hist.figures()
+                text += (f"; {name} p50 {format_us(f['p50'])}, p99 {format_us(f['p99'])}, "
+                         f"p99.9 {format_us(f['p99.9'])}, max {format_us(f['max'])}")
+        return text
 
 
 class HardwareEmulator:
@@ -78,17 +104,40 @@ class HardwareEmulator:
         Emulator time [s] (the plant's clock) from which the link is dead.
     seed : int
         Seed of the fault generator.
+    priority, cpu : int, optional
+        While serving: SCHED_FIFO priority (0: normal scheduling) and a CPU to pin to, when
+        the OS allows it (``wmr_cosim.master.observers.pacing.RealtimeThread``).
+    spin : float
+        Poll without sleeping from this long [s] before each tick (real time), each delayed
+        reply and each expected command (lockstep: commands at least
+        :data:`PREDICT_MIN_INTERVAL` apart, predicted from their spacing), so the emulator is
+        awake when it must act. 0: always block (the default: an emulator in a thread of the
+        host's process must not hold the interpreter).
+    freeze_gc : bool
+        Freeze and disable the garbage collector while serving (a collection of the young
+        generation runs in idle time); for a process of its own (``emulate-hardware``).
     """
 
     def __init__(self, params: WmrParams | None = None, *, host: str = "127.0.0.1", port: int = 0,
                  lockstep: bool = False, period: float = 1e-3, loss: float = 0.0, delay: float = 0.0,
-                 jitter: float = 0.0, disconnect_at: float | None = None, seed: int = 0):
+                 jitter: float = 0.0, disconnect_at: float | None = None, seed: int = 0,
+                 priority: int = 0, cpu: int | None = None, spin: float = 0.0, freeze_gc: bool = False):
         if not 0.0 <= loss <= 100.0:
             raise ValueError(f"loss must be a percentage in [0, 100], got {loss!r}")
         if not (period > 0.0 and math.isfinite(period)):
             raise ValueError(f"period must be > 0 s, got {period!r}")
         if delay < 0.0 or jitter < 0.0:
             raise ValueError(f"delay and jitter must be >= 0 s, got {delay!r}, {jitter!r}")
+        if not (0.0 <= spin < 1.0):
+            raise ValueError(f"spin must be in [0, 1) s, got {spin!r}")
+        if not (0 <= priority <= 99):
+            raise ValueError(f"priority must be 0-99 (0: normal scheduling), got {priority!r}")
+        self.priority, self.cpu, self.spin, self.freeze_gc = priority, cpu, spin, freeze_gc
+        self.rt = None             # RealtimeThread once serving (realtime_setup)
+        self._gc = None
+        self._last_cmd_at = None   # lockstep: when the last new command was read
+        self._cmd_interval = None  # lockstep: their spacing (moving average)
+        self._t_read = 0.0
         self.params = params if params is not None else WmrParams()
         self.lockstep = lockstep
         self.period = period
@@ -152,46 +201,125 @@ class HardwareEmulator:
             return True
         return False
 
+    def realtime_setup(self) -> str:
+        """Apply the real-time settings (priority, CPU, collector) to the calling thread; returns
+        what was done, in words. :meth:`serve` calls it if nobody did."""
+        from wmr_cosim.master.observers.pacing import GcPause, RealtimeThread
+
+        if self.rt is None:
+            self.rt = RealtimeThread(self.priority, self.cpu).apply()
+            if self.freeze_gc:
+                self._gc = GcPause().start()
+        parts = [self.rt.text(), f"spin {format_us(self.spin)}" if self.spin else "no spinning",
+                 "collector frozen" if self._gc is not None else "collector normal"]
+        return "; ".join([", ".join(parts)] + self.rt.notes)
+
+    def _realtime_restore(self) -> None:
+        if self._gc is not None:
+            self._gc.stop()
+            self.stats.gc_collections = self._gc.collections
+            self._gc = None
+        if self.rt is not None:
+            self.rt.restore()
+
     def serve(self, duration: float | None = None) -> EmulatorStats:
-        """Serve until :meth:`stop` (or ``duration`` seconds of wall clock)."""
-        end = math.inf if duration is None else time.perf_counter() + duration
+        """Serve until :meth:`stop` (or ``duration`` seconds of wall clock).
+
+        Waits block in select on the socket, up to the next deadline (a tick, a delayed reply
+        due, an expected lockstep command) minus ``spin``; from there the loop polls the socket
+        without sleeping until the deadline (for a command: until it arrives or ``spin`` after
+        it was expected), so it is awake when it must act rather than woken late.
+        """
+        self.realtime_setup()
+        try:
+            return self._serve(duration)
+        finally:
+            self._realtime_restore()
+
+    def _serve(self, duration: float | None) -> EmulatorStats:
+        perf = time.perf_counter
+        inf = math.inf
+        end = inf if duration is None else perf() + duration
         next_tick = None
-        while not self._stop.is_set():
-            now = time.perf_counter()
+        spin = self.spin
+        stop = self._stop
+        stats = self.stats
+        tick_late = stats.tick_lateness.add
+        queue = self._queue
+        sock = self.sock
+        gcp = self._gc
+        gc_at = 0          # stats.steps at the last collection
+        while not stop.is_set():
+            now = perf()
             if now >= end:
                 break
             if not self.lockstep and self.streaming:
                 if next_tick is None:
                     next_tick = now + self.period
                 if now >= next_tick:
+                    tick_late(now - next_tick)
                     self._tick()
                     next_tick += self.period
                     if now - next_tick > 0.1:  # fell far behind (suspended): do not burst
                         next_tick = now + self.period
+                    continue
             else:
                 next_tick = None
-            self._flush_queue(now)
-            wake = [end, now + 0.05]
-            if next_tick is not None:
-                wake.append(next_tick)
-            if self._queue:
-                wake.append(self._queue[0][0])
-            timeout = max(min(wake) - time.perf_counter(), 0.0)
-            ready, _, _ = select.select([self.sock], [], [], timeout)
+            if queue:
+                self._flush_queue(now)
+            # Windows to be awake (polling) in: before a tick or a delayed reply (up to it), and
+            # around a command expected in lockstep (+-spin); otherwise block until the next one.
+            wake = min(end, now + 0.05)
+            poll = False
+            if spin:
+                windows = []
+                if next_tick is not None:
+                    windows.append((next_tick - spin, next_tick))
+                if queue:
+                    windows.append((queue[0][0] - spin, queue[0][0]))
+                iv = self._cmd_interval
+                if self.lockstep and iv is not None and iv >= PREDICT_MIN_INTERVAL:
+                    expected = self._last_cmd_at + iv
+                    windows.append((expected - spin, expected + spin))
+                for a, b in windows:
+                    if a <= now < b:
+                        poll = True
+                        break
+                    if now < a < wake:
+                        wake = a
+            else:
+                if next_tick is not None and next_tick < wake:
+                    wake = next_tick
+                if queue and queue[0][0] < wake:
+                    wake = queue[0][0]
+            if poll:
+                self._receive_all(spinning=True)
+                continue
+            if gcp is not None and stats.steps - gc_at >= GC_EVERY and wake - now > GC_MIN_IDLE:
+                gcp.collect()
+                gc_at = stats.steps
+                continue
+            timeout = wake - perf()
+            ready, _, _ = select.select([sock], [], [], timeout if timeout > 0.0 else 0.0)
             if ready:
                 self._receive_all()
-        return self.stats
+        return stats
 
     # -- messages ------------------------------------------------------------------------------
-    def _receive_all(self) -> None:
-        for _ in range(1000):
+    def _receive_all(self, spinning: bool = False) -> int:
+        """Read and handle every queued datagram; returns how many were read."""
+        n = 0
+        for n in range(1000):
             try:
                 data, addr = self.sock.recvfrom(hil.MAX_SIZE)
             except (BlockingIOError, InterruptedError):
-                return
+                return n
             except OSError:
                 continue
+            self._t_read = time.perf_counter()
             self.stats.received += 1
+            if spinning:
+                self.stats.caught_spinning += 1
             if self.dead:
                 continue
             if self.loss and self.rng.random() < self.loss:
@@ -206,6 +334,7 @@ class HardwareEmulator:
                     self.stats.malformed += 1
                 continue
             self._handle(m, addr)
+        return n + 1
 
     def _handle(self, m: hil.Message, addr) -> None:
         st = self.stats
@@ -232,7 +361,14 @@ class HardwareEmulator:
             h, *torques = m.values
             self.torques = tuple(torques)
             if self.lockstep:
-                self._lockstep(m.time, h)
+                t_read = self._t_read
+                if self._last_cmd_at is not None:
+                    gap = min(t_read - self._last_cmd_at, 0.1)
+                    iv = self._cmd_interval
+                    self._cmd_interval = gap if iv is None else iv + 0.125 * (gap - iv)
+                self._last_cmd_at = t_read
+                if self._lockstep(m.time, h):
+                    st.turnaround.add(time.perf_counter() - t_read)
         elif m.kind == hil.STOP:
             st.stops += 1
             self.torques = (0.0, 0.0, 0.0, 0.0)
@@ -249,10 +385,11 @@ class HardwareEmulator:
         self.last_cmd = None
         self.last_reply = None
 
-    def _lockstep(self, t: float, h: float) -> None:
+    def _lockstep(self, t: float, h: float) -> bool:
+        """Step once over [t, t + h] (after catching up) and reply; False if nothing was sent."""
         if not (h > 0.0):
             self.stats.malformed += 1
-            return
+            return False
         plant = self.plant
         # Commands were lost: catch up to the command's time with the last torques held.
         held = plant.inputs
@@ -265,6 +402,8 @@ class HardwareEmulator:
         self.stats.steps += 1
         if not self.dead:
             self._reply(self.peer)
+            return True
+        return False
 
     def _tick(self) -> None:
         if self.dead:
@@ -306,6 +445,26 @@ class HardwareEmulator:
             self.stats.sent += 1
         except OSError:
             pass
+
+    def to_dict(self, stopped_by: str | None = None) -> dict:
+        """The counters and timing figures as plain JSON types (times in seconds)."""
+        st = self.stats
+        d = {"format": "wmr-cosim-emulator-summary", "version": 1,
+             "address": f"udp://{self.address[0]}:{self.address[1]}",
+             "mode": "lockstep" if self.lockstep else "realtime", "period": self.period,
+             "stopped_by": stopped_by, "counters": st.counters(),
+             "turnaround": st.turnaround.figures(), "tick_lateness": st.tick_lateness.figures(),
+             "scheduling": self.rt.describe() if self.rt is not None else None, "spin": self.spin}
+        return d
+
+    def write_summary(self, path, stopped_by: str | None = None):
+        import json
+        from pathlib import Path
+
+        path = Path(path)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(json.dumps(self.to_dict(stopped_by), indent=2) + "\n")
+        return path
 
     def describe(self) -> str:
         faults = [f"loss {100 * self.loss:g} %" if self.loss else "",
