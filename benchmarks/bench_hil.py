@@ -4,6 +4,9 @@ Every run is `wmr-cosim run ... --summary FILE.json` in a fresh process (what a 
 emulator a `wmr-cosim emulate-hardware ... --summary` process on loopback; the numbers are read
 from the two summaries. Cases (``--cases``, default all):
 
+- ``breakdown``: where a lockstep round trip goes, in this process: packing and parsing a
+  message, the plant step the emulator does, a sendto, a recvfrom, and the round trip of a bare
+  Python UDP echo process 1 ms apart with the echo blocking (woken by the kernel) or polling;
 - ``lockstep``: RemotePlant against the lockstep emulator, unpaced: round trip per step
   (command sent -> emulator steps the plant -> measurement back), from the link's histogram;
 - ``lockstep-rt``: the same paced at 1 kHz: round trip and the master's overruns;
@@ -40,7 +43,7 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 FMUS = ["Trajectory", "Disturbance", "IafcController", "WmrPlant", "RemotePlant"]
-CASES = ("lockstep", "lockstep-rt", "fmu-rt", "realtime-rt")
+CASES = ("breakdown", "lockstep", "lockstep-rt", "fmu-rt", "realtime-rt")
 PLAIN_ENV = {"WMR_COSIM_RT_SPIN": "0", "WMR_COSIM_RT_PRIORITY": "0", "WMR_COSIM_RT_GC": "0"}
 CLI = [sys.executable, "-m", "wmr_cosim.master.cli"]
 
@@ -132,7 +135,108 @@ def figs(f: dict) -> str:
     return f"p50 {us(f['p50'])}, p99 {us(f['p99'])}, p99.9 {us(f['p99.9'])}, max {us(f['max'])} us"
 
 
+ECHO = r"""
+import socket, sys, time, select
+mode = sys.argv[1]
+s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM); s.bind(("127.0.0.1", 0)); s.setblocking(False)
+print(s.getsockname()[1], flush=True)
+while True:
+    if mode == "block":
+        select.select([s], [], [], 1.0)
+    try:
+        data, addr = s.recvfrom(2048)
+    except BlockingIOError:
+        continue
+    if data == b"x":
+        break
+    s.sendto(data * 2, addr)
+"""
+
+
+def micro(fn, n=20000) -> float:
+    fn()
+    t = time.perf_counter()
+    for _ in range(n):
+        fn()
+    return (time.perf_counter() - t) / n
+
+
+def breakdown(args) -> dict:
+    """Costs of the pieces of a lockstep round trip, measured here (not from a summary)."""
+    import socket
+
+    import numpy as np
+
+    from wmr_cosim.components import hil
+    from wmr_cosim.components.plant import WmrPlant
+
+    plant = WmrPlant()
+    out = plant.outputs()
+    cmd = hil.pack_command(5, 0.1, 1e-3, (0.1, 0.2, 0.3, 0.4), lockstep=True)
+    meas = hil.pack_measurement(5, 4, 0.1, out)
+    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    sock.bind(("127.0.0.1", 0))
+    sock.setblocking(False)
+    sink = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    sink.bind(("127.0.0.1", 0))
+    addr = sink.getsockname()
+
+    def empty_recv():
+        try:
+            sock.recvfrom(2048)
+        except BlockingIOError:
+            pass
+
+    costs = {"pack a COMMAND": micro(lambda: hil.pack_command(5, 0.1, 1e-3, (0.1, 0.2, 0.3, 0.4), lockstep=True)),
+             "parse a COMMAND": micro(lambda: hil.unpack(cmd)),
+             "plant step (RK4)": micro(lambda: plant.step(plant.t, 1e-3, 0.1, 0.1)),
+             "plant outputs": micro(plant.outputs),
+             "pack a MEASUREMENT": micro(lambda: hil.pack_measurement(5, 4, 0.1, out)),
+             "parse a MEASUREMENT": micro(lambda: hil.unpack(meas)),
+             "sendto (152 bytes)": micro(lambda: sock.sendto(meas, addr), 5000),
+             "recvfrom, nothing queued": micro(empty_recv)}
+    sock.close()
+    sink.close()
+    echo = {}
+    for mode in ("block", "poll"):
+        p = subprocess.Popen([sys.executable, "-c", ECHO, mode], stdout=subprocess.PIPE, text=True)
+        port = int(p.stdout.readline())
+        c = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        c.bind(("127.0.0.1", 0))
+        c.setblocking(False)
+        rtt = []
+        for k in range(2000):
+            t = time.perf_counter()
+            c.sendto(cmd, ("127.0.0.1", port))
+            while True:
+                try:
+                    c.recvfrom(2048)
+                    break
+                except BlockingIOError:
+                    pass
+            rtt.append(time.perf_counter() - t)
+            end = t + 1e-3
+            while time.perf_counter() < end:
+                pass
+        c.sendto(b"x", ("127.0.0.1", port))
+        p.wait(10)
+        p.stdout.close()
+        c.close()
+        r = np.array(rtt[100:])
+        echo[mode] = {"p50": float(np.median(r)), "p99": float(np.percentile(r, 99))}
+    print("breakdown of a lockstep round trip (this process, normal scheduling):", flush=True)
+    for k, v in costs.items():
+        print(f"  {k:28s} {1e6 * v:6.1f} us", flush=True)
+    for mode, f in echo.items():
+        what = "echo woken by the kernel (blocking)" if mode == "block" else "echo polling (awake)"
+        print(f"  bare UDP round trip, {what}, 1 ms apart: p50 {us(f['p50'])} us, p99 {us(f['p99'])} us  "
+              f"[{load()}]", flush=True)
+    return {"case": "breakdown", "costs": costs, "echo": echo, "load": load()}
+
+
 def one_case(case: str, tmp: Path, fmus: Path, args, i: int) -> dict:
+    if case == "breakdown":
+        return breakdown(args)
     n = args.steps
     tag = f"{case}-{i}"
     res: dict = {"case": case}
@@ -211,6 +315,8 @@ def main() -> None:
                "realtime-rt": [("overruns", 20, "overruns per 10,000"), ("stale_pct", 1.0, "% stale")],
                "lockstep": [("rtt_p99", 400e-6, "round trip p99 [s]")]}
     for case in cases:
+        if case == "breakdown":
+            continue
         runs = [r for r in results if r["case"] == case]
         parts = []
         for key in ("overruns", "stale_pct", "rtt_p50", "rtt_p99"):

@@ -37,8 +37,6 @@ import sys
 import time
 from dataclasses import dataclass, fields, replace
 
-from wmr_cosim.components.hil import LatencyHistogram
-
 from .base import Observer
 
 #: Lateness below this is scheduling noise, not an overrun [s].
@@ -324,6 +322,9 @@ class Pacer(Observer):
         self._report = None
 
     def started(self) -> None:
+        from wmr_cosim.components.hil import LatencyHistogram  # imported before the clock starts
+
+        self._histogram = LatencyHistogram
         ex, opts = self.ex, self.options
         if opts.gc:
             self.gc = GcPause().start()
@@ -338,7 +339,7 @@ class Pacer(Observer):
         spin = opts.spin
         every = ex.block_steps
         t0, h = ex.t0, ex.h
-        late_hist, busy_hist, wake_hist = LatencyHistogram(), LatencyHistogram(), LatencyHistogram()
+        late_hist, busy_hist, wake_hist = self._histogram(), self._histogram(), self._histogram()
         late_add, busy_add, wake_add = late_hist.add, busy_hist.add, wake_hist.add
         threshold = OVERRUN_THRESHOLD
         overruns = 0
