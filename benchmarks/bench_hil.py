@@ -262,7 +262,9 @@ def one_case(case: str, tmp: Path, fmus: Path, args, i: int) -> dict:
     if p is not None:
         res["overruns"] = p["overruns_per_10000"]
         sched = p["scheduling"]
-        line += (f"; {p['overruns_per_10000']:.0f} overruns per 10,000 steps; lateness {figs(p['lateness'])}; "
+        res["finished_late"] = 1e4 * p["finished_late"] / p["releases"]
+        line += (f"; {p['overruns_per_10000']:.0f} overruns per 10,000 steps ({res['finished_late']:.0f} finished "
+                 f"late); lateness {figs(p['lateness'])}; sleeps woke late by {figs(p['sleep_overshoot'])}; "
                  f"{sched['policy']}" + (f" ({'; '.join(sched['notes'])})" if sched["notes"] else ""))
     if links:
         link = links["plant"]
@@ -319,7 +321,7 @@ def main() -> None:
             continue
         runs = [r for r in results if r["case"] == case]
         parts = []
-        for key in ("overruns", "stale_pct", "rtt_p50", "rtt_p99"):
+        for key in ("overruns", "finished_late", "stale_pct", "rtt_p50", "rtt_p99"):
             vals = [r[key] for r in runs if key in r]
             if vals:
                 m = statistics.median(vals)

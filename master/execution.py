@@ -46,8 +46,10 @@ class Execution:
         self.order = self.algorithm.order(system)
         self.layout = ValueLayout(system)
         cols = self.layout.columns
+        # Paced: the rows are always formatted by the writer process (never in the loop's slack).
         self.recorder = (MemoryRecorder(cols, self.n_steps + 1) if out_path is None else
-                         CsvRecorder(out_path, cols, self.layout.units, self.n_steps + 1))
+                         CsvRecorder(out_path, cols, self.layout.units, self.n_steps + 1,
+                                     background=True if realtime is not None else None))
         stats.results_path = self.recorder.path
         if session is not None:
             self.callbacks = session.callbacks

@@ -97,7 +97,8 @@ class RunStats:
         loop), ``realtime_factor`` (the pacing asked for, None if unpaced), ``overhead_per_step``,
         ``overhead_fraction`` (of the loop's time not spent waiting), ``fmu_time_by_instance``,
         ``pacing`` (None unless paced: ``period``, ``spin``, ``overrun_threshold``, ``releases``,
-        ``overruns``, ``overruns_per_10000``, ``lateness`` and ``busy`` as ``p50``, ``p99``,
+        ``overruns``, ``overruns_per_10000``, ``finished_late`` (steps whose work ended more than the
+        threshold after the next release: the count before issue 17), ``lateness`` and ``busy`` as ``p50``, ``p99``,
         ``p99.9``, ``max``, ``mean``, ``n``, ``sleep_overshoot`` (the same figures: how late
         each sleep before the spin woke up), ``worst_at``, ``wait``, ``scheduling`` (``policy``,
         ``priority``, ``cpu``, ``notes``), ``os_delays`` (``run_queue``: the stepping thread

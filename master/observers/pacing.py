@@ -19,7 +19,8 @@ the spin absorbs it. While a paced loop runs (:class:`RealtimeThread`, undone af
 
 **Lateness** of a release: how long after it the step started (the pacer's wait returned, or
 the previous step ended if that was later). A release more than :data:`OVERRUN_THRESHOLD`
-late is an **overrun**. Both, with the percentiles of the lateness and of the time each step
+late is an **overrun**. (Before, a step counted only when its work *ended* more than that after
+the next release; that count is kept as ``finished_late``: it misses every late wake-up.) Both, with the percentiles of the lateness and of the time each step
 kept the thread busy, go to the run's stats (:attr:`RunStats.pacing`).
 
 Options (:class:`PacingOptions`) come from ``run(pacing=...)``, else from the environment:
@@ -343,6 +344,7 @@ class Pacer(Observer):
         late_add, busy_add, wake_add = late_hist.add, busy_hist.add, wake_hist.add
         threshold = OVERRUN_THRESHOLD
         overruns = 0
+        finished_late = 0    # steps whose work ended past the next release (+ threshold)
         worst = 0.0
         worst_k = -1
         waited = 0.0
@@ -352,11 +354,13 @@ class Pacer(Observer):
         demoted = False
 
         def wait(k: int) -> None:
-            nonlocal overruns, worst, worst_k, waited, start
+            nonlocal overruns, finished_late, worst, worst_k, waited, start
             nonlocal gc_pending, demoted
             now = perf()
             busy_add(now - start)
             target = wall0 + (k + 1) * period
+            if now - target > threshold:
+                finished_late += 1
             if gcp is not None:
                 if (k + 1) % every == 0:
                     gc_pending = True
@@ -402,6 +406,7 @@ class Pacer(Observer):
                 "releases": n,
                 "overruns": overruns,
                 "overruns_per_10000": 1e4 * overruns / n if n else 0.0,
+                "finished_late": finished_late,
                 "lateness": late_hist.figures(),
                 "worst_at": t0 + worst_k * h if worst_k >= 0 else None,
                 "busy": busy_hist.figures(),
