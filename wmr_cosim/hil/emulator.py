@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import heapq
 import math
+import os
 import random
 import select
 import socket
@@ -35,8 +36,9 @@ from wmr_cosim.components import hil
 from wmr_cosim.components.hil import LatencyHistogram, format_us
 from wmr_cosim.components.plant import WmrParams, WmrPlant
 
-#: Lockstep: commands expected closer together than this are not spun for (they come back to
-#: back; the wait is short and a blocking wake-up cheap) [s].
+#: Lockstep: commands closer together than this come back to back (an unpaced host); they are
+#: spun for only when the emulator may use more than one CPU (on one CPU, a spinning emulator at
+#: real-time priority would keep the host from sending the command it waits for) [s].
 PREDICT_MIN_INTERVAL = 4e-4
 #: Idle time needed to run a young-generation collection (collector frozen) [s].
 GC_MIN_IDLE = 3e-4
@@ -110,7 +112,8 @@ class HardwareEmulator:
     spin : float
         Poll without sleeping from this long [s] before each tick (real time), each delayed
         reply and each expected command (lockstep: commands at least
-        :data:`PREDICT_MIN_INTERVAL` apart, predicted from their spacing), so the emulator is
+        :data:`PREDICT_MIN_INTERVAL` apart, predicted from their spacing; back-to-back ones too
+        when it may use more than one CPU), so the emulator is
         awake when it must act. 0: always block (the default: an emulator in a thread of the
         host's process must not hold the interpreter).
     freeze_gc : bool
@@ -249,6 +252,10 @@ class HardwareEmulator:
         sock = self.sock
         gcp = self._gc
         gc_at = 0          # stats.steps at the last collection
+        try:
+            several_cpus = len(os.sched_getaffinity(0)) > 1
+        except (AttributeError, OSError):
+            several_cpus = (os.cpu_count() or 1) > 1
         while not stop.is_set():
             now = perf()
             if now >= end:
@@ -278,7 +285,7 @@ class HardwareEmulator:
                 if queue:
                     windows.append((queue[0][0] - spin, queue[0][0]))
                 iv = self._cmd_interval
-                if self.lockstep and iv is not None and iv >= PREDICT_MIN_INTERVAL:
+                if self.lockstep and iv is not None and (iv >= PREDICT_MIN_INTERVAL or several_cpus):
                     expected = self._last_cmd_at + iv
                     windows.append((expected - spin, expected + spin))
                 for a, b in windows:
