@@ -394,31 +394,33 @@ class Pacer(Observer):
 
         def report() -> None:
             stats = ex.stats
-            n = late_hist.n
-            stats.overruns = overruns
-            stats.worst_lateness = worst
-            stats.pacing_wait = waited
-            stats.pacing = {
-                "factor": ex.realtime,
-                "period": period,
-                "spin": spin,
-                "overrun_threshold": threshold,
-                "releases": n,
-                "overruns": overruns,
-                "overruns_per_10000": 1e4 * overruns / n if n else 0.0,
-                "finished_late": finished_late,
-                "lateness": late_hist.figures(),
-                "worst_at": t0 + worst_k * h if worst_k >= 0 else None,
-                "busy": busy_hist.figures(),
-                "sleep_overshoot": wake_hist.figures(),
-                "wait": waited,
-                "scheduling": rt.describe(),
-                "os_delays": delays_since(delays0),
-                "gc": gcp.describe() if gcp is not None else {"frozen": False},
-            }
+            stats.overruns, stats.worst_lateness, stats.pacing_wait = overruns, worst, waited
+            stats.pacing = self._figures(period, overruns, finished_late, late_hist, busy_hist, wake_hist,
+                                         t0 + worst_k * h if worst_k >= 0 else None, waited, delays0)
 
         self._report = report
         return wait
+
+    def _figures(self, period, overruns, finished_late, late, busy, wake, worst_at, waited, delays0) -> dict:
+        n = late.n
+        return {
+            "factor": self.ex.realtime,
+            "period": period,
+            "spin": self.options.spin,
+            "overrun_threshold": OVERRUN_THRESHOLD,
+            "releases": n,
+            "overruns": overruns,
+            "overruns_per_10000": 1e4 * overruns / n if n else 0.0,
+            "finished_late": finished_late,
+            "lateness": late.figures(),
+            "worst_at": worst_at,
+            "busy": busy.figures(),
+            "sleep_overshoot": wake.figures(),
+            "wait": waited,
+            "scheduling": self.rt.describe(),
+            "os_delays": delays_since(delays0),
+            "gc": self.gc.describe() if self.gc is not None else {"frozen": False},
+        }
 
     def finished(self) -> None:
         try:
