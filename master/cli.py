@@ -304,9 +304,9 @@ def _cmd_emulate_hardware(args) -> int:
     old_term = signal.signal(signal.SIGTERM, on_sigterm)
     try:
         with emu:
-            _say(f"wmr-cosim: {emu.describe()}; Ctrl-C stops")
-            _say(f"wmr-cosim: emulator timing: {emu.realtime_setup()}")
             try:
+                _say(f"wmr-cosim: {emu.describe()}; Ctrl-C stops")
+                _say(f"wmr-cosim: emulator timing: {emu.realtime_setup()}")
                 emu.serve(duration=args.duration)
             except KeyboardInterrupt:
                 why[0] = "Ctrl-C"
