@@ -136,7 +136,8 @@ def test_a_cluster_left_without_workers_stops_the_study_with_a_message(write_stu
     from wmr_cosim.master.errors import UserError
 
     monkeypatch.setattr(sweep, "NO_WORKERS_TIMEOUT", 1.0)
-    path = write_study(STUDY_20 % "orphan.csv")
+    # 8 s runs (about 0.3 s each): the 18 left cannot all be done before the retirement lands
+    path = write_study((STUDY_20 % "orphan.csv").replace("stop = 1.0", "stop = 8.0"))
 
     def retire_all(row, n_done, client):
         if n_done == 2:
