@@ -14,7 +14,7 @@ import math
 import sys
 import time
 from pathlib import Path
-from typing import Callable
+from typing import Any, Callable
 
 import numpy as np
 
@@ -463,28 +463,27 @@ def run_paper(out: Path, quick: bool = False, progress: bool | None = None,
         stop = 8.0 if quick else 20.0
         metrics, results, run_times = run_table1(out, stop, fmus, tick=bar.part, done=bar.step)
         timings.update(run_times)
-        t0 = time.perf_counter()
-        bar.part("ablation: IAFC against AFC (in-process)")
-        rows = ablation(stop, tick=bar.step)
-        timings["ablation (in-process)"] = time.perf_counter() - t0
-        t0 = time.perf_counter()
-        bar.part("IN against sensor latency (in-process)")
-        delay_rows = in_against_delay(stop, tick=bar.step)
-        timings["IN against sensor delay (in-process)"] = time.perf_counter() - t0
-        t0 = time.perf_counter()
-        bar.part("beyond the paper (in-process)")
-        beyond = beyond_paper(stop, tick=bar.step)
-        timings["beyond the paper (in-process)"] = time.perf_counter() - t0
-        t0 = time.perf_counter()
-        bar.part("convergence in the step, both timings (in-process)")
-        conv = convergence(stop, CONVERGENCE_STEPS[:3] if quick else CONVERGENCE_STEPS)
+        def timed(label: str, key: str, work: Callable[[], Any]):
+            """One in-process part: shown on the bar while it runs, its seconds in ``timings``."""
+            t0 = time.perf_counter()
+            bar.part(label)
+            result = work()
+            timings[key] = time.perf_counter() - t0
+            return result
+
+        rows = timed("ablation: IAFC against AFC (in-process)", "ablation (in-process)",
+                     lambda: ablation(stop, tick=bar.step))
+        delay_rows = timed("IN against sensor latency (in-process)", "IN against sensor delay (in-process)",
+                           lambda: in_against_delay(stop, tick=bar.step))
+        beyond = timed("beyond the paper (in-process)", "beyond the paper (in-process)",
+                       lambda: beyond_paper(stop, tick=bar.step))
+        steps = CONVERGENCE_STEPS[:3] if quick else CONVERGENCE_STEPS
+        conv = timed("convergence in the step, both timings (in-process)",
+                     "convergence in h, both timings (in-process)", lambda: convergence(stop, steps))
         bar.step()
-        timings["convergence in h, both timings (in-process)"] = time.perf_counter() - t0
-        t0 = time.perf_counter()
-        bar.part("readings of the paper (in-process)")
-        assumption_rows = assumptions(stop)
+        assumption_rows = timed("readings of the paper (in-process)", "readings of the paper (in-process)",
+                                lambda: assumptions(stop))
         bar.step()
-        timings["readings of the paper (in-process)"] = time.perf_counter() - t0
         t0 = time.perf_counter()
         files = [write_table1(out, metrics)]
 
