@@ -142,6 +142,18 @@ except Exception:  # never let the work-around break fmi2Instantiate
     pass
 
 from {package}.{module} import {name}  # noqa: E402,F401
+
+
+# pythonfmu 0.7.0 wraps every FMI call in PyGILState_Ensure/Release: on a thread without a Python
+# thread state of its own (every thread of a native host) that creates and deletes one per call,
+# about 30 us. The slave's FMI methods keep one per such thread instead, from its first call on
+# (fmus/thread_states.py; a no-op on Python threads, e.g. under fmpy; docs/interop.md).
+try:
+    from {package}.thread_states import install as _keep_thread_states  # noqa: E402
+
+    _keep_thread_states({name})
+except Exception:  # never let it break fmi2Instantiate: without it the FMU is only slower
+    pass
 '''
 
 
@@ -203,7 +215,7 @@ def _up_to_date(fmu: Path, stamp: Path, digest: str) -> bool:
 def _stage(stage: Path, name: str, digest: str) -> str:
     """Write the bundle package of FMU ``name`` into ``stage``; returns the package name."""
     package = f"wmrfmu_{name}_{digest[:12]}"
-    keep = {"__init__.py", "base.py", REGISTRY[name] + ".py"}
+    keep = {"__init__.py", "base.py", "thread_states.py", REGISTRY[name] + ".py"}
     for arcname, path in _source_files():
         if arcname.startswith("components/") or arcname in keep:
             dest = stage / package / arcname

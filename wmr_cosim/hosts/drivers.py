@@ -36,6 +36,7 @@ import subprocess
 import sys
 import tempfile
 from pathlib import Path
+from time import perf_counter as _perf_counter
 from typing import Any, Iterable
 
 import numpy as np
@@ -44,6 +45,10 @@ __all__ = ["HOSTS", "HostUnavailable", "HostError", "host_version", "require_hos
            "ecos_executable", "run_fmu", "run_ssp"]
 
 HOSTS = ("libcosimpy", "ecospy")
+#: benchmark hook: an isolated worker appends the seconds its stepping loop took (ecospy: with the
+#: reading of the recorded outputs after every step) as a JSON line to the file this names
+TIMING_ENV = "WMR_COSIM_HOST_TIMING"
+_TIMING: dict[str, float] = {}
 _EXIT_UNAVAILABLE = 4
 _EXIT_ERROR = 3
 
@@ -429,7 +434,10 @@ def _run_libcosim(req: dict) -> dict[str, np.ndarray]:
         if not obs.start_time_series(si, vr, vt):
             raise HostError(f"libcosim: cannot observe {inst}.{var}: {get_last_error_message()}")
         plan.append((inst, var, typ, si, vr))
-    if not ex.step(n):
+    t0 = _perf_counter()
+    stepped = ex.step(n)
+    _TIMING["stepping_s"] = _perf_counter() - t0
+    if not stepped:
         raise HostError(f"libcosim: stepping failed: {get_last_error_message()}")
 
     # libcosimpy 0.0.6's time_series_*_samples trims its result by counting zero step
@@ -520,9 +528,11 @@ def _run_ecos(req: dict) -> dict[str, np.ndarray]:
         k = 0
         try:
             sample(0)
+            t0 = _perf_counter()
             for k in range(1, count):
                 sim.step(1)
                 sample(k)
+            _TIMING["stepping_s"] = _perf_counter() - t0
         except Exception as exc:
             raise HostError(f"ecos: run failed at step {k}: {exc}") from exc
         sim.terminate()
@@ -546,6 +556,11 @@ def _worker(req_file: str) -> int:
         return fail(_EXIT_UNAVAILABLE, exc.reason)
     except Exception as exc:  # report anything to the parent, which raises HostError
         return fail(_EXIT_ERROR, f"{type(exc).__name__}: {exc}")
+    timing = os.environ.get(TIMING_ENV)
+    if timing:  # benchmarks/bench_hosts.py: seconds in the stepping loop, appended as a JSON line
+        with open(timing, "a") as f:
+            f.write(json.dumps({"host": req["host"], "mode": req["mode"], "path": req["path"],
+                                "n": req["n"], **_TIMING}) + "\n")
     tmp = req["out"] + ".tmp.npz"
     np.savez(tmp, **res)
     os.replace(tmp, req["out"])

@@ -1,0 +1,241 @@
+"""Native FMI hosts: keep a host thread's Python thread state from one FMI call to the next.
+
+pythonfmu 0.7.0's export library runs every FMI call between ``PyGILState_Ensure()`` and
+``PyGILState_Release()``. On a thread that has no Python thread state of its own (every thread of
+a native host: libcosim's and ecos' workers, fmusim, OMSimulator, a C++ master), ``Ensure``
+creates one (with a fresh 16 KiB frame stack: an mmap, page faults) and the matching ``Release``,
+finding the thread state's ``gilstate_counter`` back at 0, clears and deletes it again (a munmap).
+That costs about 30 us per call, where the call's own work takes 2-4 us.
+
+:func:`install` wraps a slave class's FMI methods so that the first call on such a thread takes
+one ``PyGILState_Ensure()`` of its own (``gilstate_counter`` 1 -> 2) and never releases it on
+that thread. pythonfmu's ``Release`` then finds the counter above zero, keeps the thread state
+and only releases the GIL (``PyEval_SaveThread``, as the oldstate is UNLOCKED), exactly as on a
+Python thread; its next ``Ensure`` finds the thread state and only takes the GIL. The GIL is
+released at the end of every call as before.
+
+What is checked, and when (docs/interop.md, "What a native host pays per call"):
+
+* **Which threads.** Only a thread whose current thread state is its gilstate thread state with
+  ``gilstate_counter == 1`` inside a pythonfmu call: pythonfmu's ``Ensure`` created it for this
+  call and its ``Release`` would delete it. A Python thread (fmpy, libcosimpy's and ecospy's
+  calling thread, Dask workers) has the counter at 2 there (its own reference plus pythonfmu's),
+  so nothing is done: a no-op in Python hosts. The counter's place in ``PyThreadState`` is not
+  assumed: it is measured once per process (an ``Ensure``/``Release`` pair on the current thread
+  changes exactly that int by one); if that fails, nothing is ever done.
+* **Fast path.** Each thread is checked on its first call only: a ``_thread._local`` marker lives
+  in the thread state's dict, so it survives exactly as long as the kept thread state.
+* **Threads that end.** A kept thread state of a thread that has ended would stay in the
+  interpreter's list. Whenever a new thread state is kept, the kept states whose thread (its
+  Linux thread id) is no longer in ``/proc/self/task`` are cleared and deleted (Python 3.11: in
+  place; 3.12 and later, where ``PyThreadState_Delete`` also unbinds the *calling* thread's
+  gilstate slot, in a short-lived thread of its own). A live thread is never touched: its id is
+  always listed (the sweep is skipped if the calling thread's own id is not, e.g. a foreign
+  /proc). At most :data:`LIMIT` thread states are kept at once; beyond that a thread is served
+  as pythonfmu serves it. After a ``fork`` the states recorded before it are forgotten (never
+  deleted: Python's own fork handler deletes them, a native fork leaves them).
+* **Shutdown.** ``Py_Finalize`` deletes every thread state of the interpreter, kept ones
+  included (CPython's ``_PyThreadState_DeleteExcept``/``zapthreads``), whichever thread runs it
+  (pythonfmu's own thread in a native host, through the exit fix of ``fmus/build.py``'s slave
+  script; the main thread in a Python host). Nothing is registered to run at exit.
+
+One registry per process (``sys.modules[REGISTRY]``), shared by every FMU built with this
+module, so that FMUs of different builds in one process keep one thread state per thread and
+share the limit. Linux only (``ENABLED``). ``WMR_COSIM_FMU_THREAD_STATES=off`` in the
+environment of the process turns it off (pythonfmu's own behaviour, for measurements).
+"""
+from __future__ import annotations
+
+import _thread
+import ctypes
+import os
+import sys
+import types
+
+#: the name of the process-wide registry in sys.modules
+REGISTRY = "_wmrfmu_thread_states_1"
+#: at most this many thread states are kept at once (about 17 KiB each: state, dict, frame stack)
+LIMIT = 256
+#: the environment variable that turns keeping off ("off", "0", "no")
+SWITCH = "WMR_COSIM_FMU_THREAD_STATES"
+#: the FMI methods pythonfmu calls, wrapped by install(): every call a host makes goes through one
+METHODS = ("setup_experiment", "enter_initialization_mode", "exit_initialization_mode", "do_step",
+           "terminate", "set_real", "get_real", "set_integer", "get_integer", "set_boolean",
+           "get_boolean", "set_string", "get_string", "_get_fmu_state", "_set_fmu_state")
+_TASKS = "/proc/self/task"
+
+
+def enabled() -> bool:
+    """Whether thread states are kept in this process (Linux, and not switched off)."""
+    return sys.platform.startswith("linux") and \
+        os.environ.get(SWITCH, "").strip().lower() not in ("off", "0", "no", "false")
+
+
+def _api():
+    api = ctypes.PyDLL(None, handle=ctypes.pythonapi._handle)  # own function objects, same library
+    for name, res, args in (("PyThreadState_Get", ctypes.c_void_p, ()),
+                            ("PyGILState_GetThisThreadState", ctypes.c_void_p, ()),
+                            ("PyGILState_Ensure", ctypes.c_int, ()),
+                            ("PyGILState_Release", None, (ctypes.c_int,)),
+                            ("PyThreadState_Clear", None, (ctypes.c_void_p,)),
+                            ("PyThreadState_Delete", None, (ctypes.c_void_p,))):
+        f = getattr(api, name)
+        f.restype, f.argtypes = res, args
+    return api
+
+
+def _counter_offset(api) -> int | None:
+    """Offset of ``gilstate_counter`` in this thread's PyThreadState, measured: an Ensure/Release
+    pair on a thread that holds the GIL changes that int (+1, then back) and nothing else."""
+    ts = api.PyThreadState_Get()
+    if not ts or api.PyGILState_GetThisThreadState() != ts:
+        return None  # not a gilstate thread state (a subinterpreter, a hand-made one): leave it
+    n = 64  # ints: the counter comes before the 40th word in CPython 3.11-3.13
+    before = ctypes.string_at(ts, 4 * n)
+    state = api.PyGILState_Ensure()  # we hold the GIL: LOCKED, counter + 1
+    during = ctypes.string_at(ts, 4 * n)
+    api.PyGILState_Release(state)
+    after = ctypes.string_at(ts, 4 * n)
+    b, d, a = (memoryview(x).cast("i") for x in (before, during, after))
+    changed = [i for i in range(n) if d[i] != b[i] or a[i] != b[i]]
+    if len(changed) == 1 and d[changed[0]] == b[changed[0]] + 1 and 1 <= b[changed[0]] < 1 << 20:
+        return 4 * changed[0]
+    return None
+
+
+def registry():
+    """The process-wide registry (created on first use): ``kept`` {thread state address: Linux
+    thread id}, ``offset`` of gilstate_counter (None: keeping disabled), ``counts`` (kept,
+    deleted, refused, forgotten), ``limit``, ``pid``."""
+    reg = sys.modules.get(REGISTRY)
+    if reg is None:
+        new = types.ModuleType(REGISTRY, "wmr-cosim FMUs: thread states kept for native host threads "
+                                         "(fmus/thread_states.py)")
+        new.api = _api()
+        new.offset = _counter_offset(new.api) if enabled() else None
+        new.kept, new.limit, new.pid = {}, LIMIT, os.getpid()
+        new.counts = {"kept": 0, "deleted": 0, "refused": 0, "forgotten": 0}
+        reg = sys.modules.setdefault(REGISTRY, new)
+    return reg
+
+
+def _alive_threads() -> set[int] | None:
+    """Linux thread ids of this process, or None if they cannot be trusted."""
+    try:
+        alive = {int(t) for t in os.listdir(_TASKS)}
+    except (OSError, ValueError):
+        return None
+    return alive if _thread.get_native_id() in alive else None
+
+
+def _delete(api, states) -> None:
+    for ts in states:  # the GIL is held; none of them is any thread's current state
+        api.PyThreadState_Clear(ts)
+        api.PyThreadState_Delete(ts)
+
+
+def sweep(reg=None) -> int:
+    """Delete the kept thread states of threads that have ended; returns how many. Called with
+    the GIL held (inside an FMI call)."""
+    reg = reg or registry()
+    if reg.pid != os.getpid():  # a forked child: those threads are gone, their states not ours
+        reg.counts["forgotten"] += len(reg.kept)
+        reg.kept.clear()
+        reg.pid = os.getpid()
+        return 0
+    alive = _alive_threads()
+    if alive is None:
+        return 0
+    dead = [ts for ts, tid in reg.kept.items() if tid not in alive]
+    for ts in dead:
+        del reg.kept[ts]
+    if dead:
+        reg.counts["deleted"] += len(dead)
+        if sys.version_info < (3, 12):
+            _delete(reg.api, dead)
+        else:  # PyThreadState_Delete clears the calling thread's gilstate slot: use a thread of ours
+            _thread.start_new_thread(_delete, (reg.api, dead))
+    return len(dead)
+
+
+def keep_this_thread(marker) -> bool:
+    """Keep this thread's Python thread state if pythonfmu made it for the current call; set
+    ``marker.kept`` (a ``_thread._local``) once the thread needs no further check. Returns
+    whether a thread state was kept now."""
+    reg = registry()
+    if reg.offset is not None:
+        api = reg.api
+        ts = api.PyThreadState_Get()
+        if api.PyGILState_GetThisThreadState() == ts and ctypes.c_int.from_address(ts + reg.offset).value == 1:
+            # made by pythonfmu's PyGILState_Ensure for this call: its Release would delete it
+            if len(reg.kept) < reg.limit or reg.counts["refused"] % 64 == 0:
+                sweep(reg)  # at the limit, only every 64th refusal (it lists /proc/self/task)
+            if len(reg.kept) >= reg.limit:
+                reg.counts["refused"] += 1
+                return False  # no marker: the state goes with this call, the next call asks again
+            api.PyGILState_Ensure()  # LOCKED (we hold the GIL); never released on this thread
+            reg.kept[ts] = _thread.get_native_id()
+            reg.counts["kept"] += 1
+            marker.kept = True
+            return True
+    marker.kept = True
+    return False
+
+
+def _wrap(cls, name: str, marker, keep=keep_this_thread):
+    method = getattr(cls, name)
+
+    def fmi_method(self, *args):
+        try:
+            marker.kept
+        except AttributeError:
+            keep(marker)
+        return method(self, *args)
+
+    def do_step(self, current_time, step_size):  # the hot ones without *args
+        try:
+            marker.kept
+        except AttributeError:
+            keep(marker)
+        return method(self, current_time, step_size)
+
+    def set_values(self, vrs, values):
+        try:
+            marker.kept
+        except AttributeError:
+            keep(marker)
+        return method(self, vrs, values)
+
+    def get_values(self, vrs):
+        try:
+            marker.kept
+        except AttributeError:
+            keep(marker)
+        return method(self, vrs)
+
+    wrapper = {"do_step": do_step, "set_real": set_values, "get_real": get_values}.get(name, fmi_method)
+    wrapper.__name__ = wrapper.__qualname__ = name
+    wrapper.__doc__ = method.__doc__
+    wrapper.__wrapped__ = method
+    return wrapper
+
+
+def install(cls) -> bool:
+    """Wrap the FMI methods of slave class ``cls`` (once) so that native host threads keep their
+    thread state; also check the calling thread now (pythonfmu instantiates the slave right
+    after). Returns whether keeping is active in this process."""
+    if not enabled() or registry().offset is None:
+        return False
+    if not cls.__dict__.get("_thread_states_installed", False):
+        marker = _thread._local()
+        for name in METHODS:
+            if hasattr(cls, name):
+                setattr(cls, name, _wrap(cls, name, marker))
+        cls._thread_states_installed = True
+        cls._thread_states_marker = marker
+    marker = cls._thread_states_marker
+    try:
+        marker.kept
+    except AttributeError:
+        keep_this_thread(marker)
+    return True
