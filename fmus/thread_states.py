@@ -27,9 +27,9 @@ What is checked, and when (docs/interop.md, "What a native host pays per call"):
   in the thread state's dict, so it survives exactly as long as the kept thread state.
 * **Threads that end.** A kept thread state of a thread that has ended would stay in the
   interpreter's list. Whenever a new thread state is kept, the kept states whose thread (its
-  Linux thread id) is no longer in ``/proc/self/task`` are cleared and deleted (Python 3.11: in
-  place; 3.12 and later, where ``PyThreadState_Delete`` also unbinds the *calling* thread's
-  gilstate slot, in a short-lived thread of its own). A live thread is never touched: its id is
+  Linux thread id) is no longer in ``/proc/self/task`` are cleared there and deleted (Python
+  3.11: there too; 3.12 and later, where ``PyThreadState_Delete`` also unbinds the *calling*
+  thread's gilstate slot, by a short-lived thread of ours). A live thread is never touched: its id is
   always listed (the sweep is skipped if the calling thread's own id is not, e.g. a foreign
   /proc). At most :data:`LIMIT` thread states are kept at once; beyond that a thread is served
   as pythonfmu serves it. After a ``fork`` the states recorded before it are forgotten (never
@@ -106,14 +106,16 @@ def _counter_offset(api) -> int | None:
 def registry():
     """The process-wide registry (created on first use): ``kept`` {thread state address: Linux
     thread id}, ``offset`` of gilstate_counter (None: keeping disabled), ``counts`` (kept,
-    deleted, refused, forgotten), ``limit``, ``pid``."""
+    deleted, refused, forgotten), ``limit``, ``pid``, ``pending`` (cleared states not yet
+    deleted), ``lock`` (one sweep at a time)."""
     reg = sys.modules.get(REGISTRY)
     if reg is None:
         new = types.ModuleType(REGISTRY, "wmr-cosim FMUs: thread states kept for native host threads "
                                          "(fmus/thread_states.py)")
         new.api = _api()
         new.offset = _counter_offset(new.api) if enabled() else None
-        new.kept, new.limit, new.pid = {}, LIMIT, os.getpid()
+        new.kept, new.pending, new.limit, new.pid = {}, [], LIMIT, os.getpid()
+        new.lock = _thread.allocate_lock()
         new.counts = {"kept": 0, "deleted": 0, "refused": 0, "forgotten": 0}
         reg = sys.modules.setdefault(REGISTRY, new)
     return reg
@@ -128,34 +130,52 @@ def _alive_threads() -> set[int] | None:
     return alive if _thread.get_native_id() in alive else None
 
 
+#: whether PyThreadState_Delete may run on the calling thread: up to 3.11 it clears the gilstate
+#: slot only if it holds that thread state; from 3.12 on it clears the calling thread's slot
+#: unconditionally (unbind_gilstate_tstate), which would lose the caller's own thread state
+DELETE_HERE = sys.version_info < (3, 12)
+
+
 def _delete(api, states) -> None:
-    for ts in states:  # the GIL is held; none of them is any thread's current state
-        api.PyThreadState_Clear(ts)
+    for ts in states:  # cleared already; none of them is any thread's current state
         api.PyThreadState_Delete(ts)
 
 
 def sweep(reg=None) -> int:
     """Delete the kept thread states of threads that have ended; returns how many. Called with
-    the GIL held (inside an FMI call)."""
+    the GIL held (inside an FMI call); one sweep at a time (another caller skips it)."""
     reg = reg or registry()
-    if reg.pid != os.getpid():  # a forked child: those threads are gone, their states not ours
-        reg.counts["forgotten"] += len(reg.kept)
-        reg.kept.clear()
-        reg.pid = os.getpid()
+    if not reg.lock.acquire(False):
         return 0
-    alive = _alive_threads()
-    if alive is None:
-        return 0
-    dead = [ts for ts, tid in reg.kept.items() if tid not in alive]
-    for ts in dead:
-        del reg.kept[ts]
-    if dead:
+    try:
+        if reg.pid != os.getpid():  # a forked child: those threads are gone, their states not ours
+            reg.counts["forgotten"] += len(reg.kept)
+            reg.kept.clear()
+            reg.pending.clear()
+            reg.pid = os.getpid()
+            return 0
+        alive = _alive_threads()
+        if alive is None:
+            return 0
+        dead = [ts for ts, tid in list(reg.kept.items()) if tid not in alive]
+        for ts in dead:
+            del reg.kept[ts]
+        # Clearing runs the finalizers of what the state holds (its dict): here, on a thread whose
+        # own state is current and bound, as PyThreadState_Clear requires.
+        for ts in dead:
+            reg.api.PyThreadState_Clear(ts)
         reg.counts["deleted"] += len(dead)
-        if sys.version_info < (3, 12):
-            _delete(reg.api, dead)
-        else:  # PyThreadState_Delete clears the calling thread's gilstate slot: use a thread of ours
-            _thread.start_new_thread(_delete, (reg.api, dead))
-    return len(dead)
+        todo, reg.pending = reg.pending + dead, []
+        if todo and DELETE_HERE:
+            _delete(reg.api, todo)
+        elif todo:  # unlinked and freed by a short-lived thread of ours (its own slot is cleared)
+            try:
+                _thread.start_new_thread(_delete, (reg.api, todo))
+            except RuntimeError:  # no thread now: the next sweep (or Py_Finalize) deletes them
+                reg.pending = todo
+        return len(dead)
+    finally:
+        reg.lock.release()
 
 
 def keep_this_thread(marker) -> bool:
