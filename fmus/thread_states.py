@@ -154,10 +154,13 @@ def sweep(reg=None) -> int:
             reg.pending.clear()
             reg.pid = os.getpid()
             return 0
+        # Only states kept before the threads are listed: os.listdir releases the GIL, and a
+        # thread kept meanwhile is alive but may be missing from the list.
+        kept = list(reg.kept.items())
         alive = _alive_threads()
         if alive is None:
             return 0
-        dead = [ts for ts, tid in list(reg.kept.items()) if tid not in alive]
+        dead = [ts for ts, tid in kept if tid not in alive]
         for ts in dead:
             del reg.kept[ts]
         # Clearing runs the finalizers of what the state holds (its dict): here, on a thread whose

@@ -51,7 +51,8 @@ def main() -> int:
     import _thread
 
     marker = _thread._local()
-    seen: list[tuple[int, int, int, bool]] = []  # (thread, call, thread state id, kept now)
+    busy = [0]
+    seen: list[tuple[int, int, int, bool]] = []  # (Linux thread id, call, thread state id, kept now)
 
     @ctypes.CFUNCTYPE(None, ctypes.c_int, ctypes.c_int)
     def fmi_call(thread, call):  # an FMI method of our slaves: the check first
@@ -60,7 +61,8 @@ def main() -> int:
             kept = False
         except AttributeError:
             kept = mod.keep_this_thread(marker)
-        seen.append((thread, call, api.PyThreadState_GetID(api.PyThreadState_Get()), bool(kept)))
+        seen.append((_thread.get_native_id(), call, api.PyThreadState_GetID(api.PyThreadState_Get()), bool(kept)))
+        sum(range(busy[0]))  # some Python work: more chances for the GIL to change hands
 
     calls.run_threads.argtypes = (type(fmi_call), ctypes.c_int, ctypes.c_int, ctypes.c_int)
     calls.run_here.argtypes = (type(fmi_call), ctypes.c_int)
@@ -69,19 +71,27 @@ def main() -> int:
                  "delete_here": mod.DELETE_HERE, "base": thread_states()}
 
     def phase(name: str, run) -> None:
+        import time
+
+        time.sleep(0.05)  # the threads of the phase before have ended (and are gone from /proc)
         del seen[:]
         run()
-        if not mod.DELETE_HERE:  # our deleting thread: let it finish
-            import time
-
-            for _ in range(200):
-                time.sleep(0.005)
-                if thread_states() == thread_states():
+        if not mod.DELETE_HERE:  # our deleting thread: let it finish (2 s at most)
+            for _ in range(400):
+                if thread_states() == out["base"] + len(reg.kept):
                     break
+                time.sleep(0.005)
         ids: dict[int, set[int]] = {}
-        for thread, _call, tid, _kept in seen:
+        kept_id: dict[int, int] = {}
+        stays = True  # once kept, a thread's state is the same for all its later calls
+        for thread, _call, tid, kept in seen:
             ids.setdefault(thread, set()).add(tid)
-        out[name] = {"calls": len(seen), "states_per_thread": sorted(len(v) for v in ids.values()),
+            if thread in kept_id and tid != kept_id[thread]:
+                stays = False
+            if kept:
+                kept_id[thread] = tid
+        out[name] = {"calls": len(seen), "threads": len(ids), "kept_stays": stays,
+                     "states_per_thread": sorted(len(v) for v in ids.values()),
                      "kept_now": sum(k for *_, k in seen), "thread_states": thread_states(),
                      "kept": len(reg.kept), "counts": dict(reg.counts)}
 
@@ -93,7 +103,12 @@ def main() -> int:
     phase("native_again", lambda: calls.run_threads(fmi_call, 3, 5, 1))
     # 4. 150 short-lived threads, two at a time: the states stay bounded
     phase("churn", lambda: [calls.run_threads(fmi_call, 2, 3, 1) for _ in range(75)])
-    # 5. the limit: 2 states at most; 4 threads alive at once
+    # 4b. 300 x 4 threads at once, with some work per call: threads are kept while another sweeps
+    busy[0] = 300
+    phase("churn_busy", lambda: [calls.run_threads(fmi_call, 4, 10, 0) for _ in range(300)])
+    busy[0] = 0
+    # 5. the limit: 2 states at most; 4 threads alive at once (which of them are refused, and for
+    #    how many calls, depends on the order they run in: a refused thread asks again next call)
     reg.limit = 2
     phase("limit", lambda: calls.run_threads(fmi_call, 4, 4, 1))
     reg.limit = mod.LIMIT

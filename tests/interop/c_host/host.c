@@ -5,8 +5,8 @@
  *
  * dlopen()s UNPACKED_FMU_DIR/binaries/linux64/MODEL_IDENTIFIER.so, instantiates it (resource
  * location file://UNPACKED_FMU_DIR/resources), setupExperiment(0), enter/exit initialization,
- * N_STEPS doStep calls of STEP seconds, getReal of the value references VR..., prints them as
- * "vr value" lines, terminate, freeInstance, dlclose, prints "freed" and whether the library is
+ * N_STEPS doStep calls of STEP seconds (each followed by getReal of the value references VR...;
+ * also once after initialisation), prints the last values read as "vr value" lines, terminate, freeInstance, dlclose, prints "freed" and whether the library is
  * still loaded, and returns from main: the process then exits through the C library's exit
  * handlers, which is where pythonfmu 0.7.0's export library can corrupt the heap
  * (docs/interop.md).  A pythonfmu FMU also needs the
@@ -156,6 +156,7 @@ static int run_phase(Instance *x, int phase, int k) {
         CALL(x, fmi.setup(x->c, 0, 0.0, 0, 0, 0.0));
         CALL(x, fmi.enter_init(x->c));
         CALL(x, fmi.exit_init(x->c));
+        if (nvr) CALL(x, fmi.get_real(x->c, vr, (size_t)nvr, x->value)); /* the values at t = 0 */
         return 0;
     case STEP:
         return set_get_step(x, k);
@@ -358,7 +359,6 @@ int main(int argc, char **argv) {
             for (int k = 0; k < n_steps; k++)
                 if (run_phase(x, STEP, k)) return 4;
             stepping += now() - t0;
-            if (nvr && !n_steps && fmi.get_real(x->c, vr, (size_t)nvr, x->value) != 0) return 4;
             for (int i = 0; i < nvr; i++) printf("%u %.17g\n", vr[i], x->value[i]);
             if (run_phase(x, FINISH, 0)) return 4;
         } else if (by_thread) {
