@@ -1,48 +1,48 @@
 """Native FMI hosts: keep a host thread's Python thread state from one FMI call to the next.
 
 pythonfmu 0.7.0's export library runs every FMI call between ``PyGILState_Ensure()`` and
-``PyGILState_Release()``. On a thread that has no Python thread state of its own (every thread of
-a native host: libcosim's and ecos' workers, fmusim, OMSimulator, a C++ master), ``Ensure``
-creates one (with a fresh 16 KiB frame stack: an mmap, page faults) and the matching ``Release``,
-finding the thread state's ``gilstate_counter`` back at 0, clears and deletes it again (a munmap).
-That costs about 30 us per call, where the call's own work takes 2-4 us.
+``PyGILState_Release()``. On a thread that has no Python thread state of its own (the threads of
+a native host: a C/C++ master, fmusim, libcosim's and ecos' worker threads), ``Ensure`` creates
+one (and the call's first frame a 16 KiB frame-stack chunk: an mmap) and the matching
+``Release``, finding its ``gilstate_counter`` back at 0, clears and deletes it (a munmap): about
+20-30 us per call, where the call's own work takes 2-10 us.
 
-:func:`install` wraps a slave class's FMI methods so that the first call on such a thread takes
-one ``PyGILState_Ensure()`` of its own (``gilstate_counter`` 1 -> 2) and never releases it on
-that thread. pythonfmu's ``Release`` then finds the counter above zero, keeps the thread state
-and only releases the GIL (``PyEval_SaveThread``, as the oldstate is UNLOCKED), exactly as on a
-Python thread; its next ``Ensure`` finds the thread state and only takes the GIL. The GIL is
-released at the end of every call as before.
+:func:`install` wraps the slave class's life-cycle methods and ``do_step`` (:data:`METHODS`) so
+that the first of them called on such a thread takes one ``PyGILState_Ensure()`` of its own
+(``gilstate_counter`` 1 -> 2), never released on that thread. pythonfmu's ``Release`` then finds
+the counter above 0: it keeps the thread state and only releases the GIL (``PyEval_SaveThread``,
+the state being UNLOCKED), as on any Python thread; its next ``Ensure`` finds the state and only
+takes the GIL. The GIL is still released at the end of every call.
 
 What is checked, and when (docs/interop.md, "What a native host pays per call"):
 
-* **Which threads.** Only a thread whose current thread state is its gilstate thread state with
-  ``gilstate_counter == 1`` inside a pythonfmu call: pythonfmu's ``Ensure`` created it for this
-  call and its ``Release`` would delete it. A Python thread (fmpy, libcosimpy's and ecospy's
-  calling thread, Dask workers) has the counter at 2 there (its own reference plus pythonfmu's),
-  so nothing is done: a no-op in Python hosts. The counter's place in ``PyThreadState`` is not
-  assumed: it is measured once per process (an ``Ensure``/``Release`` pair on the current thread
-  changes exactly that int by one); if that fails, nothing is ever done.
-* **Fast path.** Each thread is checked on its first call only: a ``_thread._local`` marker lives
-  in the thread state's dict, so it survives exactly as long as the kept thread state.
-* **Threads that end.** A kept thread state of a thread that has ended would stay in the
-  interpreter's list. Whenever a new thread state is kept, the kept states whose thread (its
-  Linux thread id) is no longer in ``/proc/self/task`` are cleared there and deleted (Python
-  3.11: there too; 3.12 and later, where ``PyThreadState_Delete`` also unbinds the *calling*
-  thread's gilstate slot, by a short-lived thread of ours). A live thread is never touched: its id is
-  always listed (the sweep is skipped if the calling thread's own id is not, e.g. a foreign
-  /proc). At most :data:`LIMIT` thread states are kept at once; beyond that a thread is served
-  as pythonfmu serves it. After a ``fork`` the states recorded before it are forgotten (never
-  deleted: Python's own fork handler deletes them, a native fork leaves them).
-* **Shutdown.** ``Py_Finalize`` deletes every thread state of the interpreter, kept ones
-  included (CPython's ``_PyThreadState_DeleteExcept``/``zapthreads``), whichever thread runs it
-  (pythonfmu's own thread in a native host, through the exit fix of ``fmus/build.py``'s slave
-  script; the main thread in a Python host). Nothing is registered to run at exit.
+* **Which threads.** Only a thread whose current thread state is its gilstate state with
+  ``gilstate_counter == 1`` inside a pythonfmu call: pythonfmu's ``Ensure`` made it for this call
+  and its ``Release`` would delete it. On a Python thread (fmpy, our master, libcosimpy's and
+  ecospy's calling thread, Dask workers) the counter is 2 there (the thread's own reference and
+  pythonfmu's): nothing is done. Where the counter lives in ``PyThreadState`` is measured once per
+  process, not assumed (an ``Ensure``/``Release`` pair on a thread holding the GIL changes that
+  int, and only that one, by one); if that fails, nothing is ever done.
+* **Fast path.** A thread is checked at its first wrapped call only: a ``_thread._local`` marker
+  lives in the thread state's dict, exactly as long as the kept state.
+* **Threads that end.** Their kept states would stay in the interpreter's list. Whenever a new
+  thread state is kept, the states kept so far whose thread (its Linux thread id) is no longer in
+  ``/proc/self/task`` are cleared (on the calling thread) and deleted (there too on 3.11; from
+  3.12 on, where ``PyThreadState_Delete`` also empties the *calling* thread's gilstate slot, by a
+  short-lived thread of ours). A live thread is never touched: its id is listed (the sweep is
+  skipped if the calling thread's own id is not: a foreign /proc), and only states kept before
+  the listing are looked at. At most :data:`LIMIT` states are kept at once; a thread beyond that
+  is served as pythonfmu serves it, and asks again at its next call. After a ``fork`` the states
+  recorded before it are forgotten, never deleted (Python's fork handler deletes them itself; a
+  native fork leaves them alone).
+* **Shutdown.** ``Py_Finalize`` deletes every thread state of the interpreter, kept ones included
+  (CPython's ``_PyThreadState_DeleteExcept``/``zapthreads``), whichever thread runs it (in a
+  native host pythonfmu's own thread, started by the exit fix of ``fmus/build.py``'s slave
+  script; in a Python host its main thread). Nothing runs at exit.
 
-One registry per process (``sys.modules[REGISTRY]``), shared by every FMU built with this
-module, so that FMUs of different builds in one process keep one thread state per thread and
-share the limit. Linux only (``ENABLED``). ``WMR_COSIM_FMU_THREAD_STATES=off`` in the
-environment of the process turns it off (pythonfmu's own behaviour, for measurements).
+One registry per process (``sys.modules[REGISTRY]``), shared by every FMU built with this module
+(one kept state per thread, one limit). Linux only (:func:`enabled`); ``WMR_COSIM_FMU_THREAD_STATES=off``
+in the process's environment turns it off (pythonfmu's own behaviour, for measurements).
 """
 from __future__ import annotations
 
@@ -54,14 +54,16 @@ import types
 
 #: the name of the process-wide registry in sys.modules
 REGISTRY = "_wmrfmu_thread_states_1"
-#: at most this many thread states are kept at once (about 17 KiB each: state, dict, frame stack)
+#: at most this many thread states are kept at once (each: the state, its dict, a 16 KiB frame stack)
 LIMIT = 256
 #: the environment variable that turns keeping off ("off", "0", "no")
 SWITCH = "WMR_COSIM_FMU_THREAD_STATES"
-#: the FMI methods pythonfmu calls, wrapped by install(): every call a host makes goes through one
+#: the FMI methods whose first call on a thread keeps its state (wrapped by install()): every host
+#: thread that steps an FMU calls one of them. Not the setters and getters, called several times a
+#: step: wrapping them would cost a Python host (fmpy, our master) about 0.1 us a call for nothing;
+#: a thread that only ever sets and gets values is served as pythonfmu serves it
 METHODS = ("setup_experiment", "enter_initialization_mode", "exit_initialization_mode", "do_step",
-           "terminate", "set_real", "get_real", "set_integer", "get_integer", "set_boolean",
-           "get_boolean", "set_string", "get_string", "_get_fmu_state", "_set_fmu_state")
+           "terminate", "_get_fmu_state", "_set_fmu_state")
 _TASKS = "/proc/self/task"
 
 
@@ -208,35 +210,21 @@ def keep_this_thread(marker) -> bool:
 def _wrap(cls, name: str, marker, keep=keep_this_thread):
     method = getattr(cls, name)
 
-    def fmi_method(self, *args):
-        try:
-            marker.kept
-        except AttributeError:
-            keep(marker)
-        return method(self, *args)
+    if name == "do_step":  # called every step: no *args
+        def wrapper(self, current_time, step_size):
+            try:
+                marker.kept
+            except AttributeError:
+                keep(marker)
+            return method(self, current_time, step_size)
+    else:
+        def wrapper(self, *args):
+            try:
+                marker.kept
+            except AttributeError:
+                keep(marker)
+            return method(self, *args)
 
-    def do_step(self, current_time, step_size):  # the hot ones without *args
-        try:
-            marker.kept
-        except AttributeError:
-            keep(marker)
-        return method(self, current_time, step_size)
-
-    def set_values(self, vrs, values):
-        try:
-            marker.kept
-        except AttributeError:
-            keep(marker)
-        return method(self, vrs, values)
-
-    def get_values(self, vrs):
-        try:
-            marker.kept
-        except AttributeError:
-            keep(marker)
-        return method(self, vrs)
-
-    wrapper = {"do_step": do_step, "set_real": set_values, "get_real": get_values}.get(name, fmi_method)
     wrapper.__name__ = wrapper.__qualname__ = name
     wrapper.__doc__ = method.__doc__
     wrapper.__wrapped__ = method
