@@ -6,9 +6,10 @@ pays per call").
 
 *Before* is the same FMUs with ``WMR_COSIM_FMU_THREAD_STATES=off`` in the environment of every
 process that runs them (pythonfmu 0.7.0's own behaviour: a Python thread state created and
-deleted around each FMI call on a thread that has none), *after* is the default. Each number
-is the median of ``--rounds`` fresh processes, before and after interleaved, so that both see
-the same machine load (``uptime`` is printed beside them).
+deleted around each FMI call on a thread that has none), *after* is the default;
+``--baseline-fmus DIR`` adds *built before*: FMUs built from the sources before the change. Each
+number is the median of ``--rounds`` fresh processes, the variants interleaved, so that they see
+the same machine load (the load average is printed beside them).
 
 1. Per call, each FMU alone (every FMU of ``fmus/build.py``'s REGISTRY but RemotePlant, which
    needs a robot), microseconds per step of the stepping loop:
@@ -47,7 +48,8 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 SWITCH = "WMR_COSIM_FMU_THREAD_STATES"
-VARIANTS = {"before": "off", "after": "on"}
+#: variant -> (value of SWITCH, folder of the FMUs; None: build/fmus); main() may add "built before"
+VARIANTS: dict[str, tuple[str, Path | None]] = {"before": ("off", None), "after": ("on", None)}
 STEP = 1e-3
 
 FMPY_LOOP = r"""
@@ -82,7 +84,7 @@ s.freeInstance()
 
 
 def env_for(variant: str, **extra) -> dict:
-    env = {**os.environ, SWITCH: VARIANTS[variant], **extra}
+    env = {**os.environ, SWITCH: VARIANTS[variant][0], **extra}
     env.pop("PYTHONUNBUFFERED", None)
     return env
 
@@ -220,10 +222,17 @@ def main(argv=None) -> int:
     ap.add_argument("--no-calls", action="store_true", help="skip the per-call measurements")
     ap.add_argument("--no-ssp", action="store_true", help="skip the shipped SSP")
     ap.add_argument("--hosts", default="fmpy,chost,libcosimpy,ecospy", help="per-call hosts (comma separated)")
+    ap.add_argument("--baseline-fmus", type=Path, metavar="DIR",
+                    help="also measure FMUs built without the change (variant 'built before'), e.g. "
+                         "git archive 082f51c fmus | tar -x -C /tmp/base && python /tmp/base/fmus/build.py --out DIR")
     args = ap.parse_args(argv)
 
     fmus = ROOT / "build" / "fmus"
     build_all(fmus)
+    for v in ("before", "after"):
+        VARIANTS[v] = (VARIANTS[v][0], fmus)
+    if args.baseline_fmus:
+        VARIANTS["built before"] = ("on", args.baseline_fmus.resolve())
     names = args.fmu or [n for n in REGISTRY if n != "RemotePlant"]
     hosts = args.hosts.split(",")
     print(f"python {sys.version.split()[0]}, {os.cpu_count()} cores; load at start {load()}")
@@ -235,27 +244,29 @@ def main(argv=None) -> int:
             from tests.interop import c_host
 
             exe = c_host.compile_host(tmp) if "chost" in hosts else None
-            unpacked = {n: c_host.unpack(fmus / f"{n}.fmu", tmp / "unpacked" / n) for n in names}
+            unpacked = {(n, v): c_host.unpack(d / f"{n}.fmu", tmp / "unpacked" / v / n)
+                        for n in names for v, (_, d) in VARIANTS.items()}
             calls: dict[tuple[str, str, str], list[float]] = {}
             for r in range(args.rounds):
                 for name in names:
-                    for variant in VARIANTS:
+                    for variant, (_, d) in VARIANTS.items():
                         for host in hosts:
                             if host == "fmpy":
-                                us = fmpy_us(fmus / f"{name}.fmu", args.steps, variant)
+                                us = fmpy_us(d / f"{name}.fmu", args.steps, variant)
                             elif host == "chost":
-                                us = chost_us(exe, unpacked[name], args.steps, variant)
+                                us = chost_us(exe, unpacked[name, variant], args.steps, variant)
                             else:
-                                us = host_step_us(host, fmus / f"{name}.fmu", args.steps, variant, timing)
+                                us = host_step_us(host, d / f"{name}.fmu", args.steps, variant, timing)
                             calls.setdefault((name, host, variant), []).append(us)
                 print(f"  per-call round {r + 1}/{args.rounds} done, load {load()}", flush=True)
             print(f"\nus per step, one FMU alone: fmpy/C host: setReal(inputs) + doStep + getReal(outputs); "
                   f"libcosimpy/ecospy: the host's step of the FMU with reading its outputs "
                   f"(median of {args.rounds} fresh processes, {args.steps} steps; load now {load()})")
             cols = [(h, v) for h in hosts for v in VARIANTS]
-            print(f"{'FMU':18s}" + "".join(f"{h + ' ' + v:>19s}" for h, v in cols))
+            width = max(len(f"{h} {v}") for h, v in cols) + 2
+            print(f"{'FMU':18s}" + "".join(f"{h + ' ' + v:>{width}s}" for h, v in cols))
             for name in names:
-                print(f"{name:18s}" + "".join(f"{med(calls[name, h, v]):19.1f}" for h, v in cols))
+                print(f"{name:18s}" + "".join(f"{med(calls[name, h, v]):{width}.1f}" for h, v in cols))
             if "fmpy" in hosts and "chost" in hosts:
                 for variant in VARIANTS:
                     ratios = {n: med(calls[n, "chost", variant]) / med(calls[n, "fmpy", variant]) for n in names}
@@ -266,13 +277,16 @@ def main(argv=None) -> int:
                         targets.append((f"per call from the C host within 2x of fmpy in-process (worst "
                                         f"{worst}: {ratios[worst]:.2f}x)", ratios[worst] <= 2.0))
         if not args.no_ssp:
-            ssp = tmp / "iafc_circle.ssp"
-            p = subprocess.run(_wmr_cosim() + ["export-ssp", str(ROOT / "systems" / "iafc_circle.toml"),
-                                               str(ssp), "--fmus", str(fmus)],
-                               capture_output=True, text=True, timeout=300)
-            if p.returncode != 0:
-                raise RuntimeError(f"export-ssp failed:\n{p.stderr}")
-            system = jacobi_system(tmp, fmus)
+            ssps, systems = {}, {}
+            for variant, (_, d) in VARIANTS.items():
+                ssps[variant] = tmp / variant.replace(" ", "_") / "iafc_circle.ssp"
+                ssps[variant].parent.mkdir(exist_ok=True)
+                p = subprocess.run(_wmr_cosim() + ["export-ssp", str(ROOT / "systems" / "iafc_circle.toml"),
+                                                   str(ssps[variant]), "--fmus", str(d)],
+                                   capture_output=True, text=True, timeout=300)
+                if p.returncode != 0:
+                    raise RuntimeError(f"export-ssp failed:\n{p.stderr}")
+                systems[variant] = jacobi_system(ssps[variant].parent, d)
             runs = [("wmr-cosim run", None), ("libcosimpy", None), ("ecospy", None),
                     ("libcosimpy", []), ("ecospy", [])]
             walls: dict[tuple, list[float]] = {}
@@ -282,14 +296,14 @@ def main(argv=None) -> int:
             same = {}
             for r in range(args.rounds):
                 for variant in VARIANTS:
-                    csv = tmp / f"ours_{variant}_{r}.csv"
+                    csv = tmp / f"ours_{variant.replace(' ', '_')}_{r}.csv"
                     for who, outputs in runs:
                         key = (who, outputs is None)
                         if who == "wmr-cosim run":
-                            walls.setdefault((key, variant), []).append(ours_s(system, csv, variant))
+                            walls.setdefault((key, variant), []).append(ours_s(systems[variant], csv, variant))
                             res = csv.read_bytes()
                         else:
-                            wall, steps_s, res = ssp_s(who, ssp, variant, timing, outputs)
+                            wall, steps_s, res = ssp_s(who, ssps[variant], variant, timing, outputs)
                             walls.setdefault((key, variant), []).append(wall)
                             stepping.setdefault((key, variant), []).append(steps_s)
                             if outputs is None:
@@ -304,16 +318,18 @@ def main(argv=None) -> int:
             print(f"\nshipped SSP (systems/iafc_circle.toml exported: 20 s at 1 ms, 4 FMUs, Jacobi), whole "
                   f"process [s], median of {args.rounds} (load now {load()}); 'all outputs': every output "
                   f"recorded every step (as our master does), 'no outputs': the host's run_ssp(outputs=[]):")
-            print(f"{'':30s}{'before':>8s}{'after':>8s}{'after/ours':>12s}   stepping loop before/after [s]")
+            print(f"{'':30s}" + "".join(f"{v:>14s}" for v in VARIANTS) + f"{'after/ours':>12s}"
+                  + "   stepping loop " + " / ".join(VARIANTS) + " [s]")
             ours_after = med(walls[("wmr-cosim run", True), "after"])
             for who, outputs in runs:
                 key = (who, outputs is None)
                 label = who + ("" if who == "wmr-cosim run" else ", all outputs" if outputs is None else ", no outputs")
-                b, a = med(walls[key, "before"]), med(walls[key, "after"])
+                a = med(walls[key, "after"])
                 extra = ""
                 if (key, "after") in stepping:
-                    extra = f"   {med(stepping[key, 'before']):.2f} / {med(stepping[key, 'after']):.2f}"
-                print(f"{label:30s}{b:8.2f}{a:8.2f}{a / ours_after:11.2f}x{extra}")
+                    extra = "   " + " / ".join(f"{med(stepping[key, v]):.2f}" for v in VARIANTS)
+                print(f"{label:30s}" + "".join(f"{med(walls[key, v]):14.2f}" for v in VARIANTS)
+                      + f"{a / ours_after:11.2f}x{extra}")
                 if who != "wmr-cosim run" and outputs is None:
                     targets.append((f"SSP in {who} within 1.5x of our master's wall time, every output "
                                     f"recorded ({a / ours_after:.2f}x)", a / ours_after <= 1.5))
@@ -323,7 +339,7 @@ def main(argv=None) -> int:
                 targets.append((f"{who} equal to our master's Jacobi run to 1e-12 (relative to each output's "
                                 f"magnitude: {rel:.1e}; absolute {d:.1e})", rel <= 1e-12))
             for key, ok in same.items():
-                print(f"{key[0]}: results of every run, before and after, bit for bit identical: {ok}")
+                print(f"{key[0]}: results of every run ({', '.join(VARIANTS)}) bit for bit identical: {ok}")
                 targets.append((f"{key[0]}: results before and after bit for bit identical", ok))
     if targets:
         print("\ntargets (issue 20):")
