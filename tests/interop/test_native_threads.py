@@ -266,3 +266,33 @@ def test_fmpy_threads_keep_nothing(two_fmus):
     assert out["offset"] is not None  # keeping is active in this process ...
     assert out["kept"] == 0 and out["counts"]["kept"] == 0  # ... and nothing needed it
     assert out["x"]["main"] == out["x"]["thread"]
+
+
+# ------------------------------------------------------------------------------- the pythonfmu patch
+
+@pytest.mark.parametrize("keep", [False, True], ids=["pythonfmu-0.7.0", "proposed"])
+def test_proposed_pythonfmu_patch_without_an_fmu(tmp_path, keep):
+    """c_host/gilstate_patch.cpp: pythonfmu's py_safe_run on native threads, as it is and with the
+    thread_local keeper docs/interop.md proposes: both leave no thread state behind when the
+    threads end, a thread ending after Py_Finalize is harmless, and the process exits 0."""
+    import sysconfig
+
+    from wmr_cosim.hosts.env import HostEnvError, host_env, libpython_path
+
+    gxx = shutil.which("g++")
+    include = sysconfig.get_paths()["include"]
+    if gxx is None or not (Path(include) / "Python.h").is_file():
+        pytest.skip("needs g++ and the Python headers")
+    try:
+        libpython = libpython_path()
+    except HostEnvError as e:
+        pytest.skip(str(e))
+    exe = tmp_path / "gilstate"
+    subprocess.run([gxx, "-O1", "-pthread", "-Wall", "-Werror", *(["-DKEEP"] if keep else []), "-o", str(exe),
+                    str(Path(c_host.__file__).with_name("gilstate_patch.cpp")), f"-I{include}", str(libpython),
+                    f"-Wl,-rpath,{libpython.parent}"], check=True, timeout=300)
+    p = subprocess.run([str(exe), "3", "2000"], capture_output=True, text=True, timeout=300, env=host_env())
+    assert p.returncode == 0, p.stderr[-3000:]
+    batches = [line for line in p.stdout.splitlines() if line.startswith("batch ")]
+    assert len(batches) == 2 and all(line.endswith("thread states after: 1") for line in batches), p.stdout
+    assert "finalized; the late thread ended after Py_Finalize" in p.stdout
