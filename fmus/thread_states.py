@@ -136,6 +136,9 @@ def _alive_threads() -> set[int] | None:
 #: slot only if it holds that thread state; from 3.12 on it clears the calling thread's slot
 #: unconditionally (unbind_gilstate_tstate), which would lose the caller's own thread state
 DELETE_HERE = sys.version_info < (3, 12)
+#: whether ended threads' states are deleted at all: not in a 3.12+ debug build, whose
+#: unbind_gilstate_tstate asserts that the state is the deleting thread's (the limit still holds)
+SWEEP = DELETE_HERE or not hasattr(sys, "gettotalrefcount")
 
 
 def _delete(api, states) -> None:
@@ -159,7 +162,7 @@ def sweep(reg=None) -> int:
         # Only states kept before the threads are listed: os.listdir releases the GIL, and a
         # thread kept meanwhile is alive but may be missing from the list.
         kept = list(reg.kept.items())
-        alive = _alive_threads()
+        alive = _alive_threads() if SWEEP else None
         if alive is None:
             return 0
         dead = [ts for ts, tid in kept if tid not in alive]
@@ -186,24 +189,32 @@ def sweep(reg=None) -> int:
 def keep_this_thread(marker) -> bool:
     """Keep this thread's Python thread state if pythonfmu made it for the current call; set
     ``marker.kept`` (a ``_thread._local``) once the thread needs no further check. Returns
-    whether a thread state was kept now."""
-    reg = registry()
-    if reg.offset is not None:
-        api = reg.api
-        ts = api.PyThreadState_Get()
-        if api.PyGILState_GetThisThreadState() == ts and ctypes.c_int.from_address(ts + reg.offset).value == 1:
-            # made by pythonfmu's PyGILState_Ensure for this call: its Release would delete it
-            if len(reg.kept) < reg.limit or reg.counts["refused"] % 64 == 0:
-                sweep(reg)  # at the limit, only every 64th refusal (it lists /proc/self/task)
-            if len(reg.kept) >= reg.limit:
-                reg.counts["refused"] += 1
-                return False  # no marker: the state goes with this call, the next call asks again
-            api.PyGILState_Ensure()  # LOCKED (we hold the GIL); never released on this thread
-            reg.kept[ts] = _thread.get_native_id()
-            reg.counts["kept"] += 1
-            marker.kept = True
-            return True
-    marker.kept = True
+    whether a thread state was kept now. Never raises (an exception reaching pythonfmu 0.7.0
+    crashes the host): on any error the thread is left as pythonfmu serves it."""
+    try:
+        reg = registry()
+        if reg.offset is not None:
+            api = reg.api
+            ts = api.PyThreadState_Get()
+            if api.PyGILState_GetThisThreadState() == ts and \
+                    ctypes.c_int.from_address(ts + reg.offset).value == 1:
+                # made by pythonfmu's PyGILState_Ensure for this call: its Release would delete it
+                if len(reg.kept) < reg.limit or reg.counts["refused"] % 64 == 0:
+                    sweep(reg)  # at the limit, only every 64th refusal (it lists /proc/self/task)
+                if len(reg.kept) >= reg.limit:
+                    reg.counts["refused"] += 1
+                    return False  # no marker: the state goes with this call; the next call asks again
+                api.PyGILState_Ensure()  # LOCKED (we hold the GIL); never released on this thread
+                reg.kept[ts] = _thread.get_native_id()
+                reg.counts["kept"] += 1
+                marker.kept = True
+                return True
+    except Exception:  # noqa: BLE001 - see the docstring
+        pass
+    try:
+        marker.kept = True
+    except Exception:  # noqa: BLE001
+        pass
     return False
 
 
