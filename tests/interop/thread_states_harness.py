@@ -115,6 +115,12 @@ def main() -> int:
     # 6. the main thread again: still nothing kept for it
     phase("python_thread_again", lambda: calls.run_here(fmi_call, 5))
     if "--fork" in sys.argv:
+        import time
+
+        for _ in range(400):  # only this thread left (3.12+ warns when forking with others)
+            if len(os.listdir("/proc/self/task")) == 1:
+                break
+            time.sleep(0.005)
         r, w = os.pipe()
         pid = os.fork()
         if pid == 0:  # the child: the parent's threads are gone; nothing of theirs is deleted here
