@@ -3,6 +3,7 @@ host threads' Python thread states (fmus/thread_states.py; docs/interop.md, "Wha
 pays per call").
 
     python benchmarks/bench_hosts.py [--rounds 5] [--steps 4000] [--fmu NAME ...] [--no-calls] [--no-ssp]
+                                     [--hosts fmpy,chost,libcosimpy,ecospy] [--baseline-fmus DIR]
 
 *Before* is the same FMUs with ``WMR_COSIM_FMU_THREAD_STATES=off`` in the environment of every
 process that runs them (pythonfmu 0.7.0's own behaviour: a Python thread state created and
@@ -53,12 +54,13 @@ VARIANTS: dict[str, tuple[str, Path | None]] = {"before": ("off", None), "after"
 STEP = 1e-3
 
 FMPY_LOOP = r"""
-import sys, time, ctypes
+import shutil, sys, time
 from fmpy import extract, read_model_description
 from fmpy.fmi2 import FMU2Slave, fmi2Real, fmi2ValueReference
 path, n = sys.argv[1], int(sys.argv[2])
 md = read_model_description(path)
-s = FMU2Slave(guid=md.guid, unzipDirectory=extract(path), modelIdentifier=md.coSimulation.modelIdentifier,
+unzipped = extract(path)
+s = FMU2Slave(guid=md.guid, unzipDirectory=unzipped, modelIdentifier=md.coSimulation.modelIdentifier,
               instanceName="m")
 s.instantiate()
 s.setupExperiment(startTime=0.0)
@@ -80,6 +82,7 @@ for k in range(n):
 print(1e6 * (time.perf_counter() - t0) / n)
 s.terminate()
 s.freeInstance()
+shutil.rmtree(unzipped, ignore_errors=True)
 """
 
 
