@@ -238,14 +238,25 @@ def main(argv=None) -> int:
         VARIANTS["built before"] = ("on", args.baseline_fmus.resolve())
     names = args.fmu or [n for n in REGISTRY if n != "RemotePlant"]
     hosts = args.hosts.split(",")
+    from tests.interop import c_host
+    from wmr_cosim.hosts.drivers import HostUnavailable, require_host
+
+    external = []
+    for host in ("libcosimpy", "ecospy"):
+        try:
+            require_host(host)
+            external.append(host)
+        except HostUnavailable as e:
+            print(f"skipping {host}: {e.reason}")
+    if c_host.gcc() is None:
+        print("skipping the C host: gcc is not installed")
+    hosts = [h for h in hosts if h in external or h == "fmpy" or (h == "chost" and c_host.gcc())]
     print(f"python {sys.version.split()[0]}, {os.cpu_count()} cores; load at start {load()}")
     targets = []
     with tempfile.TemporaryDirectory(prefix="wmr_bench_hosts_") as tmp:
         tmp = Path(tmp)
         timing = tmp / "timing.jsonl"
         if not args.no_calls:
-            from tests.interop import c_host
-
             exe = c_host.compile_host(tmp) if "chost" in hosts else None
             unpacked = {(n, v): c_host.unpack(d / f"{n}.fmu", tmp / "unpacked" / v / n)
                         for n in names for v, (_, d) in VARIANTS.items()}
@@ -290,8 +301,7 @@ def main(argv=None) -> int:
                 if p.returncode != 0:
                     raise RuntimeError(f"export-ssp failed:\n{p.stderr}")
                 systems[variant] = jacobi_system(ssps[variant].parent, d)
-            runs = [("wmr-cosim run", None), ("libcosimpy", None), ("ecospy", None),
-                    ("libcosimpy", []), ("ecospy", [])]
+            runs = [("wmr-cosim run", None)] + [(h, None) for h in external] + [(h, []) for h in external]
             walls: dict[tuple, list[float]] = {}
             stepping: dict[tuple, list[float]] = {}
             diffs: dict[str, tuple[float, float, int]] = {}
