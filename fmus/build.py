@@ -47,6 +47,7 @@ import importlib.util
 import json
 import os
 import shutil
+import signal
 import sys
 import tempfile
 import time
@@ -287,6 +288,34 @@ def _forget_modules(package: str) -> None:
         del sys.modules[mod]
 
 
+class _interrupts_between_fmus:
+    """Hold Ctrl-C back while one FMU is built, so it lands between two FMUs: an interrupt in the
+    middle of a build would leave its temporary folders behind (the bad-input catalogue saw it)."""
+
+    # A Python-level handler, not a signal mask: the kernel may hand SIGINT to any thread that
+    # does not block it (numpy's BLAS threads), and Python then raises in the main thread anyway.
+
+    def __enter__(self):
+        import threading
+
+        self.installed, self.old, self.caught = False, None, False
+        if threading.current_thread() is threading.main_thread():
+            self.old = signal.signal(signal.SIGINT, self._hold)
+            self.installed = True
+        return self
+
+    def _hold(self, signum, frame):
+        self.caught = True
+
+    def __exit__(self, *exc):
+        if self.installed:
+            # None: a handler not set from Python; Python's own is the one to put back then
+            signal.signal(signal.SIGINT, self.old if self.old is not None else signal.default_int_handler)
+            if self.caught and exc[0] is None:
+                raise KeyboardInterrupt   # the Ctrl-C held back, now that the FMU is complete
+        return False
+
+
 def build_all(out_dir: Path = DEFAULT_OUT, names=None, force: bool = False, log=None) -> list[Path]:
     """Build the FMUs ``names`` (default all of ``REGISTRY``) into ``out_dir``; return their paths.
 
@@ -312,7 +341,8 @@ def build_all(out_dir: Path = DEFAULT_OUT, names=None, force: bool = False, log=
         with tempfile.TemporaryDirectory(prefix="wmrfmu_stage_") as tmp:
             for n in todo:
                 t0 = time.perf_counter()
-                fmu = _build_one(n, out_dir, Path(tmp), digest)
+                with _interrupts_between_fmus():
+                    fmu = _build_one(n, out_dir, Path(tmp), digest)
                 (out_dir / f"{n}.fmu.stamp").write_text(json.dumps(
                     {"sources": digest, "fmu": _file_digest(fmu)}, indent=1) + "\n")
                 if log:
