@@ -29,28 +29,52 @@ def runs():
             for n in CONTROLLERS for c in ("without", "with")}
 
 
-@pytest.mark.parametrize("name", list(CONTROLLERS))
-def test_tracks_default_circle_below_1cm_without_disturbance(runs, name):
+#: Largest position error after 5 s on the default circle without disturbance [m]. RAC, AFC,
+#: IAFC and DOB share the RAC outer loop, whose sampled command leaves a standing error of
+#: 1.79-1.86 mm; F&L's computed torque on the exact model leaves about 1e-7 m. The bands are
+#: +-3 %: wide enough for rounding and numpy versions (the runs are deterministic), narrow enough
+#: that a gain, a sign or a one-step timing change moves a value out (a 1 % gain change moves
+#: it by about 1 %).
+MAX_ERROR_WITHOUT = {"IAFC": 1.857e-3, "AFC": 1.857e-3, "RAC": 1.858e-3, "DOB": 1.793e-3}
+
+
+@pytest.mark.parametrize("name", list(MAX_ERROR_WITHOUT))
+def test_rac_family_tracks_default_circle_to_its_known_error(runs, name):
     r = runs[(name, "without")]
-    assert max_position_error(r.time, r.x, r.y, r.x_r, r.y_r, t_start=5.0) < 0.01
+    err = max_position_error(r.time, r.x, r.y, r.x_r, r.y_r, t_start=5.0)
+    assert err == pytest.approx(MAX_ERROR_WITHOUT[name], rel=0.03)
 
 
-def test_fierro_lewis_degrades_at_least_tenfold_with_disturbance(runs):
+def test_fierro_lewis_tracks_default_circle_below_a_micrometre(runs):
+    # Observed 9.5e-8 m: the exact nominal model leaves only the sampling of the command.
+    r = runs[("F&L", "without")]
+    assert max_position_error(r.time, r.x, r.y, r.x_r, r.y_r, t_start=5.0) < 1e-6
+
+
+def test_fierro_lewis_degrades_by_orders_of_magnitude_with_disturbance(runs):
+    # 3.0e-7 % -> 2.06 %: the backstepping law has no disturbance rejection. The bounds leave a
+    # factor of about 3 either way around the values (a change in the disturbance or the gains
+    # would move them further).
     a = table1_metrics(runs[("F&L", "without")])["avg_pct"]
     b = table1_metrics(runs[("F&L", "with")])["avg_pct"]
-    assert b >= 10 * a
+    assert a < 1e-6 and 1.0 < b < 4.0
 
 
-@pytest.mark.parametrize("name", ["AFC", "IAFC", "DOB"])
-def test_compensated_controllers_keep_their_error_with_disturbance(runs, name):
+#: with / without disturbance, average %: AFC and IAFC 1.0042, DOB 1.078 (it estimates the
+#: disturbance from the wheel speed through a 100 rad/s filter, so it lags the harmonic part).
+@pytest.mark.parametrize("name, ratio", [("AFC", 1.0042), ("IAFC", 1.0042), ("DOB", 1.078)])
+def test_compensated_controllers_keep_their_error_with_disturbance(runs, name, ratio):
     a = table1_metrics(runs[(name, "without")])["avg_pct"]
     b = table1_metrics(runs[(name, "with")])["avg_pct"]
-    assert b <= 2 * a or b < 0.1
+    # 0.2 % on the ratio: the undisturbed error is the same run without the 6 N m and harmonic
+    # torques, so only an imperfect cancellation moves the ratio (uncompensated RAC: x 480).
+    assert b / a == pytest.approx(ratio, rel=2e-3)
 
 
 def test_uncompensated_rac_is_pushed_off_by_the_disturbance(runs):
+    # 19.5 %: the 6 N m constant torque alone pushes it about half a metre off the circle.
     b = table1_metrics(runs[("RAC", "with")])["avg_pct"]
-    assert b > 5.0
+    assert b == pytest.approx(19.48, rel=0.01)
 
 
 def test_afc_estimates_the_disturbance(runs):
@@ -93,10 +117,21 @@ def test_afc_filter_slows_but_converges():
     assert est[0] == pytest.approx(1.0 - math.exp(-0.1))
 
 
-def test_fuzzy_in_stays_in_band_during_a_run(runs):
+def test_fuzzy_in_during_a_run_is_the_fuzzy_map_of_the_measured_heading_error(runs):
+    # In step k the controller sees ref(t_k) and y(t_k), which the run records in row k; its IN
+    # is recorded in row k + 1. So IN must be the fuzzy map of sin(phi_r - phi) of the row
+    # before, to rounding (the same table look-up): not the band's middle, not a stale error.
+    from wmr_cosim.components.fuzzy import FuzzyInertia
+    from wmr_cosim.components.metrics import wrap
+
     r = runs[("IAFC", "with")]
-    assert np.all((r.IN_r[1:] >= 0.12) & (r.IN_r[1:] <= 0.36))
-    assert np.all((r.IN_l[1:] >= 0.12) & (r.IN_l[1:] <= 0.36))
+    fuzzy = FuzzyInertia()
+    e = wrap(r.phi_r[:-1] - r.phi[:-1])
+    want = np.array([fuzzy.estimate(v) for v in e])
+    np.testing.assert_allclose(r.IN_r[1:], want[:, 0], rtol=0, atol=1e-12)
+    np.testing.assert_allclose(r.IN_l[1:], want[:, 1], rtol=0, atol=1e-12)
+    # and it moves: the start transient's heading error takes IN well off 0.24 kg m^2
+    assert np.ptp(r.IN_r[1:]) > 1e-3 and np.ptp(r.IN_l[1:]) > 1e-3
 
 
 def meas_at(ref, **changes):

@@ -21,7 +21,9 @@ def test_fast_path_equals_skfuzzy(reference_values):
     xs, ref = reference_values
     fast = FuzzyInertia()
     got = np.array([fast.from_input(v) for v in xs])
-    assert np.max(np.abs(got - ref)) <= 1e-6
+    # The README and docs/model.md claim 2e-7 kg m^2: linear interpolation between 4001 nodes of
+    # the (piecewise smooth) centroid, observed 1.46e-7.
+    assert np.max(np.abs(got - ref)) <= 2e-7
 
 
 def test_vectorised_algorithm_equals_skfuzzy_to_rounding(reference_values):

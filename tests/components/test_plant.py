@@ -20,13 +20,22 @@ def test_constraint_times_null_space_is_zero_for_random_q():
         assert np.max(np.abs(constraint_matrix(P, q) @ null_space(P, q))) < 1e-14
 
 
-def test_paper_eq4_typo_breaks_the_constraint():
-    # With c = r / (2 d)... any other c than r/(2b) makes rows 2-3 of A S non-zero.
-    q = np.array([0.1, 0.2, 0.7, 0, 0])
-    S = null_space(P, q)
-    S_bad = S.copy()
-    S_bad[:3] *= (P.r / (2 * 0.03)) / P.c
-    assert np.max(np.abs(constraint_matrix(P, q) @ S_bad)) > 1e-3
+def test_wheels_roll_without_slipping_and_the_axle_does_not_skid():
+    # The plant's own motion, checked against rolling without slip written out here from r, b
+    # and d alone: P_o (a distance d behind P_c) moves along the heading only, and each wheel's
+    # contact point (P_o -+ b sideways) moves at r * dtheta. This is where the paper's eq. 4
+    # typo (c = r / (2h)) or c = r / b would show: the yaw rate would not match the wheels.
+    plant = WmrPlant(WmrParams(x0=0.3, y0=-0.2, phi0=0.7))
+    for k in range(400):
+        plant.step(k * 1e-3, 1e-3, 3.0 + 2.0 * math.sin(7e-3 * k), -1.5)
+    o = plant.outputs()
+    r, b, d = P.r, P.b, P.d
+    heading, lateral = np.array([math.cos(o.phi), math.sin(o.phi)]), np.array([-math.sin(o.phi), math.cos(o.phi)])
+    v_po = np.array([o.dx, o.dy]) - d * o.dphi * lateral       # v_Pc = v_Po + dphi x (d heading)
+    assert abs(v_po @ lateral) < 1e-12                             # no skid of the axle
+    v_right, v_left = v_po @ heading + b * o.dphi, v_po @ heading - b * o.dphi
+    assert v_right == pytest.approx(r * o.dtheta_r, rel=1e-12) and v_left == pytest.approx(r * o.dtheta_l, rel=1e-12)
+    assert abs(o.dtheta_r - o.dtheta_l) > 1.0 and abs(o.dphi) > 0.1  # it turns: the test sees c
 
 
 def test_reduced_mass_matrix_is_projection_of_full_model():

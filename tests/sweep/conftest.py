@@ -70,6 +70,17 @@ def study_text(text: str, out: Path, systems: Path, fmus: Path | None = None) ->
     return text.replace("{fmus}", fmus.as_posix()) if fmus is not None else text
 
 
+def _have_pyarrow() -> bool:
+    from wmr_cosim.sweep.study import _have_pyarrow as have
+
+    return have()
+
+
+#: Tests that read or write Parquet tables (the `parquet` extra; CI installs it).
+needs_pyarrow = pytest.mark.skipif(not _have_pyarrow(),
+                                   reason="needs pyarrow for Parquet study tables: pip install 'wmr-cosim[parquet]'")
+
+
 @pytest.fixture(scope="session")
 def serial_reference(tmp_path_factory, sweep_dirs):
     """STUDY_20 executed serially in this process, fresh instances per run: {run_id: row}.

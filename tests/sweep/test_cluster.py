@@ -63,7 +63,7 @@ def test_two_wheel_workers_equal_serial_runs_without_the_clients_files(
     res = run_study(study, scheduler=dask_cluster.address, figure=False)
     wall = time.perf_counter() - t
     assert res.executed == 20 and res.failed == 0
-    rows = read_table(tmp_path / "out" / "two.parquet")
+    rows = read_table(res.table)   # two.parquet, or two.csv without pyarrow
     same_rows(rows, serial_reference)
     host = socket.gethostname()
     assert len({r["worker"] for r in rows}) == 2 and f"{host}:{os.getpid()}" not in {r["worker"] for r in rows}

@@ -14,9 +14,10 @@ import pytest
 
 from wmr_cosim.sweep.study import read_table, run_study
 
-from .conftest import STUDY_20, same_rows
+from .conftest import STUDY_20, needs_pyarrow, same_rows
 
 @pytest.mark.slow
+@needs_pyarrow
 def test_local_cluster_equals_serial_runs(write_study, serial_reference, tmp_path):
     path = write_study(STUDY_20 % "cluster.parquet")
     res = run_study(path, workers=2, progress=False)
@@ -31,7 +32,11 @@ def test_local_cluster_equals_serial_runs(write_study, serial_reference, tmp_pat
 
 @pytest.mark.slow
 def test_killed_worker_loses_no_finished_run(write_study, serial_reference, tmp_path):
+    # Either table format: without pyarrow the study writes killed.csv.
     path = write_study(STUDY_20 % "killed.parquet")
+    from wmr_cosim.sweep.study import load_study
+
+    table = load_study(path).output
     killed = []
 
     def kill_one_worker(row, n_done, client):
@@ -41,11 +46,11 @@ def test_killed_worker_loses_no_finished_run(write_study, serial_reference, tmp_
             killed.append(pid)
             os.kill(pid, signal.SIGKILL)
             # Everything finished so far is in the table already.
-            assert len(read_table(tmp_path / "killed.parquet")) == 3
+            assert len(read_table(table)) == 3
 
     res = run_study(path, workers=2, on_result=kill_one_worker, figure=False)
     assert killed and res.executed == 20 and res.failed == 0
-    same_rows(read_table(tmp_path / "killed.parquet"), serial_reference)
+    same_rows(read_table(res.table), serial_reference)
 
 
 def test_interrupted_study_resumes(write_study, serial_reference, tmp_path):

@@ -158,3 +158,26 @@ def test_a_value_outside_the_fmus_range_is_refused_before_any_run(write_study):
     """)
     with pytest.raises(UserError, match=r"\[parameters.substeps\] sets plant.substeps = 0 .*out of its range >= 1"):
         load_study(path)
+
+
+def test_reading_a_missing_table_names_it_and_what_to_do(tmp_path):
+    from wmr_cosim.master.errors import UserError
+    from wmr_cosim.sweep.study import read_table, write_table
+
+    with pytest.raises(UserError, match=r"nothere\.csv: no such study table; run the study first"):
+        read_table(tmp_path / "nothere.csv")
+    # A study without pyarrow writes .csv where .parquet was asked for: the message points to it.
+    write_table(tmp_path / "t.csv", [{"run_id": "a", "status": "ok"}], ["run_id", "status"])
+    with pytest.raises(UserError, match=r"t\.parquet: no such study table \(there is t\.csv beside it\)"):
+        read_table(tmp_path / "t.parquet")
+
+
+def test_reading_parquet_without_pyarrow_says_how_to_install_it(tmp_path, monkeypatch):
+    from wmr_cosim.master.errors import UserError
+    from wmr_cosim.sweep import study
+
+    (tmp_path / "t.parquet").write_bytes(b"PAR1")
+    monkeypatch.setattr(study, "_have_pyarrow", lambda: False)
+    with pytest.raises(UserError, match=r"t\.parquet: reading a Parquet study table needs pyarrow: "
+                                        r"pip install 'wmr-cosim\[parquet\]'"):
+        study.read_table(tmp_path / "t.parquet")

@@ -907,11 +907,20 @@ def _have_pyarrow() -> bool:
 
 
 def read_table(path: str | Path) -> list[dict]:
-    """The rows of a study table (Parquet or CSV) as dicts; [] if it does not exist."""
+    """The rows of a study table (Parquet or CSV) as dicts.
+
+    A missing file, or a Parquet table without pyarrow, raises UserError naming the file and
+    what to do: an empty list would read as "no runs finished" (and did, in tests that looked
+    for a .parquet table a study without pyarrow had written as .csv)."""
     path = Path(path)
-    if not path.exists():
-        return []
+    if not path.is_file():
+        other = [q.name for q in (path.with_suffix(".csv"), path.with_suffix(".parquet")) if q != path and q.is_file()]
+        hint = f" (there is {other[0]} beside it)" if other else ""
+        raise UserError(f"{path}: no such study table{hint}; run the study first (wmr-cosim sweep STUDY.toml), "
+                        "or give the table's path")
     if path.suffix == ".parquet":
+        if not _have_pyarrow():
+            raise UserError(f"{path}: reading a Parquet study table needs pyarrow: pip install 'wmr-cosim[parquet]'")
         import pyarrow.parquet as pq
 
         return pq.read_table(path).to_pylist()
@@ -1008,7 +1017,7 @@ def run_study(study: Study | str | Path, *, workers: int | None = None,
     t_start = time.perf_counter()
     columns = study.columns
     wanted = {r["run_id"] for r in study.runs}
-    old = [r for r in read_table(study.output) if r.get("run_id") in wanted]
+    old = [r for r in read_table(study.output) if r.get("run_id") in wanted] if study.output.is_file() else []
     done = {r["run_id"] for r in old}
     skipped = len(done)
     todo = [r for r in study.runs if r["run_id"] not in done]
