@@ -5,6 +5,7 @@ import io
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 #: {file name: what each saved figure showed}, recorded as the report's figures are saved
@@ -42,7 +43,20 @@ def _record(fig, fname) -> None:
             if hasattr(handle, "get_linestyle") and hasattr(handle, "get_marker"):
                 lines.setdefault(text.get_text(), (handle.get_linestyle(), handle.get_linewidth(),
                                                    handle.get_marker(), handle.get_color()))
+    # What is drawn, per panel (keyed by its title, or its y label): line data, image arrays,
+    # bar heights; so tests check the plotted numbers, not only that a file was written.
+    data = {}
+    for ax in axes + insets:
+        key = ax.get_title(loc="left") or ax.get_title() or ax.get_ylabel()
+        data.setdefault(key, []).append({
+            "ylabel": ax.get_ylabel(),
+            "lines": [(line.get_label(), np.asarray(line.get_xdata(), float), np.asarray(line.get_ydata(), float),
+                       line.get_color()) for line in ax.get_lines()],
+            "images": [np.ma.filled(np.ma.asarray(im.get_array(), float), np.nan) for im in ax.get_images()],
+            "bars": [(c.get_label(), [b.get_height() for b in c]) for c in ax.containers],
+        })
     SAVED[Path(fname).name] = {
+        "data": data,
         "labels": [(ax.get_xlabel(), ax.get_ylabel()) for ax in axes + insets],
         "scales": [(ax.get_xscale(), ax.get_yscale()) for ax in axes],
         "axes_legends": sum(ax.get_legend() is not None for ax in axes + insets),

@@ -134,30 +134,31 @@ def test_progress_is_silent_when_off(capsys):
     assert capsys.readouterr().err == ""
 
 
-@pytest.mark.slow
-def test_table1_reproduces_committed_reference(report):
-    got = read_table(report / "table1.csv")
-    want = read_table(ROOT / "tests" / "data" / "table1_quick_reference.csv")
+#: table1.csv holds 6 significant digits (write_table1), so a recomputation agrees to half a unit
+#: of the 6th digit; the runs themselves are deterministic.
+TABLE_REL = 1e-5
+
+
+def _assert_table(got: dict, want: dict) -> None:
     assert got.keys() == want.keys()
     for key in want:
         for col, v in want[key].items():
-            assert got[key][col] == pytest.approx(v, rel=0.01), (key, col)
+            assert got[key][col] == pytest.approx(v, rel=TABLE_REL, abs=1e-12), (key, col)
+
+
+@pytest.mark.slow
+def test_table1_reproduces_committed_reference(report):
+    _assert_table(read_table(report / "table1.csv"), read_table(ROOT / "tests" / "data" / "table1_quick_reference.csv"))
 
 
 @pytest.mark.slow
 def test_paper_claims_that_hold(report):
+    # The quick report (8 s): F&L 2.34 % with against 1.6e-6 % without; AFC and IAFC x 1.04.
     t = read_table(report / "table1.csv")
-    assert t[("F&L", "with")]["avg_pct"] >= 10 * t[("F&L", "without")]["avg_pct"]
+    assert t[("F&L", "with")]["avg_pct"] >= 1e5 * t[("F&L", "without")]["avg_pct"]
     for c in ("AFC", "IAFC"):
         a, b = t[(c, "without")]["avg_pct"], t[(c, "with")]["avg_pct"]
-        assert b <= 2 * a or b < 0.1
-
-
-def test_full_reference_table_is_consistent_with_the_claims():
-    # The committed 20 s Table 1 (make paper) shows the same claims.
-    t = read_table(ROOT / "tests" / "data" / "table1_reference.csv")
-    assert t[("F&L", "with")]["avg_pct"] >= 10 * t[("F&L", "without")]["avg_pct"]
-    assert t[("AFC", "with")]["avg_pct"] <= 2 * t[("AFC", "without")]["avg_pct"]
+        assert 1.0 <= b / a <= 1.06, (c, b / a)
 
 
 @pytest.mark.slow
@@ -167,11 +168,7 @@ def test_full_table1_reproduces_committed_reference(tmp_path):
 
     build_all(tmp_path / "fmus")
     metrics, _, _ = run_table1(tmp_path, 20.0, tmp_path / "fmus")
-    got = read_table(write_table1(tmp_path, metrics))
-    want = read_table(ROOT / "tests" / "data" / "table1_reference.csv")
-    for key in want:
-        for col, v in want[key].items():
-            assert got[key][col] == pytest.approx(v, rel=0.01), (key, col)
+    _assert_table(read_table(write_table1(tmp_path, metrics)), read_table(ROOT / "tests" / "data" / "table1_reference.csv"))
 
 
 def test_shared_style_units_and_prefixes():
