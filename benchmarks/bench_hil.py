@@ -12,7 +12,14 @@ from the two summaries. Cases (``--cases``, default all):
 - ``lockstep-rt``: the same paced at 1 kHz: round trip and the master's overruns;
 - ``fmu-rt``: the all-FMU system (WmrPlant) paced at 1 kHz: overruns and lateness percentiles;
 - ``realtime-rt``: RemotePlant in real-time mode against the emulator's own 1 kHz clock, paced
-  at 1 kHz: overruns, stale steps, round trip of the acknowledged commands.
+  at 1 kHz: overruns, stale steps, round trip of the acknowledged commands;
+- ``floor``: what the machine itself allows, in a fresh process with the master's real-time
+  settings (SCHED_FIFO, timer slack, frozen collector) and no work at all: (1) the pacer's wait
+  (sleep to 250 us before each 1 kHz release, then spin) with an empty step, its overruns counted
+  as the master counts them; (2) a bare spin on the clock for as long, counting the times the
+  thread lost the CPU for more than 50 us. The steal time (/proc/stat) and the thread's
+  run-queue wait over each part say where the time went. Overruns of ``fmu-rt`` near the floor's
+  are the machine's, not the master's.
 
 Targets (issue 17, on a quiet 2-core machine): fmu-rt at most 5 overruns (lateness > 50 us) per
 10,000 steps; realtime-rt at most 20 overruns and at most 1 % stale steps per 10,000 steps;
@@ -43,7 +50,7 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 FMUS = ["Trajectory", "Disturbance", "IafcController", "WmrPlant", "RemotePlant"]
-CASES = ("breakdown", "lockstep", "lockstep-rt", "fmu-rt", "realtime-rt")
+CASES = ("breakdown", "floor", "lockstep", "lockstep-rt", "fmu-rt", "realtime-rt")
 PLAIN_ENV = {"WMR_COSIM_RT_SPIN": "0", "WMR_COSIM_RT_PRIORITY": "0", "WMR_COSIM_RT_GC": "0"}
 CLI = [sys.executable, "-m", "wmr_cosim.master.cli"]
 
@@ -234,9 +241,88 @@ def breakdown(args) -> dict:
     return {"case": "breakdown", "costs": costs, "echo": echo, "load": load()}
 
 
+FLOOR = r"""
+import json, sys, time
+from wmr_cosim.master.observers.pacing import (OVERRUN_THRESHOLD, GcPause, PacingOptions, RealtimeThread,
+                                               delays_since, os_delays)
+n, plain = int(sys.argv[1]), sys.argv[2] == "plain"
+opts = PacingOptions(spin=0.0, priority=0, gc=False) if plain else PacingOptions()
+gcp = GcPause().start() if opts.gc else None
+rt = RealtimeThread(opts.priority, opts.cpu).apply()
+perf, sleep, period, spin = time.perf_counter, time.sleep, 1e-3, opts.spin
+out = {"scheduling": rt.text()}
+# (1) the pacer's wait with an empty step
+d0 = os_delays()
+late, woke_late = [], 0
+wall0 = perf()
+for k in range(n):
+    target = wall0 + (k + 1) * period
+    now = woke = perf()
+    if now < target - spin:
+        sleep(target - spin - now)
+        woke = perf()
+    while True:
+        now = perf()
+        if now >= target:
+            break
+    late.append(now - target)
+    woke_late += now - target > OVERRUN_THRESHOLD and woke - target > OVERRUN_THRESHOLD
+out["paced"] = {"overruns": sum(x > OVERRUN_THRESHOLD for x in late), "woke_late": woke_late, "max": max(late),
+                "os_delays": delays_since(d0)}
+# (2) a bare spin for as long, in 0.5 s bursts 50 ms apart (a SCHED_FIFO thread that spins for
+# over 0.95 s is throttled by the kernel for 50 ms, sched_rt_runtime_us): every gap between two
+# clock readings over the threshold
+d0 = os_delays()
+gaps = []
+left = n * period
+while left > 0:
+    burst = min(0.5, left)
+    left -= burst
+    last = perf()
+    end = last + burst
+    while last < end:
+        now = perf()
+        if now - last > OVERRUN_THRESHOLD:
+            gaps.append(now - last)
+        last = now
+    sleep(0.05)
+out["spin"] = {"gaps": len(gaps), "max": max(gaps, default=0.0), "lost": sum(gaps), "os_delays": delays_since(d0)}
+rt.restore()
+if gcp is not None:
+    gcp.stop()
+print(json.dumps(out))
+"""
+
+
+def floor(args) -> dict:
+    """The machine's floor: the pacer's wait with nothing to do, and a bare spin (FLOOR)."""
+    env = dict(os.environ)
+    if args.master_cpu is not None:
+        env["WMR_COSIM_RT_CPU"] = str(args.master_cpu)
+    p = subprocess.run([sys.executable, "-c", FLOOR, str(args.steps), "plain" if args.plain else "rt"],
+                       cwd=ROOT, env=env, capture_output=True, text=True, check=True)
+    f = json.loads(p.stdout)
+    per = 1e4 / args.steps
+
+    def os_text(d):
+        d = d or {}
+        return ", ".join(f"{k.replace('_', ' ')} {1e3 * v:.1f} ms" for k, v in d.items())
+
+    pc, sp = f["paced"], f["spin"]
+    print(f"floor        {args.steps} releases, no work ({f['scheduling']}): {per * pc['overruns']:.0f} overruns "
+          f"per 10,000 ({per * pc['woke_late']:.0f} woken late), worst {us(pc['max'])} us ({os_text(pc['os_delays'])}); bare spin as long: lost the CPU "
+          f"> 50 us {per * sp['gaps']:.0f} times per 10 s, {1e3 * sp['lost']:.1f} ms in all, longest {us(sp['max'])} us "
+          f"({os_text(sp['os_delays'])})  [{load()}]", flush=True)
+    return {"case": "floor", "overruns": per * pc["overruns"], "woke_late": per * pc["woke_late"],
+            "spin_gaps": per * sp["gaps"], "floor": f,
+            "load": load()}
+
+
 def one_case(case: str, tmp: Path, fmus: Path, args, i: int) -> dict:
     if case == "breakdown":
         return breakdown(args)
+    if case == "floor":
+        return floor(args)
     n = args.steps
     tag = f"{case}-{i}"
     res: dict = {"case": case}
@@ -263,8 +349,11 @@ def one_case(case: str, tmp: Path, fmus: Path, args, i: int) -> dict:
         res["overruns"] = p["overruns_per_10000"]
         sched = p["scheduling"]
         res["finished_late"] = 1e4 * p["finished_late"] / p["releases"]
-        line += (f"; {p['overruns_per_10000']:.0f} overruns per 10,000 steps ({res['finished_late']:.0f} finished "
-                 f"late); lateness {figs(p['lateness'])}; sleeps woke late by {figs(p['sleep_overshoot'])}; "
+        causes = p["overrun_causes"]
+        res["woke_late"] = 1e4 * causes["late_wake_up"] / p["releases"]
+        line += (f"; {p['overruns_per_10000']:.0f} overruns per 10,000 steps ({res['finished_late']:.0f} the step's "
+                 f"work, {res['woke_late']:.0f} woken late, {1e4 * causes['while_spinning'] / p['releases']:.0f} "
+                 f"while spinning); lateness {figs(p['lateness'])}; sleeps woke late by {figs(p['sleep_overshoot'])}; "
                  f"{sched['policy']}" + (f" ({'; '.join(sched['notes'])})" if sched["notes"] else ""))
     if links:
         link = links["plant"]
@@ -321,7 +410,7 @@ def main() -> None:
             continue
         runs = [r for r in results if r["case"] == case]
         parts = []
-        for key in ("overruns", "finished_late", "stale_pct", "rtt_p50", "rtt_p99"):
+        for key in ("overruns", "spin_gaps", "finished_late", "woke_late", "stale_pct", "rtt_p50", "rtt_p99"):
             vals = [r[key] for r in runs if key in r]
             if vals:
                 m = statistics.median(vals)

@@ -98,7 +98,8 @@ class RunStats:
         ``overhead_fraction`` (of the loop's time not spent waiting), ``fmu_time_by_instance``,
         ``pacing`` (None unless paced: ``period``, ``spin``, ``overrun_threshold``, ``releases``,
         ``overruns``, ``overruns_per_10000``, ``finished_late`` (steps whose work ended more than the
-        threshold after the next release: the count before issue 17), ``lateness`` and ``busy`` as ``p50``, ``p99``,
+        threshold after the next release: the count before issue 17), ``overrun_causes`` (``work``,
+        ``late_wake_up``, ``while_spinning``: why each overrun was late), ``lateness`` and ``busy`` as ``p50``, ``p99``,
         ``p99.9``, ``max``, ``mean``, ``n``, ``sleep_overshoot`` (the same figures: how late
         each sleep before the spin woke up), ``worst_at``, ``wait``, ``scheduling`` (``policy``,
         ``priority``, ``cpu``, ``notes``), ``os_delays`` (``run_queue``: the stepping thread
@@ -183,7 +184,7 @@ def _pacing_lines(st: RunStats) -> list[str]:
     lines = [
         f"real-time pacing x{st.realtime_factor:g} (period {_us(p['period'])}, spin {_us(p['spin'])}; {how})",
         f"  lateness {_figures(p['lateness'])}{worst_at}; {p['overruns']} overruns (> {_us(p['overrun_threshold'])}) "
-        f"= {p['overruns_per_10000']:.1f} per 10,000 steps",
+        f"= {p['overruns_per_10000']:.1f} per 10,000 steps" + _causes(p.get("overrun_causes"), p["overruns"]),
         f"  busy per step {_figures(p['busy'])}; sleeps woke late by {_figures(p['sleep_overshoot'])}",
     ]
     od = p.get("os_delays") or {}
@@ -193,6 +194,14 @@ def _pacing_lines(st: RunStats) -> list[str]:
             for k, v in od.items()))
     lines += [f"  real-time: {note}" for note in sched["notes"]]
     return lines
+
+
+def _causes(c: dict | None, n: int) -> str:
+    """ "(3 the step's work, 40 woken late, 2 while spinning)" for n > 0 overruns."""
+    if not c or not n:
+        return ""
+    return (f" ({c['work']} the step's own work, {c['late_wake_up']} woken late by the OS, "
+            f"{c['while_spinning']} lost the CPU while spinning)")
 
 
 def _link_line(name: str, link: dict) -> str:

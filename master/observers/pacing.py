@@ -345,6 +345,7 @@ class Pacer(Observer):
         threshold = OVERRUN_THRESHOLD
         overruns = 0
         finished_late = 0    # steps whose work ended past the next release (+ threshold)
+        woke_late = 0        # overruns whose sleep returned past the release (+ threshold)
         worst = 0.0
         worst_k = -1
         waited = 0.0
@@ -354,13 +355,15 @@ class Pacer(Observer):
         demoted = False
 
         def wait(k: int) -> None:
-            nonlocal overruns, finished_late, worst, worst_k, waited, start
+            nonlocal overruns, finished_late, woke_late, worst, worst_k, waited, start
             nonlocal gc_pending, demoted
             now = perf()
             busy_add(now - start)
             target = wall0 + (k + 1) * period
-            if now - target > threshold:
+            work_late = now - target > threshold
+            if work_late:
                 finished_late += 1
+            woke = 0.0
             if gcp is not None:
                 if (k + 1) % every == 0:
                     gc_pending = True
@@ -373,7 +376,8 @@ class Pacer(Observer):
                 wake = target - spin
                 if now < wake:
                     sleep(wake - now)
-                    wake_add(perf() - wake)
+                    woke = perf()
+                    wake_add(woke - wake)
                 while True:
                     now = perf()
                     if now >= target:
@@ -385,6 +389,8 @@ class Pacer(Observer):
                 worst_k = k + 1
             if late > threshold:
                 overruns += 1
+                if not work_late and woke - target > threshold:
+                    woke_late += 1
                 if late > DEMOTE_AFTER and not demoted and rt.priority:
                     demoted = True
                     rt.demote(f"the run fell {1e3 * late:.0f} ms behind at t = {t0 + (k + 1) * h:.6g} s "
@@ -395,13 +401,14 @@ class Pacer(Observer):
         def report() -> None:
             stats = ex.stats
             stats.overruns, stats.worst_lateness, stats.pacing_wait = overruns, worst, waited
-            stats.pacing = self._figures(period, overruns, finished_late, late_hist, busy_hist, wake_hist,
-                                         t0 + worst_k * h if worst_k >= 0 else None, waited, delays0)
+            stats.pacing = self._figures(period, overruns, finished_late, woke_late, late_hist, busy_hist,
+                                         wake_hist, t0 + worst_k * h if worst_k >= 0 else None, waited, delays0)
 
         self._report = report
         return wait
 
-    def _figures(self, period, overruns, finished_late, late, busy, wake, worst_at, waited, delays0) -> dict:
+    def _figures(self, period, overruns, finished_late, woke_late, late, busy, wake, worst_at, waited,
+                 delays0) -> dict:
         n = late.n
         return {
             "factor": self.ex.realtime,
@@ -412,6 +419,11 @@ class Pacer(Observer):
             "overruns": overruns,
             "overruns_per_10000": 1e4 * overruns / n if n else 0.0,
             "finished_late": finished_late,
+            # Why each overrun was late: the step's own work ended past the release; else the
+            # sleep before it returned past the release (the OS or the hypervisor woke the thread
+            # late); else the thread lost the CPU while spinning (or a collection ran).
+            "overrun_causes": {"work": min(finished_late, overruns), "late_wake_up": woke_late,
+                               "while_spinning": max(0, overruns - min(finished_late, overruns) - woke_late)},
             "lateness": late.figures(),
             "worst_at": worst_at,
             "busy": busy.figures(),

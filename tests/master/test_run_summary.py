@@ -5,6 +5,7 @@ from __future__ import annotations
 import gc
 import json
 import os
+import time
 
 import pytest
 
@@ -153,3 +154,25 @@ def test_latency_histogram_percentiles():
         width = 1e-6 if exact < 1e-3 else 1e-5 if exact < 1e-2 else 1e-4 if exact < 0.1 else 0.0
         assert exact <= h.percentile(q) <= exact + width + 1e-12, q
     assert LatencyHistogram().figures() == {"p50": 0.0, "p99": 0.0, "p99.9": 0.0, "max": 0.0, "mean": 0.0, "n": 0}
+
+
+def test_overruns_are_put_down_to_their_cause(mass_spring, tmp_path, capsys, monkeypatch):
+    # Every sleep made to wake 1 ms late: the overruns are the OS's late wake-ups, not the work.
+    p = mass_spring(stop=0.2, step=0.005)
+    real_sleep = time.sleep
+    monkeypatch.setattr(pacing.time, "sleep", lambda s: real_sleep(s + 1e-3))
+    js = tmp_path / "late_wake.json"
+    assert main(["run", str(p), "--out", str(tmp_path / "a.csv"), "--realtime", "2", "--summary", str(js)]) == 0
+    pc = _summary(js)["pacing"]
+    c = pc["overrun_causes"]
+    assert pc["overruns"] >= 35 and c["late_wake_up"] >= pc["overruns"] - 2 and c["work"] <= 2
+    assert sum(c.values()) == pc["overruns"]
+    assert "woken late by the OS" in capsys.readouterr().err
+    monkeypatch.setattr(pacing.time, "sleep", real_sleep)
+    # A period (5 us) far shorter than a step: every release is missed by the step's own work.
+    js = tmp_path / "work.json"
+    assert main(["run", str(p), "--out", str(tmp_path / "b.csv"), "--realtime", "1000", "--summary", str(js)]) == 0
+    pc = _summary(js)["pacing"]
+    c = pc["overrun_causes"]
+    assert pc["overruns"] >= 35 and c["work"] == pc["finished_late"] >= pc["overruns"] - 2
+    assert sum(c.values()) == pc["overruns"]
