@@ -147,6 +147,12 @@ def jacobi_system(tmp: Path, fmus: Path) -> Path:
     text = (ROOT / "systems" / "iafc_circle.toml").read_text()
     text = text.replace('"../build/fmus/', f'"{fmus.as_posix()}/')
     text = text.replace('algorithm = "gauss-seidel"', 'algorithm = "jacobi"')
+    # What the hosts run: an SSP has no same-step connection (export-ssp writes `=>` as a
+    # plain one), so every input holds its producer's output of the previous communication point.
+    text = text.replace('"controller => plant"', '"controller -> plant"')
+    if "=>" in text:
+        raise SystemExit(f"bench_hosts: {ROOT / 'systems' / 'iafc_circle.toml'} has a same-step connection the "
+                         "SSP cannot carry; update jacobi_system()")
     text = text.replace('output = "../results/', f'output = "{tmp.as_posix()}/')
     path = tmp / "iafc_circle_jacobi.toml"
     path.write_text(text)

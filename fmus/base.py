@@ -283,6 +283,25 @@ _VARIABLE_CLASS = {float: UnitReal, int: RangedInteger, bool: Boolean, str: Stri
 _CONVERT = {float: float, int: int, bool: bool, str: str}
 
 
+#: A communication point this close to origin + k * step (relative to the step), or a step this
+#: close to the grid's step, is taken as the grid's (ComponentSlave.do_step): far above the
+#: rounding of a host's time keeping (about 1e-16 s per step), far below any change of time or
+#: step a host would make on purpose.
+GRID_SNAP = 1e-6
+
+
+def grid_step(h: float) -> float:
+    """The step of a time grid: ``h`` as its shortest decimal within rounding of it (1e-14
+    relative, about 64 ulps), so that the rounding in a host's first step (libcosim passes
+    (t0 + dt) - t0: 1e-3 + 9e-19 for t0 = 0.25 s) does not become the grid's step. A step that is
+    no short decimal (1/3 s) moves by at most 1e-14 of itself."""
+    for digits in range(1, 18):
+        d = float(f"{h:.{digits}g}")
+        if abs(d - h) <= 1e-14 * h:
+            return d
+    return h
+
+
 class ComponentSlave(Fmi2Slave):
     """FMI 2.0 co-simulation slave over one pure component.
 
@@ -320,6 +339,7 @@ class ComponentSlave(Fmi2Slave):
         self._out: list[float] = [math.nan] * len(self.output_names)
         self._start_time = 0.0
         self._time = 0.0
+        self._grid = None
         self._initialized = False
         self._failed: str | None = None
         # The outputs' start values: the component with default parameters at t = 0, so the
@@ -472,10 +492,12 @@ class ComponentSlave(Fmi2Slave):
     def setup_experiment(self, start_time: float, stop_time=None, tolerance=None):
         self._start_time = float(start_time)
         self._time = self._start_time
+        self._grid = None
 
     def exit_initialization_mode(self):
         self._initialized = True
         self._time = self._start_time
+        self._grid = None   # (origin, step) of the communication points, set by the first step
         try:
             self.component = self.make_component(self._make_params())
             self._refresh_outputs()
@@ -505,6 +527,19 @@ class ComponentSlave(Fmi2Slave):
         if (self._failed is None and self._initialized and 0.0 < step_size < math.inf
                 and -math.inf < current_time < math.inf and math.isfinite(sum(inputs))):
             try:
+                # Hosts keep time in their own ways: ecos adds the step to its time, libcosim
+                # counts nanoseconds and passes (t + dt) - t as the step; both are a few ulps off
+                # t0 + k h. Snapped to the grid of the first step (origin and size), the block
+                # sees the same times and steps in every host, so its results do not depend on
+                # how the host keeps time. Only within GRID_SNAP: a step of another size starts
+                # a new grid, and a time off the grid is kept.
+                grid = self._grid
+                if grid is None or abs(step_size - grid[1]) > GRID_SNAP * grid[1]:
+                    self._grid = grid = (current_time, grid_step(step_size))
+                origin, step_size = grid
+                on_grid = origin + round((current_time - origin) / step_size) * step_size
+                if abs(on_grid - current_time) <= GRID_SNAP * step_size:
+                    current_time = on_grid
                 self._out = self.step_outputs(current_time, step_size, inputs)
                 self._time = current_time + step_size
                 return True
@@ -545,6 +580,7 @@ class ComponentSlave(Fmi2Slave):
                        **dict(zip(self.output_names, self._out))},
             "start_time": self._start_time,
             "time": self._time,
+            "grid": self._grid,
             "initialized": self._initialized,
             "component": copy.deepcopy(self.component_state()) if self._initialized else None,
         }
@@ -571,6 +607,8 @@ class ComponentSlave(Fmi2Slave):
         self._values = values
         self._start_time = float(state["start_time"])
         self._time = float(state["time"])
+        grid = state.get("grid")
+        self._grid = (float(grid[0]), float(grid[1])) if grid is not None else None
         self._initialized = bool(state["initialized"])
         self._failed = None
         if self._initialized:

@@ -243,3 +243,56 @@ def test_setting_a_parameter_after_initialisation_is_refused_and_logged():
     s.set_real([by_name["tau_r"], by_name["r"]], [0.5, 1.0])
     assert values(s, ["tau_r", "r"]) == [0.5, WmrParams().r]
     assert any("parameter r is fixed" in m for m in errors(s))
+
+
+def _drive(cls, times, steps, **params):
+    s = make(cls, start_time=times[0], **params)
+    out = []
+    for t, h in zip(times, steps):
+        assert s.do_step(t, h)
+        out.append(values(s, REFERENCE_OUTPUTS if cls is Trajectory else ("tau_d_r", "tau_d_l")))
+    return s, out
+
+
+@pytest.mark.parametrize("cls", [Trajectory, Disturbance])
+def test_results_do_not_depend_on_how_the_host_keeps_time(cls):
+    # Our master passes t0 + k h; ecos adds h to its time (t += h); libcosim counts nanoseconds
+    # and passes (t + dt) - t as the step. The last two are a few ulps off the grid, which moved
+    # the reference and the harmonic disturbance by 1e-12 and the closed loop's torques by 1e-9.
+    n, h, t0 = 3000, 1e-3, 0.25
+    grid = [t0 + k * h for k in range(n)]
+    acc = [t0]
+    for _ in range(n - 1):
+        acc.append(acc[-1] + h)
+    ns = [round(t0 * 1e9) + k * 1_000_000 for k in range(n + 1)]
+    libcosim_t = [v / 1e9 for v in ns[:-1]]
+    libcosim_h = [ns[k + 1] / 1e9 - ns[k] / 1e9 for k in range(n)]
+    assert acc != grid and libcosim_h != [h] * n          # the hosts really are off the grid
+    params = {"harmonic_amplitude": 3.0, "harmonic_frequency": 0.5, "harmonic_offset": 3.0} if cls is Disturbance else {}
+    _, want = _drive(cls, grid, [h] * n, **params)
+    for times, steps in ((acc, [h] * n), (libcosim_t, libcosim_h)):
+        _, got = _drive(cls, times, steps, **params)
+        assert got == want                                 # bit for bit
+
+
+def test_a_time_off_the_grid_or_a_new_step_size_is_kept():
+    traj = TrajectoryParams().build()
+    s = make(Trajectory)
+    assert s.do_step(0.0, 0.01) and s.do_step(0.01, 0.01)
+    # 3e-6 s off the grid: more than rounding, so it is a time the host means
+    assert s.do_step(0.02 + 3e-8, 0.01)
+    assert values(s, REFERENCE_OUTPUTS) == list(traj(0.02 + 3e-8 + 0.01))
+    # a new step size starts a new grid at that time (a variable-step host)
+    assert s.do_step(0.03 + 3e-8, 0.004)
+    assert values(s, REFERENCE_OUTPUTS) == list(traj(0.03 + 3e-8 + 0.004))
+    assert s._grid == (0.03 + 3e-8, 0.004)
+
+
+def test_the_time_grid_is_part_of_the_fmu_state():
+    s = make(Trajectory)
+    for k in range(3):
+        s.do_step(k * 1e-3, 1e-3)
+    state = WmrPlant._fmu_state_from_bytes(Trajectory._fmu_state_to_bytes(s._get_fmu_state()))
+    fresh = make(Trajectory)
+    fresh._set_fmu_state(state)
+    assert fresh._grid == s._grid == (0.0, 1e-3)
