@@ -133,11 +133,17 @@ def mass_matrix(p: WmrParams, extra_mass: float = 0.0, extra_inertia: float = 0.
     return np.array([[a, o], [o, a]])
 
 
+def coriolis_gain(p: WmrParams, extra_mass: float = 0.0) -> float:
+    """The gain k of V_bar = k dphi [dtheta_l, -dtheta_r]: k = (r^2 / (2 b)) d (m_c + extra_mass)
+    (kg m^2), with a payload at P_c. The one source of V_bar: :func:`coriolis` and the
+    integrator's constants (:class:`WmrPlant`) both take it from here."""
+    return p.r ** 2 / (2.0 * p.b) * p.d * (p.m_c + extra_mass)
+
+
 def coriolis(p: WmrParams, u: np.ndarray, extra_mass: float = 0.0) -> np.ndarray:
     """Reduced centripetal/Coriolis vector V_bar(u) (N m)."""
     wr, wl = float(u[0]), float(u[1])
-    dphi = p.c * (wr - wl)
-    k = p.r ** 2 / (2.0 * p.b) * (p.m_c + extra_mass) * p.d * dphi
+    k = coriolis_gain(p, extra_mass) * (p.c * (wr - wl))
     return np.array([k * wl, -k * wr])
 
 
@@ -226,12 +232,13 @@ class WmrPlant:
         self.params = params if params is not None else WmrParams()
         p = self.params
         self._c = p.c
+        # M_bar^-1 and V_bar's gain per payload phase, from mass_matrix() and coriolis_gain(),
+        # the functions the model tests check: the integrator keeps no formula of its own.
         self._M = [mass_matrix(p), mass_matrix(p, p.payload_mass, p.payload_inertia)]
         self._Minv = [np.linalg.inv(M) for M in self._M]
         # Plain floats in the hot path: 2x2 numpy operations cost more than they compute.
         self._Mi = [tuple(float(v) for v in Mi.ravel()) for Mi in self._Minv]
-        rb = p.r ** 2 / (2.0 * p.b) * p.d
-        self._kv = [rb * p.m_c, rb * (p.m_c + p.payload_mass)]
+        self._kv = [float(coriolis_gain(p)), float(coriolis_gain(p, p.payload_mass))]
         # Per payload phase, the constants of the state derivative and the derivative itself.
         self._deriv_constants = [(0.5 * p.r, self._c, p.d, self._kv[k], p.friction_viscous, p.friction_coulomb,
                                   p.friction_eps, *self._Mi[k]) for k in (0, 1)]
