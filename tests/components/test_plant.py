@@ -185,6 +185,24 @@ def test_sensor_outputs_without_noise_are_exact():
     np.testing.assert_allclose([o.ddtheta_r, o.ddtheta_l], acc, rtol=1e-12)
 
 
+@pytest.mark.parametrize("payload", [False, True])
+def test_integrator_acceleration_is_mass_matrix_and_coriolis(payload):
+    # The integrator's own derivative (not the sensor's) against mass_matrix() and coriolis(), the
+    # functions the projection tests check: one step of h = 1e-7 gives (w1 - w0) / h = a + O(h a')
+    # plus rounding ~1e-8 rad/s^2: 5e-9 relative observed, 1e-6 allowed. A doubled V_bar shifts a
+    # by 7-9 % here.
+    p = WmrParams(dtheta_r0=6.0, dtheta_l0=1.0, payload_mass=15.0 if payload else 0.0,
+                  payload_inertia=4.0 if payload else 0.0, payload_time=0.5)
+    t = 1.0 if payload else 0.0
+    plant = WmrPlant(p)
+    h = 1e-7
+    plant.step(t, h, 1.2, -0.4, 0.1, 0.2)
+    a = (np.array(plant.state[5:7]) - [6.0, 1.0]) / h
+    extra = (15.0, 4.0) if payload else (0.0, 0.0)
+    want = np.linalg.solve(mass_matrix(p, *extra), np.array([1.1, -0.6]) - coriolis(p, [6.0, 1.0], extra[0]))
+    np.testing.assert_allclose(a, want, rtol=1e-6)
+
+
 def test_noise_is_seeded_and_restorable():
     p = WmrParams(noise_accel_std=0.5, noise_torque_std=0.1, noise_seed=7)
     a, b = WmrPlant(p), WmrPlant(p)
