@@ -93,7 +93,9 @@ def test_closed_loop_ssp_equals_fmpy(host, project_fmus, tmp_path, controller):
 
 def test_shipped_system_as_ssp_equals_our_master(host, project_fmus, tmp_path):
     """systems/iafc_circle.toml run by our master (Jacobi, the hosts' scheme) and, exported as
-    SSP, by the host: every recorded output equal within 1e-9; the SSP imports back equal."""
+    SSP, by the host: every recorded output equal bit for bit (the FMUs snap the hosts' times to
+    their grid, fmus/base.py; before, ecos' accumulated time left 1.7e-11 and libcosim's
+    nanosecond steps 2.9e-9); the SSP imports back equal."""
     from pathlib import Path
 
     from wmr_cosim.master import load_system
@@ -115,7 +117,7 @@ def test_shipped_system_as_ssp_equals_our_master(host, project_fmus, tmp_path):
     for key in res:
         if key == "time" or key not in ours.dtype.names:
             continue
-        np.testing.assert_allclose(res[key], ours[key], rtol=0, atol=TOL, err_msg=key)
+        np.testing.assert_array_equal(res[key], ours[key], err_msg=key)
         compared += 1
     assert compared >= 30
     back = import_ssp(ssp, tmp_path / "imported")
