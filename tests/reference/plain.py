@@ -174,15 +174,20 @@ def triangles(lo: float, hi: float, x: np.ndarray) -> np.ndarray:
     return np.array([np.clip(1 - np.abs(x - c) / width, 0.0, 1.0) for c in centres])
 
 
-def integral(f: np.ndarray, x: np.ndarray) -> float:
-    """Trapezoid rule."""
-    return float(np.sum((f[1:] + f[:-1]) / 2 * np.diff(x)))
+def area_and_moment(f: np.ndarray, y: np.ndarray) -> tuple[float, float]:
+    """Integrals of f and of y f for f linear between the grid points (exact then)."""
+    dy, f1, f2, y1, y2 = np.diff(y), f[:-1], f[1:], y[:-1], y[1:]
+    area = np.sum(dy * (f1 + f2) / 2)
+    moment = np.sum(dy * (y1 * (2 * f1 + f2) + y2 * (f1 + 2 * f2)) / 6)
+    return float(area), float(moment)
 
 
 class FuzzyIN:
     """Mamdani: input sin(e_phi) in [-1, 1] (NB..PB), outputs IN_R, IN_L (VS..VL); rule k: k-th
     input set -> k-th IN_R set and (6-k)-th IN_L set; min, max, centroid on a uniform grid of
-    ``points`` output values (trapezoid rule, so the error shrinks as 1 / points^2)."""
+    ``points`` output values. The aggregate is piecewise linear; integrated as linear between
+    grid points it is exact but for the cells holding a kink off the grid (where a set is cut at
+    a firing level), an error that shrinks as 1 / points^2 (under 7e-9 kg m^2 at 4801 points)."""
 
     def __init__(self, points: int = 4801, band=IN_BAND):
         self.y = np.linspace(band[0], band[1], points)
@@ -190,7 +195,8 @@ class FuzzyIN:
 
     def centroid(self, firing: np.ndarray) -> float:
         aggregate = np.max(np.minimum(firing[:, None], self.sets), axis=0)
-        return integral(self.y * aggregate, self.y) / integral(aggregate, self.y)
+        area, moment = area_and_moment(aggregate, self.y)
+        return moment / area
 
     def __call__(self, e_phi: float) -> tuple[float, float]:
         s = min(1.0, max(-1.0, math.sin(e_phi)))
