@@ -1,7 +1,8 @@
 """A second, deliberately plain implementation of the Table 1 loop and its metric (issue 18).
 
 Written from the paper (Tang, Mailah & Jalil 2006), ``shared/design/model-notes.md`` and
-``docs/model.md``, not from ``components/``: nothing is imported from the project. The
+``docs/model.md``, not from ``components/`` (read only to learn which sensor reading and which
+sample each block uses): nothing is imported from the project. The
 parameter values are written out below (the test checks them against the shipped defaults
 and system files). Every block is written the straightforward way, favouring readability over
 speed:
@@ -16,6 +17,8 @@ speed:
   implication, max aggregation and centroid on a fine uniform output grid;
 * Fierro & Lewis: Kanayama's kinematic law backstepped into computed torque (departure 8
   gains);
+* beyond Table 1, the two other shipped controllers: RAC with computed torque and RAC with a
+  disturbance observer (DOB) in place of AFC;
 * sampled-data timing of the shipped systems: over [t_k, t_k+1] the controller's inputs are
   r(t_k) and y(t_k), the plant integrates with the command u_k of the same step
   (``controller => plant``) and the disturbance d(t_k);
@@ -52,6 +55,7 @@ ALPHA = 1.0                # eq. 13 [1/m]
 IN_FIXED = 0.24            # AFC benchmark [kg m^2]
 IN_BAND = (0.12, 0.36)     # fuzzy output universe [kg m^2]
 FL_GAINS = (5.0, 25.0, 10.0, 20.0)   # k1 [1/s], k2 [1/m^2], k3 [1/m], k4 [1/s]
+DOB_CUTOFF = 100.0         # disturbance observer (beyond the paper) [rad/s]
 CONSTANT_TORQUE = 6.0      # on each wheel [N m]
 HARMONIC = (3.0, 0.5, 0.0, math.pi, 3.0)   # amplitude, frequency, phase right, phase left, offset
 STEP = 1e-3                # communication step [s]
@@ -260,13 +264,51 @@ def fierro_lewis(ref: Ref, y: Sensors) -> np.ndarray:
     return M_BAR @ (du_c + k4 * (u_c - y.u)) + coriolis(y.u)
 
 
-def make_controller(name: str):
+def computed_torque_rac(ref: Ref, y: Sensors) -> np.ndarray:
+    """RAC with computed torque on the nominal model, no compensation: tau = M a_cmd + V(u)."""
+    return M_BAR @ rac_wheel_accelerations(ref, y) + coriolis(y.u)
+
+
+class Dob:
+    """RAC with a disturbance observer per wheel (docs/model.md, "also shipped"; the velocity form
+    of Ohnishi et al.): with J = M_bar_11 and cutoff g, tau_dis = g / (s + g) (tau - J s w) is
+    xi - J g w with xi = LPF_g(tau + J g w), so w is never differentiated. The filter is
+    discretised exactly for a held input, its input the last command and the current speed;
+    it starts on the current speed (zero estimate). Command: tau = J a_cmd + tau_dis. (The
+    docs give only the cutoff; this discretisation is the one components/controllers.py
+    describes.)"""
+
+    def __init__(self, h: float, cutoff: float = DOB_CUTOFF):
+        self.h, self.g = h, cutoff
+        self.J = M_BAR[0, 0]
+        self.xi = None
+        self.last_tau = np.zeros(2)
+
+    def __call__(self, ref: Ref, y: Sensors) -> np.ndarray:
+        Jg = self.J * self.g
+        if self.xi is None:
+            self.xi = Jg * y.u
+        else:
+            self.xi = self.xi + (1 - math.exp(-self.g * self.h)) * (self.last_tau + Jg * y.u - self.xi)
+        tau = self.J * rac_wheel_accelerations(ref, y) + (self.xi - Jg * y.u)
+        self.last_tau = tau
+        return tau
+
+
+CONTROLLERS = ("IAFC", "AFC", "F&L", "RAC", "DOB")
+
+
+def make_controller(name: str, h: float = STEP):
     if name == "IAFC":
         return Afc(FuzzyIN())
     if name == "AFC":
         return Afc()
     if name == "F&L":
         return fierro_lewis
+    if name == "RAC":
+        return computed_torque_rac
+    if name == "DOB":
+        return Dob(h)
     raise ValueError(f"unknown controller {name!r}")
 
 
@@ -277,7 +319,7 @@ def run(controller: str, disturbed: bool, stop: float = STOP, h: float = STEP) -
     n = int(round(stop / h))
     ref0 = reference(0.0)
     z = np.array([ref0.pos[0], ref0.pos[1], ref0.phi, 0.0, 0.0, 0.0, 0.0])   # at rest on the reference
-    control = make_controller(controller)
+    control = make_controller(controller, h)
     held_torque, held_disturbance = np.zeros(2), np.zeros(2)                 # nothing applied before t_0
     rows = np.zeros((n + 1, 7))
     rows[0] = (0.0, *z[:3], *ref0.pos, ref0.phi)
@@ -307,6 +349,6 @@ def table1_row(rec: dict[str, np.ndarray], window_start: float = WINDOW_START, h
 
 
 def table1(stop: float = STOP) -> dict[tuple[str, str], dict[str, float]]:
-    """All six rows: {(controller, "without" | "with"): row}."""
+    """Table 1's six rows: {(controller, "without" | "with"): row}."""
     return {(c, cond): table1_row(run(c, cond == "with", stop))
             for c in ("IAFC", "AFC", "F&L") for cond in ("without", "with")}

@@ -3,7 +3,7 @@ the shipped systems over the FMUs (the master) and ``wmr_cosim.paper`` (issue 18
 
 Tolerances, per row, relative to the shipped value, and why:
 
-* AFC and F&L with disturbance: 1e-10. The arithmetic is equivalent (the plain loop solves
+* AFC, F&L with disturbance, and RAC and DOB (the two other shipped controllers): 1e-10. The arithmetic is equivalent (the plain loop solves
   M_bar with LU where the plant multiplies by its inverse, builds S(q) u as a matrix product,
   ...), so the runs differ by rounding only: observed <= 3e-13.
 * F&L without disturbance: 1e-6. Computed torque on the exact model leaves errors of ~3e-9 m
@@ -33,12 +33,16 @@ from . import plain
 
 ROOT = Path(__file__).resolve().parents[2]
 ROWS = [(c, k) for c in ("IAFC", "AFC", "F&L") for k in ("without", "with")]
+#: The two other shipped controllers (the report's "beyond the paper" rows, not Table 1)
+EXTRA_ROWS = [(c, k) for c in ("RAC", "DOB") for k in ("without", "with")]
+SYSTEMS = {"IAFC": "iafc_circle", "AFC": "afc_circle", "F&L": "fl_circle", "RAC": "rac_circle", "DOB": "dob_circle"}
 COLUMNS = ("x_pct", "y_pct", "phi_pct", "avg_pct")
 REL_TOL = {("IAFC", "without"): 1e-6, ("IAFC", "with"): 1e-6, ("AFC", "without"): 1e-10,
-           ("AFC", "with"): 1e-10, ("F&L", "without"): 1e-6, ("F&L", "with"): 1e-10}
+           ("AFC", "with"): 1e-10, ("F&L", "without"): 1e-6, ("F&L", "with"): 1e-10,
+           ("RAC", "without"): 1e-10, ("RAC", "with"): 1e-10, ("DOB", "without"): 1e-10, ("DOB", "with"): 1e-10}
 #: Largest pose difference [m, rad] between the plain loop and the master along a run: rounding
-#: for AFC and F&L, the fuzzy centroid's 2.6e-6 kg m^2 for IAFC (observed 3e-9).
-POSE_TOL = {"IAFC": 2e-8, "AFC": 1e-12, "F&L": 1e-12}
+#: (observed 2e-15) but for IAFC, where the fuzzy centroid's 2.6e-6 kg m^2 shows (observed 3e-9).
+POSE_TOL = {"IAFC": 2e-8, "AFC": 1e-12, "F&L": 1e-12, "RAC": 1e-12, "DOB": 1e-12}
 SHORT_STOP, SHORT_WINDOW = 1.0, 0.5   # the fast variant: 1 s, metric over [0.5, 1] s
 
 
@@ -96,7 +100,7 @@ def test_plain_parameters_are_the_shipped_defaults():
         (1, 0.0, 0.0, 0.0, 0.0, 0, 0.0, 0.0)
 
 
-@pytest.mark.parametrize("name", ["iafc_circle", "afc_circle", "fl_circle"])
+@pytest.mark.parametrize("name", sorted(SYSTEMS.values()))
 def test_shipped_systems_are_the_plain_loop(name):
     from wmr_cosim.master.examples import shipped_system
 
@@ -180,8 +184,9 @@ def shipped_run(fmus: Path, ctrl: str, cond: str, stop: float) -> np.ndarray:
     from wmr_cosim.master.examples import shipped_system
     from wmr_cosim.paper.reproduction import NO_DISTURBANCE, SYSTEM_OF
 
+    assert SYSTEM_OF.items() <= SYSTEMS.items()
     values = {} if cond == "with" else dict(NO_DISTURBANCE)
-    system = load_system(shipped_system(SYSTEM_OF[ctrl]), values=values, fmu_dirs=[fmus])
+    system = load_system(shipped_system(SYSTEMS[ctrl]), values=values, fmu_dirs=[fmus])
     return system.run(stop_time=stop, out=False, progress=False)
 
 
@@ -205,10 +210,10 @@ def assert_runs_agree(rec: dict, res: np.ndarray, ctrl: str) -> None:
 @pytest.fixture(scope="module")
 def short_runs(fmus):
     return {key: (shipped_run(fmus, *key, SHORT_STOP), plain.run(key[0], key[1] == "with", SHORT_STOP))
-            for key in ROWS}
+            for key in ROWS + EXTRA_ROWS}
 
 
-@pytest.mark.parametrize("key", ROWS, ids=[f"{c}-{k}" for c, k in ROWS])
+@pytest.mark.parametrize("key", ROWS + EXTRA_ROWS, ids=[f"{c}-{k}" for c, k in ROWS + EXTRA_ROWS])
 def test_short_run_agrees_with_the_master(short_runs, key):
     res, rec = short_runs[key]
     assert_runs_agree(rec, res, key[0])
@@ -218,7 +223,7 @@ def test_short_run_agrees_with_the_master(short_runs, key):
 
 def test_disturbance_changes_the_short_runs(short_runs):
     # The comparison is not vacuous: each controller's rows differ with and without disturbance.
-    for ctrl in ("IAFC", "AFC", "F&L"):
+    for ctrl in SYSTEMS:
         without = plain.table1_row(short_runs[(ctrl, "without")][1], window_start=SHORT_WINDOW)
         with_ = plain.table1_row(short_runs[(ctrl, "with")][1], window_start=SHORT_WINDOW)
         assert max_rel_diff(with_, without) > 1e-3, ctrl
@@ -256,3 +261,17 @@ def test_table1_agrees_with_the_committed_references(full_table, key):
         for col in COLUMNS:
             assert got[col] == pytest.approx(want[col], rel=REL_TOL[key], abs=csv_precision(want[col])), \
                 (key, what, col, got[col], want[col])
+
+
+@pytest.fixture(scope="module")
+def full_extra_runs(fmus):
+    return {key: (shipped_run(fmus, *key, plain.STOP), plain.run(key[0], key[1] == "with", plain.STOP))
+            for key in EXTRA_ROWS}
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("key", EXTRA_ROWS, ids=[f"{c}-{k}" for c, k in EXTRA_ROWS])
+def test_rac_and_dob_agree_with_the_master(full_extra_runs, key):
+    res, rec = full_extra_runs[key]
+    assert_runs_agree(rec, res, key[0])
+    assert_row_agrees(plain.table1_row(rec), shipped_metrics(res, plain.WINDOW_START), REL_TOL[key], what=key)
