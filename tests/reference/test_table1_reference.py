@@ -122,6 +122,41 @@ def test_shipped_systems_are_the_plain_loop(name):
     assert "parameters" not in spec["instances"]["trajectory"] and "parameters" not in spec["instances"]["controller"]
 
 
+# -- The plain model against the other forms model-notes §1-2 give -----------------------------
+
+def test_plain_dynamics_are_the_v_omega_form_of_the_notes():
+    # (m + 2 I_w / r^2) dv - m_c d omega^2 = (tau_r + tau_l) / r and
+    # (I + 2 I_w b^2 / r^2) domega + m_c d omega v = b (tau_r - tau_l) / r, with v, omega of P_o.
+    p = plain.ROBOT
+    I = p.I_c + p.m_c * p.d ** 2 + (p.m - p.m_c) * p.b ** 2 + 2 * p.I_m
+    rng = np.random.default_rng(18)
+    for _ in range(20):
+        z = np.concatenate([rng.uniform(-3, 3, 5), rng.uniform(-10, 10, 2)])
+        tau = rng.uniform(-20, 20, 2)
+        du = plain.derivative(z, tau)[5:]
+        v, om = p.r * (z[5] + z[6]) / 2, p.r / (2 * p.b) * (z[5] - z[6])
+        dv, dom = p.r * (du[0] + du[1]) / 2, p.r / (2 * p.b) * (du[0] - du[1])
+        assert (p.m + 2 * p.I_w / p.r ** 2) * dv - p.m_c * p.d * om ** 2 == pytest.approx((tau[0] + tau[1]) / p.r, abs=1e-10)
+        assert (I + 2 * p.I_w * p.b ** 2 / p.r ** 2) * dom + p.m_c * p.d * om * v == \
+            pytest.approx(p.b * (tau[0] - tau[1]) / p.r, abs=1e-10)
+
+
+def test_plain_motion_satisfies_the_constraints_and_keeps_its_energy():
+    # A(q) S(q) = 0 for the three no-slip rows (P_o moves along the heading, each wheel rolls),
+    # and with no torque the kinetic energy 1/2 u^T M u stays constant along an RK4 run.
+    p = plain.ROBOT
+    z = np.array([0.3, -0.2, 0.7, 0.0, 0.0, 4.0, -1.0])
+    energy = 0.5 * z[5:] @ plain.M_BAR @ z[5:]
+    for _ in range(2000):
+        phi = z[2]
+        A = np.array([[-math.sin(phi), math.cos(phi), -p.d, 0, 0],
+                      [-math.cos(phi), -math.sin(phi), -p.b, p.r, 0],
+                      [-math.cos(phi), -math.sin(phi), p.b, 0, p.r]])
+        np.testing.assert_allclose(A @ plain.null_space(phi), 0.0, rtol=0, atol=1e-15)
+        z = plain.rk4(z, np.zeros(2), 1e-3)
+    assert 0.5 * z[5:] @ plain.M_BAR @ z[5:] == pytest.approx(energy, rel=1e-9)
+
+
 # -- The fuzzy IN against scikit-fuzzy, and the shipped estimator against the exact centroid ---
 
 S_VALUES = (-1.0, -0.73, -0.5, -0.2, -1e-3, 0.0, 1e-4, 5e-4, 3e-3, 0.01, 0.3, 0.45, 0.5, 0.7, 0.996, 1.0)
