@@ -3,9 +3,10 @@ the shipped systems over the FMUs (the master) and ``wmr_cosim.paper`` (issue 18
 
 Tolerances, per row, relative to the shipped value, and why:
 
-* AFC, F&L with disturbance, and RAC and DOB (the two other shipped controllers): 1e-10. The arithmetic is equivalent (the plain loop solves
-  M_bar with LU where the plant multiplies by its inverse, builds S(q) u as a matrix product,
-  ...), so the runs differ by rounding only: observed <= 3e-13.
+* AFC, F&L with disturbance, and RAC and DOB (the two other shipped controllers): 1e-10. The
+  arithmetic is equivalent (the plain loop solves M_bar with LU where the plant multiplies by
+  its inverse, builds S(q) u as a matrix product, ...), so the runs differ by rounding only:
+  observed <= 5e-13.
 * F&L without disturbance: 1e-6. Computed torque on the exact model leaves errors of ~3e-9 m
   (the sampling's residue), while positions near 1 m carry rounding of ~1e-14 m: observed 1e-8.
 * IAFC (both): 1e-6. The plain fuzzy IN is the exact Mamdani centroid (to 7e-9 kg m^2 on its
@@ -13,8 +14,9 @@ Tolerances, per row, relative to the shipped value, and why:
   universe only where each set crosses its own firing level and so misses the kink where one
   clipped set meets its neighbour's edge: up to 2.6e-6 kg m^2 off, about 0.5 % of IN's
   excursion from 0.24 at small heading errors (test_shipped_fuzzy_is_near_the_exact_centroid).
-  Swapping in the shipped estimator makes the IAFC rows agree to 1e-13 (a check made by hand),
-  so that is the whole difference: observed 6e-8 (20 s), 2e-7 (short run).
+  With the shipped estimator swapped into the plain loop the IAFC rows agree to 1e-13, so that
+  is the whole difference (test_iafc_differs_by_the_fuzzy_centroid_only): observed 6e-8 (20 s),
+  1e-7 (short run).
 
 The committed CSVs hold 6 significant digits: against them the tolerance is half a unit in the
 6th digit (plus the row's tolerance).
@@ -254,6 +256,19 @@ def test_short_run_agrees_with_the_master(short_runs, key):
     assert_runs_agree(rec, res, key[0])
     got = plain.table1_row(rec, window_start=SHORT_WINDOW)
     assert_row_agrees(got, shipped_metrics(res, SHORT_WINDOW), REL_TOL[key], what=key)
+
+
+@pytest.mark.parametrize("cond", ["without", "with"])
+def test_iafc_differs_by_the_fuzzy_centroid_only(short_runs, monkeypatch, cond):
+    # A diagnostic, not part of the reference: the shipped estimator in the plain loop.
+    from wmr_cosim.components.fuzzy import FuzzyInertia
+
+    monkeypatch.setattr(plain, "FuzzyIN", lambda: FuzzyInertia().estimate)
+    res, _ = short_runs[("IAFC", cond)]
+    rec = plain.run("IAFC", cond == "with", SHORT_STOP)
+    for var in ("x", "y", "phi"):   # rounding only, as for AFC
+        np.testing.assert_allclose(res[f"plant.{var}"], rec[var], rtol=0, atol=POSE_TOL["AFC"], err_msg=var)
+    assert_row_agrees(plain.table1_row(rec, window_start=SHORT_WINDOW), shipped_metrics(res, SHORT_WINDOW), 1e-10)
 
 
 def test_disturbance_changes_the_short_runs(short_runs):
