@@ -138,7 +138,8 @@ def test_plain_dynamics_are_the_v_omega_form_of_the_notes():
         du = plain.derivative(z, tau)[5:]
         v, om = p.r * (z[5] + z[6]) / 2, p.r / (2 * p.b) * (z[5] - z[6])
         dv, dom = p.r * (du[0] + du[1]) / 2, p.r / (2 * p.b) * (du[0] - du[1])
-        assert (p.m + 2 * p.I_w / p.r ** 2) * dv - p.m_c * p.d * om ** 2 == pytest.approx((tau[0] + tau[1]) / p.r, abs=1e-10)
+        assert (p.m + 2 * p.I_w / p.r ** 2) * dv - p.m_c * p.d * om ** 2 == \
+            pytest.approx((tau[0] + tau[1]) / p.r, abs=1e-10)
         assert (I + 2 * p.I_w * p.b ** 2 / p.r ** 2) * dom + p.m_c * p.d * om * v == \
             pytest.approx(p.b * (tau[0] - tau[1]) / p.r, abs=1e-10)
 
