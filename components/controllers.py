@@ -403,6 +403,15 @@ class DobController(Controller):
         return out
 
 
+def reference_speed_rate(ref) -> float:
+    """d v_r / dt, with v_r = dx_r cos phi_r + dy_r sin phi_r the speed of P_o along the heading
+    (wmr_cosim.components.trajectories). Not d|v_Pc|/dt: with the constraint heading P_c also
+    moves sideways at d omega_r, so the two differ off a circle (by up to 0.005 m/s^2, 1.5 % of
+    the peak, on the figure-eight)."""
+    c, s = math.cos(ref.phi_r), math.sin(ref.phi_r)
+    return ref.ddx_r * c + ref.ddy_r * s + ref.dphi_r * (ref.dy_r * c - ref.dx_r * s)
+
+
 class FlController(Controller):
     """Fierro & Lewis (1995): Kanayama's kinematic law backstepped into computed torque.
 
@@ -431,7 +440,7 @@ class FlController(Controller):
         de2 = -w * e1 - sp * dex + cp * dey
         de3 = ref.dphi_r - meas.dphi
         vr, wr_ = ref.v_r, ref.omega_r
-        dvr = (ref.dx_r * ref.ddx_r + ref.dy_r * ref.ddy_r) / vr if vr > 0.0 else 0.0
+        dvr = reference_speed_rate(ref)
         dwr = ref.ddphi_r
         c3, s3 = math.cos(e3), math.sin(e3)
         vc = vr * c3 + p.k1 * e1

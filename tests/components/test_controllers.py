@@ -291,3 +291,19 @@ def test_accel_latency_shrinks_the_stable_in_range():
     assert _afc_with_late_accel(0.24, 2) == math.inf
     assert _afc_with_late_accel(0.12, 2) < 0.01
     assert _afc_with_late_accel(0.24, 0) < 0.01
+
+
+@pytest.mark.parametrize("shape, heading", [("figure8", "constraint"), ("figure8", "tangent"), ("circle", "constraint")])
+def test_fl_feedforward_is_the_derivative_of_the_reference_speed(shape, heading):
+    # F&L's dv_r: before, (dx ddx + dy ddy) / v_r, the rate of |v_Pc|, which is not the rate of
+    # v_r (P_o's speed) when P_c moves sideways (constraint heading off a circle): 0.005 m/s^2 off.
+    from wmr_cosim.components.controllers import reference_speed_rate
+
+    traj = TrajectoryParams(shape=shape, heading_mode=heading).build()
+    eps = 1e-5
+    worst = 0.0
+    for t in np.linspace(0.5, 15.0, 59):
+        fd = (traj(t + eps).v_r - traj(t - eps).v_r) / (2 * eps)
+        worst = max(worst, abs(reference_speed_rate(traj(t)) - fd))
+    # central difference error eps^2 |v'''| / 6 plus rounding 1e-16 / eps: below 1e-8
+    assert worst < 1e-8
