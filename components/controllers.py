@@ -40,7 +40,7 @@ from typing import NamedTuple
 from .fuzzy import FuzzyInertia, FuzzyInertiaParams
 from .kinematics import body_to_wheel, wheel_acceleration_command, wrap_angle
 from .parameters import Params, param, param_like
-from .plant import PlantOutputs, WmrParams, mass_matrix
+from .plant import PlantOutputs, WmrParams, coriolis_gain, mass_matrix
 from .trajectories import Reference
 
 
@@ -327,8 +327,8 @@ class _ComputedTorque:
     def __init__(self, p: ControllerParams):
         nominal = p.nominal_model()
         self.M = mass_matrix(nominal).ravel().tolist()
-        # V_bar = kv dphi [wl, -wr] (wmr_cosim.components.plant.coriolis)
-        self.kv = nominal.r ** 2 / (2.0 * nominal.b) * nominal.m_c * nominal.d
+        # V_bar = kv dphi [wl, -wr], the plant's own definition on the nominal model
+        self.kv = coriolis_gain(nominal)
         self.c = nominal.c
 
     def torque(self, ar, al, wr, wl):
