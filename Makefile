@@ -4,7 +4,7 @@ VENV   := .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 
-.PHONY: setup paper test test-fast bench clean
+.PHONY: setup paper test test-fast bench mutation clean
 
 $(STAMP): pyproject.toml
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -29,6 +29,15 @@ test-fast: $(STAMP)
 ## Benchmarks: print numbers, assert nothing about time.
 bench: $(STAMP)
 	for f in benchmarks/bench_*.py; do $(PY) $$f || exit 1; done
+
+## Mutation testing (not part of `test`): mutmut over components/ and the master's stepping, in a
+## staged copy under build/mutation/ (tools/mutation.py says why); summary in build/mutation/summary.md.
+mutation: $(VENV)/.mutation-installed
+	$(PY) tools/mutation.py
+
+$(VENV)/.mutation-installed: $(STAMP)
+	$(PY) -m pip install --quiet -e '.[test,interop,parquet,mutation]'
+	touch $@
 
 clean:
 	rm -rf build results .pytest_cache

@@ -1,0 +1,169 @@
+"""`make mutation`: mutation testing of components/ and the master's stepping with mutmut 3.
+
+mutmut 3 copies the code into ``mutants/`` and names each mutant by the module path it derives
+from the file path (``wmr_cosim/components/plant.py`` -> ``wmr_cosim.components.plant``). Our
+checkout maps top-level folders into ``wmr_cosim`` (pyproject ``package-dir``), so there the
+names would not match what the tests import. This script therefore stages a plain package
+layout, one tree per run (``build/mutation/<run>/``, runs in RUNS below):
+
+    wmr_cosim/            wmr_cosim/ with components/, master/, fmus/, systems/, studies/ moved
+                          into it, as an installed wheel has them
+    tests/                the run's test subset (tests/components for components/,
+                          tests/master for the master), with tests/conftest.py
+    systems/, docs/       what those tests read relative to the checkout root
+    pyproject.toml        the project's [tool.pytest.ini_options] (warnings are errors there
+                          too) and the run's [tool.mutmut], written from RUNS
+
+and runs ``mutmut run`` there. mutmut puts ``mutants/`` first on ``sys.path``; setuptools'
+editable finder for the checkout sits at the end of ``sys.meta_path``, so the staged (mutated)
+package wins over the editable install. Every run starts from an empty ``mutants/`` so the result
+is that of the current sources (mutmut's cache would keep stale copies of unmutated files).
+
+Afterwards it prints, and writes to build/mutation/summary.md, the killed/total per module and
+the surviving mutants' names; ``mutmut show <name>`` in build/mutation/<run>/ prints one's diff.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import shutil
+import subprocess
+import sys
+import time
+import tomllib
+from collections import Counter
+from pathlib import Path
+
+import tomli_w
+
+ROOT = Path(__file__).resolve().parents[1]
+STAGE = ROOT / "build" / "mutation"
+
+#: checkout folder -> folder in the staged wmr_cosim package (pyproject's package-dir)
+PACKAGE_DIRS = {"components": "components", "master": "master", "fmus": "fmus",
+                "systems": "systems", "studies": "studies"}
+#: run -> (modules to mutate, test folder). mutmut runs, per mutant, only the tests of that folder
+#: that called the mutated function. The master's tests would also reach components/ (its
+#: paper-system tests run the FMUs) but add minutes for no kill its own tests miss, and the
+#: components' tests never reach the master; so each set has its own tests.
+RUNS = {
+    "components": (["components/plant.py", "components/controllers.py", "components/fuzzy.py",
+                    "components/kinematics.py", "components/metrics.py"], "components"),
+    "master": (["master/execution.py", "master/algorithms/*.py"], "master"),
+}
+#: read by those tests relative to the checkout root (test_docs, test_paper_systems)
+ROOT_FILES = ["systems", "docs/parameters.md"]
+#: the modules the issue's 90 % target is about; the rest of the mutated set is reported as well
+TARGET = ["components/plant.py", "components/controllers.py", "components/fuzzy.py",
+          "components/kinematics.py", "components/metrics.py"]
+
+IGNORE = shutil.ignore_patterns("__pycache__", "*.pyc", "*.fmu")
+
+
+def mutmut_config(run: str) -> dict:
+    modules, tests = RUNS[run]
+    return {
+        "source_paths": ["wmr_cosim"],
+        "only_mutate": [f"wmr_cosim/{m}" for m in modules],
+        "also_copy": ROOT_FILES,
+        "pytest_add_cli_args_test_selection": [f"tests/{tests}"],
+        # slow tests (the whole paper closed loop) would dominate the run for few extra kills
+        "pytest_add_cli_args": ["-m", "not slow", "-p", "no:cacheprovider"],
+    }
+
+
+def stage(run: str) -> Path:
+    """A fresh tree for one run; returns its folder."""
+    tree = STAGE / run
+    if tree.exists():
+        shutil.rmtree(tree)
+    tree.mkdir(parents=True)
+    shutil.copytree(ROOT / "wmr_cosim", tree / "wmr_cosim", ignore=IGNORE)
+    for src, dst in PACKAGE_DIRS.items():
+        shutil.copytree(ROOT / src, tree / "wmr_cosim" / dst, ignore=IGNORE)
+    (tree / "tests").mkdir()
+    for name in ("__init__.py", "conftest.py"):
+        shutil.copy2(ROOT / "tests" / name, tree / "tests" / name)
+    sub = RUNS[run][1]
+    shutil.copytree(ROOT / "tests" / sub, tree / "tests" / sub, ignore=IGNORE)
+    for name in ROOT_FILES:
+        src, dst = ROOT / name, tree / name
+        dst.parent.mkdir(parents=True, exist_ok=True)
+        (shutil.copytree(src, dst, ignore=IGNORE) if src.is_dir() else shutil.copy2(src, dst))
+    pytest_cfg = tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["pytest"]
+    (tree / "pyproject.toml").write_text(tomli_w.dumps(
+        {"tool": {"pytest": pytest_cfg, "mutmut": mutmut_config(run)}}))
+    return tree
+
+
+def results(runs) -> dict[str, dict]:
+    """Status counts per mutated file (checkout path), from mutmut's .meta files."""
+    from mutmut.stats import status_by_exit_code
+
+    out: dict[str, Counter] = {}
+    survivors: dict[str, list[str]] = {}
+    metas = [(run, m) for run in runs
+             for m in sorted((STAGE / run / "mutants" / "wmr_cosim").rglob("*.py.meta"))]
+    for run, meta in metas:
+        rel = meta.relative_to(STAGE / run / "mutants" / "wmr_cosim").as_posix()[: -len(".meta")]
+        data = json.loads(meta.read_text())
+        codes = data.get("exit_code_by_key", {})
+        if not codes:
+            continue
+        out[rel] = Counter(status_by_exit_code[c] for c in codes.values())
+        survivors[rel] = sorted(k for k, c in codes.items() if status_by_exit_code[c] != "killed"
+                                and status_by_exit_code[c] != "timeout")
+    return {"counts": out, "survivors": survivors}
+
+
+def summary(res, seconds: dict[str, float]) -> str:
+    lines = ["mutmut run, wall time: " + ", ".join(f"{r} {s / 60:.1f} min" for r, s in seconds.items()),
+             "",
+             "| module | killed | total | % | survived | other |", "|---|---|---|---|---|---|"]
+    for rel, c in sorted(res["counts"].items(), key=lambda kv: (kv[0] not in TARGET, kv[0])):
+        total = sum(c.values())
+        # a mutant that hangs the tests (timeout) is caught too: the suite does not pass
+        killed = c["killed"] + c["timeout"]
+        other = {k: v for k, v in c.items() if k not in ("killed", "timeout", "survived")}
+        mark = " (target)" if rel in TARGET else ""
+        lines.append(f"| {rel}{mark} | {killed} | {total} | {100.0 * killed / total:.1f} | "
+                     f"{c['survived']} | {', '.join(f'{k}: {v}' for k, v in other.items()) or '-'} |")
+    lines += ["", "Not killed (`mutmut show <name>` in build/mutation/<run>/ prints the diff):", ""]
+    for rel, names in sorted(res["survivors"].items()):
+        lines += [f"- {n}" for n in names]
+    return "\n".join(lines) + "\n"
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--max-children", type=int, default=2,
+                    help="parallel mutant workers (default 2)")
+    ap.add_argument("--summary-only", action="store_true",
+                    help="re-print the summary of the last run without running mutmut")
+    ap.add_argument("runs", nargs="*", help=f"which runs (default all: {', '.join(RUNS)})")
+    args = ap.parse_args(argv)
+    runs = args.runs or list(RUNS)
+    if set(runs) - set(RUNS):
+        ap.error(f"unknown run(s) {sorted(set(runs) - set(RUNS))}; known: {', '.join(RUNS)}")
+    seconds: dict[str, float] = {}
+    if not args.summary_only:
+        for run in runs:
+            tree = stage(run)
+            t0 = time.perf_counter()
+            # mutmut reads [tool.mutmut] from the staged pyproject.toml in its working folder
+            rc = subprocess.call([sys.executable, "-m", "mutmut", "run",
+                                  "--max-children", str(args.max_children)], cwd=tree,
+                                 env={**os.environ, "PYTHONDONTWRITEBYTECODE": "1"})
+            seconds[run] = time.perf_counter() - t0
+            if rc != 0:
+                print(f"mutmut run ({run}) exited {rc}", file=sys.stderr)
+                return rc
+    text = summary(results(runs), seconds)
+    (STAGE / "summary.md").write_text(text)
+    print(text)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
