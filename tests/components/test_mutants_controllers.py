@@ -1,0 +1,119 @@
+"""Controllers: the behaviour mutation testing found unchecked (docs/mutation.md).
+
+Mostly the paper's Fig. 2 split blocks (RAC, IN estimator, AFC as blocks of their own, used by
+the split FMUs): in the loop they must give exactly what the one-block controller gives.
+"""
+import math
+
+import pytest
+
+from wmr_cosim.components.closed_loop import plant_params_on_reference
+from wmr_cosim.components.controllers import (
+    AfcBlock, AfcBlockParams, AfcController, AfcParams, IafcController, IafcParams, InertiaEstimatorBlock,
+    InertiaEstimatorParams, RacBlock, RacParams,
+)
+from wmr_cosim.components.disturbances import paper_disturbance
+from wmr_cosim.components.plant import PlantOutputs, WmrPlant
+from wmr_cosim.components.trajectories import Circle
+
+H = 1e-3
+TRAJ = Circle()
+DIST = paper_disturbance()
+
+
+def _loop(step, n):
+    """n samples of the sampled loop (closed_loop.simulate's timing) under the paper's
+    disturbance; step(ref, meas) -> (tau_r, tau_l, rest...). Returns every step's output."""
+    plant = WmrPlant(plant_params_on_reference(TRAJ))
+    out = []
+    for k in range(n):
+        t = k * H
+        u = step(TRAJ(t), plant.outputs())
+        d = DIST(t)
+        plant.step(t, H, u[0], u[1], d[0], d[1])
+        out.append(tuple(u))
+    return out
+
+
+def _split(rac, est, afc):
+    """The Fig. 2 chain: RAC -> IN estimator (from e_phi) -> AFC with the actuator limit."""
+    def step(ref, meas):
+        ar, al, ex, ey, ephi = rac.step(ref, meas)
+        IN_r, IN_l = est.step(ephi)
+        tr, tl, ds_r, ds_l, sat, tsat = afc.step(H, ar, al, IN_r, IN_l, meas.tau_meas_r, meas.tau_meas_l,
+                                                 meas.ddtheta_r, meas.ddtheta_l)
+        return tr, tl, IN_r, IN_l, ds_r, ds_l, ex, ey, ephi, sat, tsat
+    return step
+
+
+def _whole(ctrl):
+    return lambda ref, meas: ctrl.step(ref, meas, H)
+
+
+# A torque limit the disturbed start reaches (so saturation and its clock are exercised), a
+# filter on tau_d*, and non-default RAC gains and fuzzy band: each must reach the blocks.
+RAC = dict(Kpx=12.0, Kdy=8.0, Kpphi=9.0)
+FILTER, TAU_MAX = 0.004, 9.0
+
+
+def test_split_blocks_equal_the_iafc_controller_step_by_step():
+    fuzzy = dict(IN_min=0.14, IN_max=0.33, input_scale=1.5)
+    whole = _loop(_whole(IafcController(IafcParams(**RAC, **fuzzy, afc_filter_tc=FILTER, tau_max=TAU_MAX))), 400)
+    split = _loop(_split(RacBlock(RacParams(**RAC)), InertiaEstimatorBlock(InertiaEstimatorParams(**fuzzy)),
+                         AfcBlock(AfcBlockParams(afc_filter_tc=FILTER, tau_max=TAU_MAX))), 400)
+    # the same arithmetic in the same order: equal to the bit
+    assert split == whole
+    assert any(u[9] == 1.0 for u in whole) and whole[-1][10] > 0.0   # the limit was reached
+    assert len({u[2] for u in whole}) > 10                           # and IN moved
+
+
+def test_split_blocks_with_a_fixed_in_equal_the_afc_controller():
+    whole = _loop(_whole(AfcController(AfcParams(IN_fixed=0.2, afc_filter_tc=FILTER, tau_max=TAU_MAX))), 300)
+    split = _loop(_split(RacBlock(), InertiaEstimatorBlock(InertiaEstimatorParams(source="fixed", IN_fixed=0.2)),
+                         AfcBlock(AfcBlockParams(afc_filter_tc=FILTER, tau_max=TAU_MAX))), 300)
+    assert split == whole
+    assert {(u[2], u[3]) for u in split} == {(0.2, 0.2)}
+
+
+def test_default_blocks_are_the_papers_iafc():
+    whole = _loop(_whole(IafcController()), 200)
+    split = _loop(_split(RacBlock(), InertiaEstimatorBlock(), AfcBlock()), 200)
+    assert split == whole
+
+
+def test_afc_block_state_save_restore_and_reset():
+    blk = AfcBlock(AfcBlockParams(afc_filter_tc=FILTER, tau_max=2.0))
+
+    def run(k0, k1):
+        return [blk.step(H, 30.0 * math.sin(k), -20.0, 0.25, 0.22, 5.0 + k, -3.0, 1.0, -0.5) for k in range(k0, k1)]
+
+    first = run(0, 20)
+    saved = blk.get_state()
+    rest = run(20, 40)
+    assert rest[-1][5] > 0.0 and saved["sat_time"] > 0.0      # saturated: the clock runs
+    blk.set_state(saved)
+    assert run(20, 40) == rest
+    blk.reset()
+    assert blk.sat.time == 0.0 and blk.afc.est == [0.0, 0.0]
+    assert run(0, 20) == first
+
+
+def test_inertia_estimator_parameters_are_checked():
+    with pytest.raises(ValueError, match="source: must be 'fuzzy' or 'fixed', got 'table'"):
+        InertiaEstimatorParams(source="table")
+    with pytest.raises(ValueError, match="IN_max"):   # the fuzzy band is checked even for 'fixed'
+        InertiaEstimatorParams(source="fixed", IN_min=0.3, IN_max=0.2)
+    InertiaEstimatorParams(source="fixed", IN_fixed=0.5)
+    assert InertiaEstimatorBlock(InertiaEstimatorParams(source="fixed")).fuzzy is None
+
+
+def test_blocks_reject_non_finite_inputs_naming_them():
+    ref = TRAJ(0.0)
+    meas = PlantOutputs(*([0.0] * len(PlantOutputs._fields)))._replace(dphi=math.inf)
+    with pytest.raises(ValueError, match="controller input dphi must be finite"):
+        RacBlock().step(ref, meas)
+    with pytest.raises(ValueError, match="controller input y_r must be finite"):
+        RacBlock().step(ref._replace(y_r=math.nan), meas._replace(dphi=0.0))
+    for est in (InertiaEstimatorBlock(), InertiaEstimatorBlock(InertiaEstimatorParams(source="fixed"))):
+        with pytest.raises(ValueError, match="input e_phi must be finite, got nan"):
+            est.step(math.nan)
