@@ -43,6 +43,11 @@ STAGE = ROOT / "build" / "mutation"
 #: checkout folder -> folder in the staged wmr_cosim package (pyproject's package-dir)
 PACKAGE_DIRS = {"components": "components", "master": "master", "fmus": "fmus",
                 "systems": "systems", "studies": "studies"}
+#: Fixtures whose tests the runs leave out: test_controllers' ``runs`` simulates every controller
+#: for 20 s with and without disturbance (12 s under mutmut's trampolines, for every mutant of the
+#: plant or a controller that survives the cheaper tests); test_mutants_controllers.py checks the
+#: same tracking and disturbance claims on short runs.
+SKIP_FIXTURES = ["runs"]
 #: run -> (modules to mutate, test folder). mutmut runs, per mutant, only the tests of that folder
 #: that called the mutated function. The master's tests would also reach components/ (its
 #: paper-system tests run the FMUs) but add minutes for no kill its own tests miss, and the
@@ -66,15 +71,18 @@ def mutmut_config(run: str) -> dict:
     return {
         "source_paths": ["wmr_cosim"],
         "only_mutate": [f"wmr_cosim/{m}" for m in modules],
-        "also_copy": ROOT_FILES,
+        # folders: mutmut copies a file only into a folder that exists already
+        "also_copy": sorted({n.split("/")[0] for n in ROOT_FILES}) + ["mutation_order.py"],
         "pytest_add_cli_args_test_selection": [f"tests/{tests}"],
-        # slow tests (the whole paper closed loop) would dominate the run for few extra kills
-        "pytest_add_cli_args": ["-m", "not slow", "-p", "no:cacheprovider"],
+        # slow tests (the whole paper closed loop) would dominate the run for few extra kills;
+        # mutation_order runs each mutant's tests cheapest first (its docstring says why)
+        "pytest_add_cli_args": ["-m", "not slow", "-p", "no:cacheprovider", "-p", "mutation_order",
+                                *(f"--mutation-skip-fixture={f}" for f in SKIP_FIXTURES)],
     }
 
 
-def stage(run: str) -> Path:
-    """A fresh tree for one run; returns its folder."""
+def stage(run: str, ignore_tests: list[str]) -> Path:
+    """A fresh tree for one run (without the test files matching ignore_tests); returns its folder."""
     tree = STAGE / run
     if tree.exists():
         shutil.rmtree(tree)
@@ -86,11 +94,13 @@ def stage(run: str) -> Path:
     for name in ("__init__.py", "conftest.py"):
         shutil.copy2(ROOT / "tests" / name, tree / "tests" / name)
     sub = RUNS[run][1]
-    shutil.copytree(ROOT / "tests" / sub, tree / "tests" / sub, ignore=IGNORE)
+    shutil.copytree(ROOT / "tests" / sub, tree / "tests" / sub,
+                    ignore=shutil.ignore_patterns("__pycache__", "*.pyc", "*.fmu", *ignore_tests))
     for name in ROOT_FILES:
         src, dst = ROOT / name, tree / name
         dst.parent.mkdir(parents=True, exist_ok=True)
         (shutil.copytree(src, dst, ignore=IGNORE) if src.is_dir() else shutil.copy2(src, dst))
+    shutil.copy2(ROOT / "tools" / "mutation_order.py", tree / "mutation_order.py")
     pytest_cfg = tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["pytest"]
     (tree / "pyproject.toml").write_text(tomli_w.dumps(
         {"tool": {"pytest": pytest_cfg, "mutmut": mutmut_config(run)}}))
@@ -141,6 +151,9 @@ def main(argv=None) -> int:
                     help="parallel mutant workers (default 2)")
     ap.add_argument("--summary-only", action="store_true",
                     help="re-print the summary of the last run without running mutmut")
+    ap.add_argument("--ignore-tests", action="append", default=[], metavar="GLOB",
+                    help="leave out the test files matching GLOB (e.g. 'test_mutants_*.py', "
+                         "for the score without the tests written for mutation testing)")
     ap.add_argument("runs", nargs="*", help=f"which runs (default all: {', '.join(RUNS)})")
     args = ap.parse_args(argv)
     runs = args.runs or list(RUNS)
@@ -149,7 +162,7 @@ def main(argv=None) -> int:
     seconds: dict[str, float] = {}
     if not args.summary_only:
         for run in runs:
-            tree = stage(run)
+            tree = stage(run, args.ignore_tests)
             t0 = time.perf_counter()
             # mutmut reads [tool.mutmut] from the staged pyproject.toml in its working folder
             rc = subprocess.call([sys.executable, "-m", "mutmut", "run",

@@ -3,18 +3,21 @@
 Mostly the paper's Fig. 2 split blocks (RAC, IN estimator, AFC as blocks of their own, used by
 the split FMUs): in the loop they must give exactly what the one-block controller gives.
 """
+import functools
 import math
 
+import numpy as np
 import pytest
 
-from wmr_cosim.components.closed_loop import plant_params_on_reference
+from wmr_cosim.components.closed_loop import plant_params_on_reference, simulate, table1_metrics
 from wmr_cosim.components.controllers import (
-    AfcBlock, AfcBlockParams, AfcController, AfcParams, IafcController, IafcParams, InertiaEstimatorBlock,
-    InertiaEstimatorParams, RacBlock, RacParams,
+    CONTROLLERS, AfcBlock, AfcBlockParams, AfcController, AfcParams, IafcController, IafcParams,
+    InertiaEstimatorBlock, InertiaEstimatorParams, RacBlock, RacParams,
 )
 from wmr_cosim.components.disturbances import paper_disturbance
+from wmr_cosim.components.metrics import max_position_error
 from wmr_cosim.components.plant import PlantOutputs, WmrPlant
-from wmr_cosim.components.trajectories import Circle
+from wmr_cosim.components.trajectories import Circle, TrajectoryParams
 
 H = 1e-3
 TRAJ = Circle()
@@ -117,3 +120,63 @@ def test_blocks_reject_non_finite_inputs_naming_them():
     for est in (InertiaEstimatorBlock(), InertiaEstimatorBlock(InertiaEstimatorParams(source="fixed"))):
         with pytest.raises(ValueError, match="input e_phi must be finite, got nan"):
             est.step(math.nan)
+
+
+# -- the paper's claims on short runs --------------------------------------------------------
+# test_controllers.py checks them on 20 s runs of every controller (one module fixture); the
+# mutation runs leave those out for time (tools/mutation.py, SKIP_FIXTURES) and rely on these:
+# 5 s from the reference posture, judged from 3 s on (the RAC-based loops settle to about 5 mm
+# by then, F&L to microns).
+
+@functools.lru_cache(maxsize=None)
+def _short_run(name, disturbed):
+    traj = TrajectoryParams().build()
+    plant = WmrPlant(plant_params_on_reference(traj))
+    return simulate(traj, CONTROLLERS[name](), plant, paper_disturbance() if disturbed else None,
+                    h=H, stop_time=5.0)
+
+
+def _err(r):
+    return max_position_error(r.time, r.x, r.y, r.x_r, r.y_r, t_start=3.0)
+
+
+def _avg(r):
+    return table1_metrics(r, t_start=3.0)["avg_pct"]
+
+
+@pytest.mark.parametrize("name", list(CONTROLLERS))
+def test_short_run_tracks_the_circle_below_1cm_without_disturbance(name):
+    r = _short_run(name, False)
+    assert _err(r) < 0.01
+    assert r.time_saturated[-1] == 0.0 and not r.saturated.any()   # no limit by default
+
+
+@pytest.mark.parametrize("name", ["AFC", "IAFC", "DOB"])
+def test_short_run_compensated_controllers_keep_their_error(name):
+    # the disturbance (6 N m constant + 3 N m harmonic) adds under 10 % to the error (AFC, IAFC
+    # about 0.6 %, DOB 4.4 %), where it multiplies the uncompensated RAC's by over 100
+    assert _avg(_short_run(name, True)) <= 1.1 * _avg(_short_run(name, False))
+    assert _err(_short_run(name, True)) < 0.01
+
+
+def test_short_run_uncompensated_controllers_are_pushed_off():
+    assert _avg(_short_run("F&L", True)) >= 100 * _avg(_short_run("F&L", False))
+    assert _avg(_short_run("RAC", True)) > 10.0 and _err(_short_run("RAC", True)) > 0.2
+
+
+@pytest.mark.parametrize("name", ["AFC", "IAFC"])
+def test_short_run_afc_estimate_follows_the_disturbance(name):
+    r = _short_run(name, True)
+    w = r.time > 3.0
+    for side in ("r", "l"):
+        assert np.corrcoef(r[f"tau_dstar_{side}"][w], r[f"tau_d_{side}"][w])[0, 1] > 0.99
+
+
+def test_short_run_fuzzy_in_moves_inside_its_band_and_opposite_on_the_two_wheels():
+    r = _short_run("IAFC", True)
+    IN_r, IN_l = r.IN_r[1:], r.IN_l[1:]
+    assert np.all((IN_r >= 0.12) & (IN_r <= 0.36) & (IN_l >= 0.12) & (IN_l <= 0.36))
+    assert np.ptp(IN_r) > 1e-3
+    # rule k maps to IN_R's k-th set and IN_L's (6-k)-th: symmetric about the mid band 0.24
+    # (tolerance: the table's linear interpolation, well below the spread checked above)
+    np.testing.assert_allclose(IN_r + IN_l, 0.48, rtol=0, atol=1e-9)
