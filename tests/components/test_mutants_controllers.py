@@ -11,8 +11,8 @@ import pytest
 
 from wmr_cosim.components.closed_loop import plant_params_on_reference, simulate, table1_metrics
 from wmr_cosim.components.controllers import (
-    CONTROLLERS, AfcBlock, AfcBlockParams, AfcController, AfcParams, IafcController, IafcParams,
-    InertiaEstimatorBlock, InertiaEstimatorParams, RacBlock, RacParams,
+    CONTROLLERS, AfcBlock, AfcBlockParams, AfcController, AfcParams, DobController, IafcController,
+    IafcParams, InertiaEstimatorBlock, InertiaEstimatorParams, RacBlock, RacController, RacParams,
 )
 from wmr_cosim.components.disturbances import paper_disturbance
 from wmr_cosim.components.metrics import max_position_error
@@ -180,3 +180,111 @@ def test_short_run_fuzzy_in_moves_inside_its_band_and_opposite_on_the_two_wheels
     # rule k maps to IN_R's k-th set and IN_L's (6-k)-th: symmetric about the mid band 0.24
     # (tolerance: the table's linear interpolation, well below the spread checked above)
     np.testing.assert_allclose(IN_r + IN_l, 0.48, rtol=0, atol=1e-9)
+
+
+@functools.lru_cache(maxsize=None)
+def _figure8_run(name):
+    traj = TrajectoryParams(shape="figure8", horizon=10.0).build()   # the speed varies along it
+    return simulate(traj, CONTROLLERS[name](), WmrPlant(plant_params_on_reference(traj)), None,
+                    h=H, stop_time=5.0)
+
+
+def test_fierro_lewis_converges_to_microns_on_the_nominal_model():
+    # computed torque on the exact model without disturbance: the error decays exponentially
+    # (3.8 um on the circle, 39 um on the figure-eight at 3-5 s); the bounds leave a margin of
+    # 5 to 25 for numerics, while a wrong term in the law or its derivative leaves millimetres
+    assert _err(_short_run("F&L", False)) < 1e-4
+    assert _err(_figure8_run("F&L")) < 2e-4
+
+
+def test_controllers_without_afc_report_no_in_and_no_disturbance_estimate():
+    for name in ("RAC", "F&L"):
+        r = _short_run(name, True)
+        for col in ("IN_r", "IN_l", "tau_dstar_r", "tau_dstar_l"):
+            assert not r[col].any(), (name, col)
+
+
+def test_computed_torque_is_the_nominal_models_inverse_dynamics():
+    from wmr_cosim.components.controllers import rac_wheel_accelerations
+    from wmr_cosim.components.plant import WmrParams, coriolis, mass_matrix
+
+    nominal = WmrParams(r=0.2, b=0.6, d=0.05, m=40.0, m_c=36.0, I_c=12.0)
+    p = RacParams(r=0.2, b=0.6, d=0.05, m=40.0, m_c=36.0, I_c=12.0)
+    ctrl = RacController(p)
+    ref = TRAJ(1.3)
+    # off the reference and turning (dtheta_r != dtheta_l): every term of M a + V(u) counts
+    meas = _meas_near(ref, dtheta_r=4.0, dtheta_l=1.5)
+    acc = np.array(rac_wheel_accelerations(p, ref, meas))
+    want = mass_matrix(nominal) @ acc + coriolis(nominal, np.array([4.0, 1.5]))
+    u = ctrl.step(ref, meas, H)
+    np.testing.assert_allclose([u.tau_r, u.tau_l], want, rtol=1e-13)   # tolerance: rounding
+    assert abs(coriolis(nominal, np.array([4.0, 1.5]))[0]) > 1e-3 * abs(want[0])
+
+
+def _meas_near(ref, **changes):
+    base = dict(x=ref.x_r + 0.02, y=ref.y_r - 0.01, phi=ref.phi_r + 0.05, dx=ref.dx_r, dy=ref.dy_r + 0.03,
+                dphi=ref.dphi_r - 0.1, v=ref.v_r, omega=ref.omega_r, theta_r=0.0, theta_l=0.0, dtheta_r=0.0,
+                dtheta_l=0.0, ddtheta_r=0.0, ddtheta_l=0.0, tau_meas_r=0.0, tau_meas_l=0.0)
+    base.update(changes)
+    return PlantOutputs(**base)
+
+
+def test_dob_reports_its_nominal_wheel_inertia_and_starts_from_a_zero_estimate():
+    from wmr_cosim.components.plant import mass_matrix
+
+    r = _short_run("DOB", True)
+    Jn = mass_matrix(RacParams().nominal_model())[0, 0]
+    assert np.all(r.IN_r[1:] == Jn) and np.all(r.IN_l[1:] == Jn)
+    ctrl = DobController()
+    ref = TRAJ(0.0)
+    # started on a moving robot: the observer starts at rest on the current speed
+    u = ctrl.step(ref, _meas_near(ref, dtheta_r=3.0, dtheta_l=2.0), H)
+    assert (u.tau_dstar_r, u.tau_dstar_l) == (0.0, 0.0)
+    u2 = ctrl.step(ref, _meas_near(ref, dtheta_r=3.0, dtheta_l=2.0), H)
+    assert u2.tau_dstar_r != 0.0 and u2.tau_dstar_l != 0.0
+    # and after reset it starts again from zero
+    ctrl.reset()
+    assert ctrl.step(ref, _meas_near(ref, dtheta_r=-1.0, dtheta_l=5.0), H)[4:6] == (0.0, 0.0)
+
+
+def test_dob_estimate_follows_the_disturbance():
+    r = _short_run("DOB", True)
+    w = r.time > 3.0
+    for side in ("r", "l"):
+        assert np.corrcoef(r[f"tau_dstar_{side}"][w], r[f"tau_d_{side}"][w])[0, 1] > 0.99
+
+
+def test_dob_observer_is_a_first_order_lag_of_the_disturbance():
+    # One wheel of exactly the nominal inertia under a constant torque disturbance, no coupling:
+    # the estimate rises monotonically like a first-order lag of cutoff g (about 63 % of d at
+    # t = 1/g: 60 % in discrete time, one sample late) and settles on d.
+    from wmr_cosim.components.controllers import DobParams
+    from wmr_cosim.components.plant import mass_matrix
+
+    g = 200.0
+    ctrl = DobController(DobParams(dob_cutoff=g))
+    Jn = mass_matrix(RacParams().nominal_model())[0, 0]
+    ref = TRAJ(0.0)
+    d, w, est = 4.0, 0.0, []
+    for k in range(50):
+        u = ctrl.step(ref, _meas_near(ref, dtheta_r=w, dtheta_l=w), H)
+        est.append(u.tau_dstar_r)
+        w += H * (u.tau_r - d) / Jn
+    assert est[0] == 0.0 and np.all(np.diff(est) > 0.0)
+    assert 0.5 * d < est[5] < 0.7 * d                      # t = 5 ms = 1/g
+    # 10 time constants: settled, to the discrete observer's bias at g h = 0.2 (2 % here)
+    assert est[-1] == pytest.approx(d, rel=0.05) and abs(est[-1] - est[-2]) < 1e-3 * d
+
+
+def test_dob_state_of_a_fresh_controller_restores():
+    a, b = DobController(), DobController()
+    b.set_state(a.get_state())
+    ref = TRAJ(0.2)
+    for k in range(5):
+        m = _meas_near(ref, dtheta_r=1.0 + k, dtheta_l=0.5)
+        assert a.step(ref, m, H) == b.step(ref, m, H)
+
+
+def test_iafc_needs_its_own_parameters():
+    with pytest.raises(TypeError, match="IafcController needs IafcParams, got AfcParams"):
+        IafcController(AfcParams())
