@@ -54,7 +54,9 @@ def afc_in_bound(params: WmrParams | None = None) -> float:
 
 def _nominal(name: str):
     """A controller's nominal-model parameter: same default and unit as the plant's."""
-    return param_like(WmrParams, name, prefix="nominal model: ")
+    # Only ever runs while the module is imported (the dataclass bodies below), before mutmut
+    # switches a mutant on, so mutation testing cannot judge it (docs/mutation.md).
+    return param_like(WmrParams, name, prefix="nominal model: ")  # pragma: no mutate
 
 
 @dataclass(frozen=True)

@@ -288,3 +288,13 @@ def test_dob_state_of_a_fresh_controller_restores():
 def test_iafc_needs_its_own_parameters():
     with pytest.raises(TypeError, match="IafcController needs IafcParams, got AfcParams"):
         IafcController(AfcParams())
+
+
+def test_the_nominal_model_defaults_to_the_plant():
+    from wmr_cosim.components.controllers import ControllerParams
+    from wmr_cosim.components.plant import WmrParams
+
+    nominal, plant = ControllerParams().nominal_model(), WmrParams()
+    for name in ("r", "b", "d", "m", "m_c", "I_c", "I_w", "I_m"):
+        assert getattr(nominal, name) == getattr(plant, name)
+        assert getattr(ControllerParams(), name) == getattr(plant, name)

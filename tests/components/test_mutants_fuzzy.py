@@ -114,3 +114,44 @@ def test_universe_sizes_must_put_the_set_vertices_on_points():
         FuzzyInertiaParams(output_points=240)
     with pytest.raises(ValueError, match="must exceed IN_min = 0.3, got 0.3"):
         FuzzyInertiaParams(IN_min=0.3, IN_max=0.3)
+
+
+def test_fast_path_clips_inputs_just_outside_the_universe():
+    f = FuzzyInertia()
+    assert f.from_input(-1.5) == f.from_input(-1.0) and f.from_input(1.5) == f.from_input(1.0)
+
+
+def test_reference_definition_takes_its_parameters_and_clips_its_input():
+    from wmr_cosim.components.fuzzy import reference_simulation
+
+    p = FuzzyInertiaParams(IN_min=0.2, IN_max=0.4)
+    sim = reference_simulation(p)
+    got = []
+    for s in (0.3, -0.6, 1.7):
+        sim.input["sin_phi_error"] = s
+        sim.compute()
+        got.append((sim.output["IN_R"], sim.output["IN_L"]))
+    # scikit-fuzzy itself, to its rounding (test_fuzzy.py, at the default parameters)
+    np.testing.assert_allclose(got, evaluate_exact(p, [0.3, -0.6, 1.0]), rtol=0, atol=1e-12)
+
+
+def test_tables_are_saved_into_new_folders_and_found_in_any_listed_folder(tmp_path, monkeypatch):
+    import wmr_cosim.components.fuzzy as fz
+
+    p = FuzzyInertiaParams(IN_max=0.55, table_nodes=41)   # a set no other test caches
+    computed = evaluate_exact(p, np.linspace(-1.0, 1.0, 41))
+    path = fz.save_table(p, tmp_path / "new" / "folder")
+    np.testing.assert_array_equal(np.load(path), computed.T)
+    # mark it, so that a load shows; the first listed folder has no table, the second a broken one
+    marked = computed.T.copy()
+    marked[0, 7] += 1.0
+    np.save(path, marked)
+    (tmp_path / "broken").mkdir()
+    (tmp_path / "broken" / path.name).write_bytes(b"not a numpy file")
+    monkeypatch.setattr(fz, "TABLE_DIRS", [tmp_path / "empty", tmp_path / "broken", path.parent])
+    fz._cached_table.cache_clear()
+    try:
+        # node 7 of 41 is the input -1 + 7 / 20 (tolerance: rounding of that input)
+        assert FuzzyInertia(p).from_input(-0.65)[0] == pytest.approx(computed[7, 0] + 1.0, abs=1e-9)
+    finally:
+        fz._cached_table.cache_clear()

@@ -60,3 +60,21 @@ def test_payload_phase_decides_the_wheel_acceleration_reading():
     np.testing.assert_allclose([o.ddtheta_r, o.ddtheta_l], np.linalg.solve(mass_matrix(P, 20.0), [2.0, 2.0]),
                                rtol=1e-12)
     assert o.ddtheta_r < np.linalg.solve(mass_matrix(P), [2.0, 2.0])[0]
+
+
+@pytest.mark.parametrize("payload", [dict(payload_inertia=0.5), dict(payload_mass=0.5)],
+                         ids=["inertia only", "light mass only"])
+def test_any_payload_switches_the_dynamics_at_its_time(payload):
+    # opposite torques spin the robot: a payload's extra yaw inertia (or mass at P_c, d > 0)
+    # lowers the wheel accelerations from payload_time on
+    p = WmrParams(payload_time=1e-3, **payload)
+    plant, bare = WmrPlant(p), WmrPlant(WmrParams())
+    plant.step(0.0, 1e-3, 3.0, -3.0)
+    bare.step(0.0, 1e-3, 3.0, -3.0)
+    assert plant.state == bare.state   # the step before the payload: the same robot
+    # at t = 1 ms the payload is on: the reading under the held torque is the loaded robot's
+    extra = (payload.get("payload_mass", 0.0), payload.get("payload_inertia", 0.0))
+    want = np.linalg.solve(mass_matrix(P, *extra), [3.0, -3.0] - coriolis(P, np.array(plant.state[5:]), extra[0]))
+    o = plant.outputs()
+    np.testing.assert_allclose([o.ddtheta_r, o.ddtheta_l], want, rtol=1e-12)   # tolerance: rounding
+    assert abs(o.ddtheta_r) < abs(bare.outputs().ddtheta_r)
