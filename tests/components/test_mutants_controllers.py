@@ -3,7 +3,6 @@
 Mostly the paper's Fig. 2 split blocks (RAC, IN estimator, AFC as blocks of their own, used by
 the split FMUs): in the loop they must give exactly what the one-block controller gives.
 """
-import functools
 import math
 
 import numpy as np
@@ -128,12 +127,27 @@ def test_blocks_reject_non_finite_inputs_naming_them():
 # 5 s from the reference posture, judged from 3 s on (the RAC-based loops settle to about 5 mm
 # by then, F&L to microns).
 
-@functools.lru_cache(maxsize=None)
-def _short_run(name, disturbed):
-    traj = TrajectoryParams().build()
-    plant = WmrPlant(plant_params_on_reference(traj))
-    return simulate(traj, CONTROLLERS[name](), plant, paper_disturbance() if disturbed else None,
-                    h=H, stop_time=5.0)
+def _cached(compute):
+    """compute(*key), each key once per test session. A pytest fixture rather than a module-level
+    cache: mutmut forks every mutant's test run from a process that already ran the tests, and a
+    module-level cache would hand the mutant the unmutated results."""
+    runs = {}
+
+    def get(*key):
+        if key not in runs:
+            runs[key] = compute(*key)
+        return runs[key]
+    return get
+
+
+@pytest.fixture(scope="module")
+def short_run():
+    def compute(name, disturbed):
+        traj = TrajectoryParams().build()
+        plant = WmrPlant(plant_params_on_reference(traj))
+        return simulate(traj, CONTROLLERS[name](), plant, paper_disturbance() if disturbed else None,
+                        h=H, stop_time=5.0)
+    return _cached(compute)
 
 
 def _err(r):
@@ -145,35 +159,35 @@ def _avg(r):
 
 
 @pytest.mark.parametrize("name", list(CONTROLLERS))
-def test_short_run_tracks_the_circle_below_1cm_without_disturbance(name):
-    r = _short_run(name, False)
+def test_short_run_tracks_the_circle_below_1cm_without_disturbance(name, short_run):
+    r = short_run(name, False)
     assert _err(r) < 0.01
     assert r.time_saturated[-1] == 0.0 and not r.saturated.any()   # no limit by default
 
 
 @pytest.mark.parametrize("name", ["AFC", "IAFC", "DOB"])
-def test_short_run_compensated_controllers_keep_their_error(name):
+def test_short_run_compensated_controllers_keep_their_error(name, short_run):
     # the disturbance (6 N m constant + 3 N m harmonic) adds under 10 % to the error (AFC, IAFC
     # about 0.6 %, DOB 4.4 %), where it multiplies the uncompensated RAC's by over 100
-    assert _avg(_short_run(name, True)) <= 1.1 * _avg(_short_run(name, False))
-    assert _err(_short_run(name, True)) < 0.01
+    assert _avg(short_run(name, True)) <= 1.1 * _avg(short_run(name, False))
+    assert _err(short_run(name, True)) < 0.01
 
 
-def test_short_run_uncompensated_controllers_are_pushed_off():
-    assert _avg(_short_run("F&L", True)) >= 100 * _avg(_short_run("F&L", False))
-    assert _avg(_short_run("RAC", True)) > 10.0 and _err(_short_run("RAC", True)) > 0.2
+def test_short_run_uncompensated_controllers_are_pushed_off(short_run):
+    assert _avg(short_run("F&L", True)) >= 100 * _avg(short_run("F&L", False))
+    assert _avg(short_run("RAC", True)) > 10.0 and _err(short_run("RAC", True)) > 0.2
 
 
 @pytest.mark.parametrize("name", ["AFC", "IAFC"])
-def test_short_run_afc_estimate_follows_the_disturbance(name):
-    r = _short_run(name, True)
+def test_short_run_afc_estimate_follows_the_disturbance(name, short_run):
+    r = short_run(name, True)
     w = r.time > 3.0
     for side in ("r", "l"):
         assert np.corrcoef(r[f"tau_dstar_{side}"][w], r[f"tau_d_{side}"][w])[0, 1] > 0.99
 
 
-def test_short_run_fuzzy_in_moves_inside_its_band_and_opposite_on_the_two_wheels():
-    r = _short_run("IAFC", True)
+def test_short_run_fuzzy_in_moves_inside_its_band_and_opposite_on_the_two_wheels(short_run):
+    r = short_run("IAFC", True)
     IN_r, IN_l = r.IN_r[1:], r.IN_l[1:]
     assert np.all((IN_r >= 0.12) & (IN_r <= 0.36) & (IN_l >= 0.12) & (IN_l <= 0.36))
     assert np.ptp(IN_r) > 1e-3
@@ -182,24 +196,26 @@ def test_short_run_fuzzy_in_moves_inside_its_band_and_opposite_on_the_two_wheels
     np.testing.assert_allclose(IN_r + IN_l, 0.48, rtol=0, atol=1e-9)
 
 
-@functools.lru_cache(maxsize=None)
-def _figure8_run(name):
-    traj = TrajectoryParams(shape="figure8", horizon=10.0).build()   # the speed varies along it
-    return simulate(traj, CONTROLLERS[name](), WmrPlant(plant_params_on_reference(traj)), None,
-                    h=H, stop_time=5.0)
+@pytest.fixture(scope="module")
+def figure8_run():
+    def compute(name):
+        traj = TrajectoryParams(shape="figure8", horizon=10.0).build()   # the speed varies along it
+        return simulate(traj, CONTROLLERS[name](), WmrPlant(plant_params_on_reference(traj)), None,
+                        h=H, stop_time=5.0)
+    return _cached(compute)
 
 
-def test_fierro_lewis_converges_to_microns_on_the_nominal_model():
+def test_fierro_lewis_converges_to_microns_on_the_nominal_model(short_run, figure8_run):
     # computed torque on the exact model without disturbance: the error decays exponentially
     # (3.8 um on the circle, 39 um on the figure-eight at 3-5 s); the bounds leave a margin of
     # 5 to 25 for numerics, while a wrong term in the law or its derivative leaves millimetres
-    assert _err(_short_run("F&L", False)) < 1e-4
-    assert _err(_figure8_run("F&L")) < 2e-4
+    assert _err(short_run("F&L", False)) < 1e-4
+    assert _err(figure8_run("F&L")) < 2e-4
 
 
-def test_controllers_without_afc_report_no_in_and_no_disturbance_estimate():
+def test_controllers_without_afc_report_no_in_and_no_disturbance_estimate(short_run):
     for name in ("RAC", "F&L"):
-        r = _short_run(name, True)
+        r = short_run(name, True)
         for col in ("IN_r", "IN_l", "tau_dstar_r", "tau_dstar_l"):
             assert not r[col].any(), (name, col)
 
@@ -229,10 +245,10 @@ def _meas_near(ref, **changes):
     return PlantOutputs(**base)
 
 
-def test_dob_reports_its_nominal_wheel_inertia_and_starts_from_a_zero_estimate():
+def test_dob_reports_its_nominal_wheel_inertia_and_starts_from_a_zero_estimate(short_run):
     from wmr_cosim.components.plant import mass_matrix
 
-    r = _short_run("DOB", True)
+    r = short_run("DOB", True)
     Jn = mass_matrix(RacParams().nominal_model())[0, 0]
     assert np.all(r.IN_r[1:] == Jn) and np.all(r.IN_l[1:] == Jn)
     ctrl = DobController()
@@ -247,8 +263,8 @@ def test_dob_reports_its_nominal_wheel_inertia_and_starts_from_a_zero_estimate()
     assert ctrl.step(ref, _meas_near(ref, dtheta_r=-1.0, dtheta_l=5.0), H)[4:6] == (0.0, 0.0)
 
 
-def test_dob_estimate_follows_the_disturbance():
-    r = _short_run("DOB", True)
+def test_dob_estimate_follows_the_disturbance(short_run):
+    r = short_run("DOB", True)
     w = r.time > 3.0
     for side in ("r", "l"):
         assert np.corrcoef(r[f"tau_dstar_{side}"][w], r[f"tau_d_{side}"][w])[0, 1] > 0.99
