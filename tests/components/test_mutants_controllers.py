@@ -10,8 +10,9 @@ import pytest
 
 from wmr_cosim.components.closed_loop import plant_params_on_reference, simulate, table1_metrics
 from wmr_cosim.components.controllers import (
-    CONTROLLERS, AfcBlock, AfcBlockParams, AfcController, AfcParams, DobController, IafcController,
-    IafcParams, InertiaEstimatorBlock, InertiaEstimatorParams, RacBlock, RacController, RacParams,
+    CONTROLLERS, AfcBlock, AfcBlockParams, AfcController, AfcLoop, AfcParams, DobController, FlController,
+    IafcController, IafcParams, InertiaEstimatorBlock, InertiaEstimatorParams, RacBlock, RacController,
+    RacParams,
 )
 from wmr_cosim.components.disturbances import paper_disturbance
 from wmr_cosim.components.metrics import max_position_error
@@ -127,27 +128,18 @@ def test_blocks_reject_non_finite_inputs_naming_them():
 # 5 s from the reference posture, judged from 3 s on (the RAC-based loops settle to about 5 mm
 # by then, F&L to microns).
 
-def _cached(compute):
-    """compute(*key), each key once per test session. A pytest fixture rather than a module-level
-    cache: mutmut forks every mutant's test run from a process that already ran the tests, and a
-    module-level cache would hand the mutant the unmutated results."""
-    runs = {}
-
-    def get(*key):
-        if key not in runs:
-            runs[key] = compute(*key)
-        return runs[key]
-    return get
+def _simulate(traj, name, disturbed):
+    plant = WmrPlant(plant_params_on_reference(traj))
+    return simulate(traj, CONTROLLERS[name](), plant, paper_disturbance() if disturbed else None,
+                    h=H, stop_time=5.0)
 
 
-@pytest.fixture(scope="module")
+# Not cached across tests: mutmut runs, for each mutant, only the tests that called the mutated
+# function in its first pass, so a test that reused another test's result would never be run
+# for it. A run is 0.1 s.
+@pytest.fixture
 def short_run():
-    def compute(name, disturbed):
-        traj = TrajectoryParams().build()
-        plant = WmrPlant(plant_params_on_reference(traj))
-        return simulate(traj, CONTROLLERS[name](), plant, paper_disturbance() if disturbed else None,
-                        h=H, stop_time=5.0)
-    return _cached(compute)
+    return lambda name, disturbed: _simulate(TrajectoryParams().build(), name, disturbed)
 
 
 def _err(r):
@@ -196,13 +188,10 @@ def test_short_run_fuzzy_in_moves_inside_its_band_and_opposite_on_the_two_wheels
     np.testing.assert_allclose(IN_r + IN_l, 0.48, rtol=0, atol=1e-9)
 
 
-@pytest.fixture(scope="module")
+@pytest.fixture
 def figure8_run():
-    def compute(name):
-        traj = TrajectoryParams(shape="figure8", horizon=10.0).build()   # the speed varies along it
-        return simulate(traj, CONTROLLERS[name](), WmrPlant(plant_params_on_reference(traj)), None,
-                        h=H, stop_time=5.0)
-    return _cached(compute)
+    # the speed varies along the figure-eight
+    return lambda name: _simulate(TrajectoryParams(shape="figure8", horizon=10.0).build(), name, False)
 
 
 def test_fierro_lewis_converges_to_microns_on_the_nominal_model(short_run, figure8_run):
@@ -314,3 +303,94 @@ def test_the_nominal_model_defaults_to_the_plant():
     for name in ("r", "b", "d", "m", "m_c", "I_c", "I_w", "I_m"):
         assert getattr(nominal, name) == getattr(plant, name)
         assert getattr(ControllerParams(), name) == getattr(plant, name)
+
+
+def test_fierro_lewis_command_derivative_is_the_time_derivative_of_its_command():
+    # The backstepping law is tau = M (du_c + k4 (u_c - u)) + V(u): with k4 = 0 and k4 = 1 the
+    # torques give u_c and du_c, and du_c must be d/dt u_c along a smooth motion (with exact
+    # derivatives in the measurements) off a reference of varying speed. Closed-loop tracking
+    # hides errors here (the k4 loop absorbs them), so the law is checked directly.
+    # Tangent heading: there v_r = |velocity of P_c|, whose derivative the law uses for dv_r.
+    from wmr_cosim.components.controllers import FlParams
+    from wmr_cosim.components.plant import coriolis, mass_matrix
+
+    traj = TrajectoryParams(shape="figure8", heading_mode="tangent", horizon=10.0).build()
+    nominal = FlParams().nominal_model()
+    Minv = np.linalg.inv(mass_matrix(nominal))
+    u = np.array([3.0, 2.5])
+
+    def meas(t):
+        r = traj(t)
+        x, dx = r.x_r + 0.05 * math.sin(3 * t), r.dx_r + 0.15 * math.cos(3 * t)
+        y, dy = r.y_r + 0.04 * math.cos(2 * t), r.dy_r - 0.08 * math.sin(2 * t)
+        ph, dph = r.phi_r + 0.1 * math.sin(t), r.dphi_r + 0.1 * math.cos(t)
+        return PlantOutputs(x, y, ph, dx, dy, dph, 0.0, dph, 0.0, 0.0, u[0], u[1], 0.0, 0.0, 0.0, 0.0)
+
+    def command(t):
+        tau0 = np.array(FlController(FlParams(k4=0.0)).step(traj(t), meas(t), H)[:2])
+        tau1 = np.array(FlController(FlParams(k4=1.0)).step(traj(t), meas(t), H)[:2])
+        return u + Minv @ (tau1 - tau0), Minv @ (tau0 - coriolis(nominal, u))
+
+    dt = 1e-4
+    for t in np.linspace(0.5, 9.5, 10):
+        duc = command(t)[1]
+        fd = (command(t + dt)[0] - command(t - dt)[0]) / (2 * dt)
+        # tolerance: the central difference's error, (dt)^2 of the third derivative: 7e-8 of
+        # |du_c| measured; a wrong sign or factor in any derivative term gives 1e-3 and more
+        np.testing.assert_allclose(fd, duc, rtol=0, atol=1e-6 * np.max(np.abs(duc)))
+
+
+def test_fierro_lewis_holds_still_on_a_reference_at_rest():
+    from wmr_cosim.components.trajectories import Reference
+
+    rest = Reference(x_r=1.0, y_r=2.0, phi_r=0.3, dx_r=0.0, dy_r=0.0, dphi_r=0.0, ddx_r=0.0, ddy_r=0.0,
+                     ddphi_r=0.0, v_r=0.0, omega_r=0.0)
+    at = PlantOutputs(1.0, 2.0, 0.3, *([0.0] * 13))
+    u = FlController().step(rest, at, H)
+    assert (u.tau_r, u.tau_l) == (0.0, 0.0)
+
+
+def test_saturation_clips_each_wheel_to_the_limit_with_its_sign_and_clocks_the_time():
+    from wmr_cosim.components.controllers import Saturation
+
+    sat = Saturation(5.0)
+    assert sat.apply(H, -10.0, 3.0) == (-5.0, 3.0, 1.0)
+    assert sat.apply(H, 4.0, -7.5) == (4.0, -5.0, 1.0)
+    assert sat.apply(H, 5.0, -5.0) == (5.0, -5.0, 0.0)   # at the limit: not saturated
+    assert sat.time == 2 * H
+    small = Saturation(0.5)                                # a limit below 1 N m works too
+    assert small.apply(H, 0.7, -0.2) == (0.5, -0.2, 1.0)
+    assert Saturation(0.0).apply(H, 1e6, -1e6) == (1e6, -1e6, 0.0)   # 0: no limit
+
+
+def test_afc_loop_is_eq17_per_wheel_with_each_wheels_own_inertia():
+    loop = AfcLoop()
+    (tr, tl), (dr, dl) = loop.step(H, (2.0, 3.0), (0.2, 0.3), (1.0, -1.0), (4.0, 5.0))
+    # tau_d* = tau_meas - IN acc_meas; tau = IN acc_cmd + tau_d* (no filter)
+    assert (dr, dl) == pytest.approx((1.0 - 0.8, -1.0 - 1.5), abs=1e-15)
+    assert (tr, tl) == pytest.approx((0.4 + 0.2, 0.9 - 2.5), abs=1e-15)
+
+
+def test_controllers_reject_minus_infinity_too():
+    ctrl = RacController()
+    ref = TRAJ(0.0)
+    with pytest.raises(ValueError, match="controller input ddx_r must be finite, got -inf"):
+        ctrl.step(ref._replace(ddx_r=-math.inf), _meas_near(ref), H)
+    with pytest.raises(ValueError, match="controller input tau_meas_l must be finite, got -inf"):
+        ctrl.step(ref, _meas_near(ref, tau_meas_l=-math.inf), H)
+
+
+def test_controllers_report_the_tracking_errors_they_act_on():
+    ref = TRAJ(0.7)._replace(phi_r=3.1)
+    meas = _meas_near(ref, x=0.25, y=-0.5, phi=-3.1)
+    for name in CONTROLLERS:
+        u = CONTROLLERS[name]().step(ref, meas, H)
+        assert (u.e_x, u.e_y) == (ref.x_r - 0.25, ref.y_r + 0.5)
+        assert u.e_phi == pytest.approx(6.2 - 2 * math.pi, abs=1e-12)   # wrapped across the cut
+
+
+def test_the_nominal_model_carries_the_wheel_inertias():
+    from wmr_cosim.components.controllers import ControllerParams
+
+    nominal = ControllerParams(I_w=0.02, I_m=0.004).nominal_model()
+    assert (nominal.I_w, nominal.I_m) == (0.02, 0.004)

@@ -54,12 +54,15 @@ def _brute_force(p, s):
 INPUTS = [-1.0, -0.83, -0.5, -0.31, -0.07, 0.0, 0.12, 0.25, 0.4, 0.66, 0.97, 1.0]
 
 
-@pytest.mark.parametrize("p", [
-    FuzzyInertiaParams(),
-    FuzzyInertiaParams(IN_min=0.2, IN_max=0.9, input_points=5, output_points=9),   # coarsest universes
-    FuzzyInertiaParams(IN_min=0.05, IN_max=0.3, input_points=41, output_points=17),
+# Parameters are built in the test, not at collection: mutmut forks a mutant's run from a process
+# that already imported this module, so objects made at import would be the unmutated ones.
+@pytest.mark.parametrize("kw", [
+    {},
+    dict(IN_min=0.2, IN_max=0.9, input_points=5, output_points=9),   # coarsest universes
+    dict(IN_min=0.05, IN_max=0.3, input_points=41, output_points=17),
 ], ids=["default", "coarse", "other-band"])
-def test_the_algorithm_equals_a_brute_force_mamdani_evaluation(p):
+def test_the_algorithm_equals_a_brute_force_mamdani_evaluation(kw):
+    p = FuzzyInertiaParams(**kw)
     got = evaluate_exact(p, INPUTS)
     want = np.array([_brute_force(p, s) for s in INPUTS])
     # tolerance: the fine sampling's quadrature error (~1e-11 here), far below what a change of
@@ -110,6 +113,7 @@ def test_trimf_shapes():
 def test_universe_sizes_must_put_the_set_vertices_on_points():
     with pytest.raises(ValueError, match="input_points: must be 4 k \\+ 1, got 203"):
         FuzzyInertiaParams(input_points=203)
+    FuzzyInertiaParams(input_points=9, output_points=13)   # 4 k + 1, not 5 k + 1
     with pytest.raises(ValueError, match="output_points: must be 4 k \\+ 1, got 240"):
         FuzzyInertiaParams(output_points=240)
     with pytest.raises(ValueError, match="must exceed IN_min = 0.3, got 0.3"):

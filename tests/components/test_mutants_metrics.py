@@ -31,18 +31,23 @@ def test_the_sample_at_t_start_counts_though_rounding_put_it_just_below():
 
 def test_table1_row_uses_its_window_for_every_column_and_averages_them():
     t = np.linspace(0.0, 10.0, 1001)
-    late = t >= 2.0
     x_r, y_r, phi_r = np.full_like(t, 2.0), np.full_like(t, 4.0), np.zeros_like(t)
-    # before t = 2 s every error is large; from 2 s on they are 0.02 m, 0.08 m and 0.01 rad
-    x = np.where(late, x_r - 0.02, -5.0)
-    y = np.where(late, y_r - 0.08, -5.0)
-    phi = np.where(late, -0.01, 3.0)
+    # large errors before 2 s; from 2 s to 6 s (400 samples) and from 6 s on (401 samples) two
+    # levels, so that the window's start shows in every column
+    def levels(before, early, late):
+        return np.where(t < 2.0 - 1e-9, before, np.where(t < 6.0 - 1e-9, early, late))
+    x = x_r - levels(5.0, 0.02, 0.06)
+    y = y_r - levels(-5.0, 0.08, 0.0)
+    phi = -levels(3.0, 0.01, 0.03)
     row = table1_row(t, x, y, phi, x_r, y_r, phi_r, t_start=2.0)
-    # tolerances: relative rounding of a mean over 801 equal samples
-    assert row["x_pct"] == pytest.approx(1.0, rel=1e-12)     # 0.02 / 2
-    assert row["y_pct"] == pytest.approx(2.0, rel=1e-12)     # 0.08 / 4
-    assert row["phi_pct"] == pytest.approx(100 * 0.01 / math.pi, rel=1e-12)
-    assert row["avg_pct"] == pytest.approx((1.0 + 2.0 + 100 * 0.01 / math.pi) / 3, rel=1e-12)
+    mean = lambda early, late: (400 * early + 401 * late) / 801
+    # tolerances: relative rounding of means over 801 samples
+    assert row["x_pct"] == pytest.approx(100 * mean(0.02, 0.06) / 2.0, rel=1e-12)
+    assert row["y_pct"] == pytest.approx(100 * mean(0.08, 0.0) / 4.0, rel=1e-12)
+    assert row["phi_pct"] == pytest.approx(100 * mean(0.01, 0.03) / math.pi, rel=1e-12)
+    assert row["avg_pct"] == pytest.approx((row["x_pct"] + row["y_pct"] + row["phi_pct"]) / 3, rel=1e-15)
+    # about 2 %, 1 % and 0.64 % (tolerance: 400 vs 401 samples at the two levels)
+    assert row["avg_pct"] == pytest.approx((2.0 + 1.0 + 2.0 / math.pi) / 3, rel=1e-2)
 
 
 def test_errors_say_what_is_wrong():

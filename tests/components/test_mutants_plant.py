@@ -4,6 +4,7 @@ Public interface only (params, model functions, step/outputs/get_state/set_state
 rework of the integrator's internals does not touch these tests.
 """
 import dataclasses
+import math
 
 import numpy as np
 import pytest
@@ -78,3 +79,77 @@ def test_any_payload_switches_the_dynamics_at_its_time(payload):
     o = plant.outputs()
     np.testing.assert_allclose([o.ddtheta_r, o.ddtheta_l], want, rtol=1e-12)   # tolerance: rounding
     assert abs(o.ddtheta_r) < abs(bare.outputs().ddtheta_r)
+
+
+def test_massless_wheels_are_allowed():
+    p = WmrParams(m=30.0, m_c=30.0)
+    assert p.m_w == 0.0 and np.all(np.linalg.eigvalsh(mass_matrix(p)) > 0.0)
+
+
+def test_a_fresh_or_reset_plant_starts_at_time_zero_with_zero_wheel_angles():
+    plant = WmrPlant(WmrParams(dtheta_r0=2.0, dtheta_l0=1.0))
+    o = plant.outputs()
+    assert (plant.t, o.theta_r, o.theta_l) == (0.0, 0.0, 0.0)
+    for k in range(3):
+        plant.step(k * 1e-3, 1e-3, 1.0, 1.0)
+    plant.reset()
+    o = plant.outputs()
+    assert (plant.t, o.theta_r, o.theta_l, o.dtheta_r) == (0.0, 0.0, 0.0, 2.0)
+
+
+def test_wheel_angles_are_the_integral_of_the_wheel_speeds():
+    # no torque, no friction and d = 0 (no Coriolis coupling): the wheel speeds stay
+    plant = WmrPlant(WmrParams(d=0.0, dtheta_r0=2.0, dtheta_l0=-1.0))
+    for k in range(100):
+        plant.step(k * 1e-2, 1e-2, 0.0, 0.0)
+    o = plant.outputs()
+    assert (o.dtheta_r, o.dtheta_l) == (2.0, -1.0)
+    # tolerance: rounding of 100 RK4 sums
+    assert (o.theta_r, o.theta_l) == (pytest.approx(2.0, rel=1e-12), pytest.approx(-1.0, rel=1e-12))
+
+
+def test_an_infinite_step_is_rejected():
+    with pytest.raises(ValueError, match="step size h must be > 0 and finite, got inf"):
+        WmrPlant().step(0.0, math.inf, 0.0, 0.0)
+
+
+@pytest.mark.parametrize("wr, wl", [(0.02, -0.03), (1.5, 0.4), (-2.0, 0.01)])
+def test_friction_in_the_readings_and_in_the_motion_is_viscous_plus_smoothed_coulomb(wr, wl):
+    fv, fc, eps = 0.3, 0.8, 0.05
+    p = WmrParams(friction_viscous=fv, friction_coulomb=fc, friction_eps=eps, dtheta_r0=wr, dtheta_l0=wl)
+    plant = WmrPlant(p)
+    u = np.array([wr, wl])
+    friction = fv * u + fc * np.tanh(u / eps)
+    want = np.linalg.solve(mass_matrix(P), np.array([1.0, -0.5]) - coriolis(P, u) - friction)
+    # the reading under the held torque (before any step: torque 0)
+    got0 = plant.outputs()
+    want0 = np.linalg.solve(mass_matrix(P), -coriolis(P, u) - friction)
+    np.testing.assert_allclose([got0.ddtheta_r, got0.ddtheta_l], want0, rtol=1e-12)
+    # the motion: a step of 1 us changes the speeds by h times the same acceleration
+    h = 1e-6
+    plant.step(0.0, h, 1.0, -0.5)
+    # tolerance: the change of the acceleration over 1 us (relative ~1e-5 near the tanh knee)
+    np.testing.assert_allclose((np.array(plant.state[5:]) - u) / h, want, rtol=2e-4)
+
+
+@pytest.mark.parametrize("channel", ["accel", "torque"])
+def test_each_noise_channel_alone_is_white_with_its_standard_deviation(channel):
+    std = 0.4   # below 1: any positive std turns noise on
+    p = WmrParams(**{f"noise_{channel}_std": std}, noise_seed=3)
+    noisy, clean = WmrPlant(p), WmrPlant(WmrParams())
+    dev = []
+    for k in range(4000):
+        noisy.step(k * 1e-3, 1e-3, 0.5, 0.5)
+        clean.step(k * 1e-3, 1e-3, 0.5, 0.5)
+        a, b = noisy.outputs(), clean.outputs()
+        dev.append((a.ddtheta_r - b.ddtheta_r, a.ddtheta_l - b.ddtheta_l,
+                    a.tau_meas_r - b.tau_meas_r, a.tau_meas_l - b.tau_meas_l))
+    dev = np.array(dev)
+    on = slice(0, 2) if channel == "accel" else slice(2, 4)
+    off = slice(2, 4) if channel == "accel" else slice(0, 2)
+    assert not dev[:, off].any()
+    # tolerances: 4000 samples: the sample std is within 3 % of std, means and the correlation
+    # of the two wheels within 0.06 (over 3 standard errors)
+    np.testing.assert_allclose(dev[:, on].std(axis=0), std, rtol=0.03)
+    assert np.all(np.abs(dev[:, on].mean(axis=0)) < 0.06 * std)
+    assert abs(np.corrcoef(dev[:, on].T)[0, 1]) < 0.06
