@@ -57,3 +57,13 @@ def test_errors_say_what_is_wrong():
         percentage_deviation([5, 6], [0, 0])
     with pytest.raises(ValueError, match="scale must be > 0, got -1"):
         percentage_deviation([5, 6], [0, 0], scale=-1.0)
+
+
+def test_the_table1_window_starts_at_5_s_by_default():
+    # model-notes §6: the deviations are averaged from t = 5 s on
+    t = np.linspace(0.0, 10.0, 1001)
+    ref = np.ones_like(t)
+    x = np.where(t < 5.0 - 1e-9, 0.0, np.where(t < 6.0 - 1e-9, 0.9, 0.99))   # 10 % then 1 %
+    row = table1_row(t, x, ref, np.zeros_like(t), ref, ref, np.zeros_like(t))
+    # 100 samples at 10 % and 401 at 1 % (tolerance: rounding)
+    assert row["x_pct"] == pytest.approx((100 * 10.0 + 401 * 1.0) / 501, rel=1e-9)
