@@ -153,3 +153,20 @@ def test_each_noise_channel_alone_is_white_with_its_standard_deviation(channel):
     np.testing.assert_allclose(dev[:, on].std(axis=0), std, rtol=0.03)
     assert np.all(np.abs(dev[:, on].mean(axis=0)) < 0.06 * std)
     assert abs(np.corrcoef(dev[:, on].T)[0, 1]) < 0.06
+
+
+def test_the_four_noise_channels_are_independent():
+    p = WmrParams(noise_accel_std=0.4, noise_torque_std=0.3, noise_seed=5)
+    noisy, clean = WmrPlant(p), WmrPlant(WmrParams())
+    dev = []
+    for k in range(4000):
+        noisy.step(k * 1e-3, 1e-3, 0.5, 0.5)
+        clean.step(k * 1e-3, 1e-3, 0.5, 0.5)
+        a, b = noisy.outputs(), clean.outputs()
+        dev.append((a.ddtheta_r - b.ddtheta_r, a.ddtheta_l - b.ddtheta_l,
+                    a.tau_meas_r - b.tau_meas_r, a.tau_meas_l - b.tau_meas_l))
+    dev = np.array(dev)
+    np.testing.assert_allclose(dev.std(axis=0), [0.4, 0.4, 0.3, 0.3], rtol=0.03)   # as above
+    corr = np.corrcoef(dev.T)
+    # tolerance: over 3 standard errors of a correlation estimated from 4000 samples
+    assert np.max(np.abs(corr - np.eye(4))) < 0.06
