@@ -32,8 +32,10 @@ bench: $(STAMP)
 
 ## Mutation testing (not part of `test`): mutmut over components/ and the master's stepping, in a
 ## staged copy under build/mutation/ (tools/mutation.py says why); summary in build/mutation/summary.md.
+## MUTATION_RUNS=components (or master) runs one of the two.
+MUTATION_RUNS ?=
 mutation: $(VENV)/.mutation-installed
-	$(PY) tools/mutation.py
+	$(PY) tools/mutation.py $(MUTATION_RUNS)
 
 $(VENV)/.mutation-installed: $(STAMP)
 	$(PY) -m pip install --quiet -e '.[test,interop,parquet,mutation]'
