@@ -255,7 +255,7 @@ class WmrPlant:
         self._rng = np.random.Generator(np.random.PCG64(p.noise_seed))
         # Delayed acceleration readings: the last accel_delay_steps true readings, oldest first,
         # primed with the reading at the start.
-        a0 = self._wheel_accel(0, p.dtheta_r0, p.dtheta_l0, self.inputs)
+        a0 = self._wheel_accel(self._phase(self.t), p.dtheta_r0, p.dtheta_l0, self.inputs)
         self.accel_history = [a0] * p.accel_delay_steps
         self.accel_reading = a0
 

@@ -312,3 +312,13 @@ def test_accel_delay_state_restores():
     for k in range(5, 9):
         plant.step(k * 1e-3, 1e-3, 1.0 + k, 0.0)
         assert plant.outputs() == later[k - 5]
+
+
+def test_delayed_reading_is_primed_with_the_loaded_dynamics_when_the_payload_is_there_from_the_start():
+    # The reading before any step is the same, delayed or not: with the payload carried from
+    # t = 0, both come from the loaded M_bar (primed before with the unloaded one; mutation testing).
+    kw = dict(payload_mass=20.0, payload_inertia=5.0, payload_time=0.0, dtheta_r0=4.0, dtheta_l0=1.0)
+    now, late = WmrPlant(WmrParams(**kw)), WmrPlant(WmrParams(**kw, accel_delay_steps=2))
+    unloaded = WmrPlant(WmrParams(dtheta_r0=4.0, dtheta_l0=1.0))
+    assert late.outputs().ddtheta_r == now.outputs().ddtheta_r != unloaded.outputs().ddtheta_r
+    assert late.outputs().ddtheta_l == now.outputs().ddtheta_l != unloaded.outputs().ddtheta_l
