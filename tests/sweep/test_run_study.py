@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import os
 import signal
+import time
 
 import pytest
 
@@ -144,12 +145,19 @@ def test_a_cluster_left_without_workers_stops_the_study_with_a_message(write_stu
     # 8 s runs (about 0.3 s each): the 18 left cannot all be done before the retirement lands
     path = write_study((STUDY_20 % "orphan.csv").replace("stop = 1.0", "stop = 8.0"))
 
-    def retire_all(row, n_done, client):
-        if n_done == 2:
-            client.retire_workers(list(client.nthreads()), close_workers=True, remove=True)
-
     with LocalCluster(n_workers=1, threads_per_worker=1, processes=True,
                       dashboard_address=None) as cluster:
+        def retire_all(row, n_done, client):
+            # Scaled to no workers, and waited for: retire_workers refuses now and then to retire
+            # a worker that holds a result no other worker can take (then the study finished
+            # all 20 runs, and this test failed in CI).
+            if n_done == 2:
+                cluster.scale(0)
+                deadline = time.monotonic() + 20.0
+                while client.nthreads() and time.monotonic() < deadline:
+                    time.sleep(0.02)
+                assert not client.nthreads(), "the worker did not go"
+
         with pytest.raises(UserError, match=r"^no Dask worker on the scheduler for 1 s \(\d+ runs "
                                             r"not done\); start workers and rerun"):
             run_study(path, scheduler=cluster.scheduler_address, on_result=retire_all, figure=False)
