@@ -132,19 +132,24 @@ def test_friction_in_the_readings_and_in_the_motion_is_viscous_plus_smoothed_cou
     np.testing.assert_allclose((np.array(plant.state[5:]) - u) / h, want, rtol=2e-4)
 
 
-@pytest.mark.parametrize("channel", ["accel", "torque"])
-def test_each_noise_channel_alone_is_white_with_its_standard_deviation(channel):
-    std = 0.4   # below 1: any positive std turns noise on
-    p = WmrParams(**{f"noise_{channel}_std": std}, noise_seed=3)
+def _noise_deviations(p: WmrParams, n: int = 4000) -> np.ndarray:
+    """(n, 4): the noisy plant's ddtheta_r, ddtheta_l, tau_meas_r, tau_meas_l minus a clean plant's."""
     noisy, clean = WmrPlant(p), WmrPlant(WmrParams())
     dev = []
-    for k in range(4000):
+    for k in range(n):
         noisy.step(k * 1e-3, 1e-3, 0.5, 0.5)
         clean.step(k * 1e-3, 1e-3, 0.5, 0.5)
         a, b = noisy.outputs(), clean.outputs()
         dev.append((a.ddtheta_r - b.ddtheta_r, a.ddtheta_l - b.ddtheta_l,
                     a.tau_meas_r - b.tau_meas_r, a.tau_meas_l - b.tau_meas_l))
-    dev = np.array(dev)
+    return np.array(dev)
+
+
+@pytest.mark.parametrize("channel", ["accel", "torque"])
+def test_each_noise_channel_alone_is_white_with_its_standard_deviation(channel):
+    std = 0.4   # below 1: any positive std turns noise on
+    p = WmrParams(**{f"noise_{channel}_std": std}, noise_seed=3)
+    dev = _noise_deviations(p)
     on = slice(0, 2) if channel == "accel" else slice(2, 4)
     off = slice(2, 4) if channel == "accel" else slice(0, 2)
     assert not dev[:, off].any()
@@ -157,15 +162,7 @@ def test_each_noise_channel_alone_is_white_with_its_standard_deviation(channel):
 
 def test_the_four_noise_channels_are_independent():
     p = WmrParams(noise_accel_std=0.4, noise_torque_std=0.3, noise_seed=5)
-    noisy, clean = WmrPlant(p), WmrPlant(WmrParams())
-    dev = []
-    for k in range(4000):
-        noisy.step(k * 1e-3, 1e-3, 0.5, 0.5)
-        clean.step(k * 1e-3, 1e-3, 0.5, 0.5)
-        a, b = noisy.outputs(), clean.outputs()
-        dev.append((a.ddtheta_r - b.ddtheta_r, a.ddtheta_l - b.ddtheta_l,
-                    a.tau_meas_r - b.tau_meas_r, a.tau_meas_l - b.tau_meas_l))
-    dev = np.array(dev)
+    dev = _noise_deviations(p)
     np.testing.assert_allclose(dev.std(axis=0), [0.4, 0.4, 0.3, 0.3], rtol=0.03)   # as above
     corr = np.corrcoef(dev.T)
     # tolerance: over 3 standard errors of a correlation estimated from 4000 samples
