@@ -492,7 +492,6 @@ class ComponentSlave(Fmi2Slave):
     def setup_experiment(self, start_time: float, stop_time=None, tolerance=None):
         self._start_time = float(start_time)
         self._time = self._start_time
-        self._grid = None
 
     def exit_initialization_mode(self):
         self._initialized = True

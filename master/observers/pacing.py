@@ -422,8 +422,9 @@ class Pacer(Observer):
             # Why each overrun was late: the step's own work ended past the release; else the
             # sleep before it returned past the release (the OS or the hypervisor woke the thread
             # late); else the thread lost the CPU while spinning (or a collection ran).
-            "overrun_causes": {"work": min(finished_late, overruns), "late_wake_up": woke_late,
-                               "while_spinning": max(0, overruns - min(finished_late, overruns) - woke_late)},
+            # (a step whose work ended late is always an overrun: no wait follows it)
+            "overrun_causes": {"work": finished_late, "late_wake_up": woke_late,
+                               "while_spinning": overruns - finished_late - woke_late},
             "lateness": late.figures(),
             "worst_at": worst_at,
             "busy": busy.figures(),

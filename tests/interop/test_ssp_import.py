@@ -337,14 +337,19 @@ def test_nested_fixed_step_is_a_decimation(archive, tmp_path, sub_step, expect):
     assert "decimation" not in spec["instances"]["a"]
 
 
-def test_fmi3_fmu_is_refused(archive, tmp_path, block_fmu):
-    fmi3 = tmp_path / "Fmi3.fmu"
-    with zipfile.ZipFile(block_fmu) as zin, zipfile.ZipFile(fmi3, "w") as zout:
+def _with_model_description_edit(fmu, out, old: bytes, new: bytes):
+    """A copy of ``fmu`` at ``out`` with ``old`` replaced by ``new`` in its modelDescription.xml."""
+    with zipfile.ZipFile(fmu) as zin, zipfile.ZipFile(out, "w") as zout:
         for item in zin.infolist():
             data = zin.read(item.filename)
             if item.filename == "modelDescription.xml":
-                data = data.replace(b'fmiVersion="2.0"', b'fmiVersion="3.0"')
+                data = data.replace(old, new)
             zout.writestr(item, data)
+    return out
+
+
+def test_fmi3_fmu_is_refused(archive, tmp_path, block_fmu):
+    fmi3 = _with_model_description_edit(block_fmu, tmp_path / "Fmi3.fmu", b'fmiVersion="2.0"', b'fmiVersion="3.0"')
     path = write_ssp(tmp_path / "f3.ssp", ssd(system("root", block("a", "u")), experiment=osp_step(H)), fmi3)
     with pytest.raises(SspError, match=r"Component 'a'.*is an FMI 3.0 FMU"):
         import_ssp(path, tmp_path / "o")
@@ -655,13 +660,7 @@ def test_ssv_that_is_not_a_parameter_set(archive, tmp_path):
 
 
 def test_fmu_without_co_simulation(archive, tmp_path, block_fmu):
-    me = tmp_path / "Me.fmu"
-    with zipfile.ZipFile(block_fmu) as zin, zipfile.ZipFile(me, "w") as zout:
-        for item in zin.infolist():
-            data = zin.read(item.filename)
-            if item.filename == "modelDescription.xml":
-                data = data.replace(b"<CoSimulation", b"<ModelExchange")
-            zout.writestr(item, data)
+    me = _with_model_description_edit(block_fmu, tmp_path / "Me.fmu", b"<CoSimulation", b"<ModelExchange")
     path = write_ssp(tmp_path / "me.ssp", ssd(system("root", block("a", "u")), experiment=osp_step(H)), me)
     with pytest.raises(SspError, match=r"Component 'a'.*no co-simulation interface"):
         import_ssp(path, tmp_path / "o")
