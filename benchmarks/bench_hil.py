@@ -52,7 +52,7 @@ ROOT = Path(__file__).resolve().parents[1]
 FMUS = ["Trajectory", "Disturbance", "IafcController", "WmrPlant", "RemotePlant"]
 CASES = ("breakdown", "floor", "lockstep", "lockstep-rt", "fmu-rt", "realtime-rt")
 PLAIN_ENV = {"WMR_COSIM_RT_SPIN": "0", "WMR_COSIM_RT_PRIORITY": "0", "WMR_COSIM_RT_GC": "0"}
-CLI = [sys.executable, "-m", "wmr_cosim.master.cli"]
+CLI = [sys.executable, "-m", "wmr_cosim.cli"]
 
 
 def load() -> str:

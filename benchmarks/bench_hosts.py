@@ -161,7 +161,7 @@ def jacobi_system(tmp: Path, fmus: Path) -> Path:
 
 def _wmr_cosim() -> list[str]:
     exe = Path(sys.executable).with_name("wmr-cosim")
-    return [str(exe)] if exe.is_file() else [sys.executable, "-m", "wmr_cosim.master.cli"]
+    return [str(exe)] if exe.is_file() else [sys.executable, "-m", "wmr_cosim.cli"]
 
 
 def ours_s(system: Path, out: Path, variant: str) -> float:

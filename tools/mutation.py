@@ -1,13 +1,14 @@
 """`make mutation`: mutation testing of components/ and the master's stepping with mutmut 3.
 
 mutmut 3 copies the code into ``mutants/`` and names each mutant by the module path it derives
-from the file path (``wmr_cosim/components/plant.py`` -> ``wmr_cosim.components.plant``). Our
-checkout maps top-level folders into ``wmr_cosim`` (pyproject ``package-dir``), so there the
-names would not match what the tests import. This script therefore stages a plain package
-layout, one tree per run (``build/mutation/<run>/``, runs in RUNS below):
+from the file path (``wmr_cosim/components/plant.py`` -> ``wmr_cosim.components.plant``), which
+is where our code lives. mutmut must not run in the checkout itself (its ``mutants/`` copy and
+its edits of sources), so this script stages one tree per run (``build/mutation/<run>/``, runs
+in RUNS below):
 
-    wmr_cosim/            wmr_cosim/ with components/, master/, fmus/, systems/, studies/ moved
-                          into it, as an installed wheel has them
+    wmr_cosim/            wmr_cosim/ with the data folders systems/ and studies/ (mapped into
+                          the package by pyproject's ``package-dir``) moved into it, as an
+                          installed wheel has them
     tests/                the run's test subset (tests/components for components/,
                           tests/master for the master), with tests/conftest.py
     systems/, docs/       what those tests read relative to the checkout root
@@ -40,9 +41,8 @@ import tomli_w
 ROOT = Path(__file__).resolve().parents[1]
 STAGE = ROOT / "build" / "mutation"
 
-#: checkout folder -> folder in the staged wmr_cosim package (pyproject's package-dir)
-PACKAGE_DIRS = {"components": "components", "master": "master", "fmus": "fmus",
-                "systems": "systems", "studies": "studies"}
+#: checkout data folder -> folder in the staged wmr_cosim package (pyproject's package-dir)
+PACKAGE_DIRS = {"systems": "systems", "studies": "studies"}
 #: Fixtures whose tests the runs leave out: test_controllers' ``runs`` simulates every controller
 #: for 20 s with and without disturbance (12 s under mutmut's trampolines, for every mutant of the
 #: plant or a controller that survives the cheaper tests); test_mutants_controllers.py checks the

@@ -34,7 +34,7 @@ def world(tmp_path_factory) -> Path:
     _rewrite(plant, broken / "WmrPlant_nobinary.fmu", lambda n, d: None if n.startswith("binaries/linux") else d)
     (broken / "WmrPlant_text.fmu").write_text("not an FMU\n")
     shutil.copytree(fmus, root / "fmus_copy")
-    from wmr_cosim.master.cli import main
+    from wmr_cosim.cli import main
 
     assert main(["export-ssp", str(root / "systems" / "iafc_circle.toml"), str(root / "shipped.ssp")]) == 0
     return root

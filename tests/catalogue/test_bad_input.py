@@ -279,7 +279,7 @@ case("plot-folder", lambda w, h: ["plot", h], r"results file not found")
 def _run_then(world, here, *more):
     """A short real run first (in the case's process set-up), then the command on its CSV."""
     csv = here / "r.csv"
-    subprocess.run([sys.executable, "-m", "wmr_cosim.master.cli", "run", sys_path(world), "--stop-time", "0.05",
+    subprocess.run([sys.executable, "-m", "wmr_cosim.cli", "run", sys_path(world), "--stop-time", "0.05",
                     "--quiet", "--out", csv], check=True, capture_output=True, timeout=120, cwd=here)
     return ["plot", csv, *more]
 
@@ -370,7 +370,7 @@ def _rerun_failed(world, here):
     doc = small_study(world)
     doc["parameters"] = {"in_min": {"set": "controller.IN_min", "values": [0.5]}}
     path = write_study(world, "rerun", doc, here=here)
-    subprocess.run([sys.executable, "-m", "wmr_cosim.master.cli", "sweep", path, "--workers", "0", "--quiet"],
+    subprocess.run([sys.executable, "-m", "wmr_cosim.cli", "sweep", path, "--workers", "0", "--quiet"],
                    capture_output=True, timeout=120, cwd=here)
     return ["sweep", path, "--workers", "0"]
 
@@ -466,7 +466,7 @@ def test_bad_input(c: Case, world, tmp_path):
     argv = [str(a) for a in c.argv(world, here)]
     env = {**os.environ, "TMPDIR": str(tmp), "COLUMNS": "200"}
     t0 = time.perf_counter()
-    proc = subprocess.Popen([sys.executable, "-m", "wmr_cosim.master.cli", *argv], cwd=here, env=env,
+    proc = subprocess.Popen([sys.executable, "-m", "wmr_cosim.cli", *argv], cwd=here, env=env,
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     if c.interrupt_after is not None:
         time.sleep(c.interrupt_after)

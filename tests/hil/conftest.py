@@ -78,7 +78,7 @@ def emulator_process():
     procs = []
 
     def spawn(*args: str, duration: float = 60.0):
-        cmd = [sys.executable, "-m", "wmr_cosim.master.cli", "emulate-hardware", "--port", "0",
+        cmd = [sys.executable, "-m", "wmr_cosim.cli", "emulate-hardware", "--port", "0",
                "--duration", str(duration), *args]
         proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                                 env={**os.environ, "PYTHONPATH": str(ROOT)})

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from wmr_cosim.components import hil
-from wmr_cosim.master.cli import main
+from wmr_cosim.cli import main
 from wmr_cosim.master.system import load_system
 from tests.hil.conftest import ROOT, system_file
 

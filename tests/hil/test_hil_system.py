@@ -178,7 +178,7 @@ def test_no_hardware_makes_the_first_step_fail_with_a_clear_message(hil_fmus, tm
 
 
 def test_cli_rejects_bad_fault_values(capsys):
-    from wmr_cosim.master.cli import main
+    from wmr_cosim.cli import main
 
     assert main(["emulate-hardware", "--port", "0", "--loss", "150"]) == 2
     assert "loss must be a percentage" in capsys.readouterr().err

@@ -26,7 +26,7 @@ SYSTEM = ROOT / "systems" / "iafc_circle.toml"
 
 def _wmr_cosim() -> list[str]:
     exe = Path(sys.executable).with_name("wmr-cosim")
-    return [str(exe)] if exe.is_file() else [sys.executable, "-m", "wmr_cosim.master.cli"]
+    return [str(exe)] if exe.is_file() else [sys.executable, "-m", "wmr_cosim.cli"]
 
 
 def run_cli(n: int, fmus: Path, system: Path = SYSTEM, stop_time: float = 0.2) -> collections.Counter:

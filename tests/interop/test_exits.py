@@ -49,7 +49,7 @@ BUFFERED = {k: v for k, v in os.environ.items() if k != "PYTHONUNBUFFERED"}
 
 def _wmr_cosim() -> list[str]:
     exe = Path(sys.executable).with_name("wmr-cosim")
-    return [str(exe)] if exe.is_file() else [sys.executable, "-m", "wmr_cosim.master.cli"]
+    return [str(exe)] if exe.is_file() else [sys.executable, "-m", "wmr_cosim.cli"]
 
 
 @pytest.fixture(scope="module")

@@ -18,7 +18,7 @@ from hypothesis import given, strategies as st
 
 from wmr_cosim.hosts.drivers import run_ssp
 from wmr_cosim.master import load_system
-from wmr_cosim.master.cli import main
+from wmr_cosim.cli import main
 from wmr_cosim.master.errors import SystemWarning, UserError
 from wmr_cosim.master.results import read_results
 from wmr_cosim.master.ssp import (DEFAULT_STOP_TIME, LINEAR_TRANSFORMATION_FMU, SspError,

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from wmr_cosim.master import load_system, read_results, read_units
-from wmr_cosim.master.cli import main
+from wmr_cosim.cli import main
 from wmr_cosim.master.results import CsvRecorder, parse_header, column_header
 
 
@@ -214,7 +214,7 @@ def test_plot_reads_like_a_figure_of_a_paper(tmp_path, monkeypatch):
 @pytest.mark.parametrize("case", ["one row", "path only", "diverged", "constant"])
 def test_plot_odd_but_valid_results(tmp_path, case):
     # No warning (they are errors here), a figure for what the columns allow.
-    from wmr_cosim.master.plot import plot_results
+    from wmr_cosim.figures.plot import plot_results
 
     t = np.linspace(0, 1, 11)
     cols = {

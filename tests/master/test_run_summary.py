@@ -9,7 +9,7 @@ import time
 
 import pytest
 
-from wmr_cosim.master.cli import main
+from wmr_cosim.cli import main
 from wmr_cosim.master.errors import UserError
 from wmr_cosim.master.observers import pacing
 from wmr_cosim.master.stats import SUMMARY_FORMAT, SUMMARY_VERSION, RunStats

@@ -76,7 +76,7 @@ def quick_report(tmp_path_factory):
     stderr text)."""
     from matplotlib.figure import Figure
 
-    from wmr_cosim.master.cli import main
+    from wmr_cosim.cli import main
 
     out = tmp_path_factory.mktemp("paper")
     original = Figure.savefig

@@ -172,7 +172,7 @@ def test_full_table1_reproduces_committed_reference(tmp_path):
 
 
 def test_shared_style_units_and_prefixes():
-    from wmr_cosim.master.style import CONTROLLERS, pretty_unit, scaled
+    from wmr_cosim.figures.style import CONTROLLERS, pretty_unit, scaled
 
     assert [pretty_unit(u) for u in ("N.m", "kg.m2", "rad/s2", "m/s", "1", None)] == \
         ["N·m", "kg·m²", "rad/s²", "m/s", "", ""]

@@ -75,7 +75,7 @@ def panel(fig: str, title_start: str) -> dict:
 def line(p: dict, label: str):
     """The one curve of panel ``p`` with this legend label; unlabelled curves of a controller
     (the x-y paths) are found by the controller's colour."""
-    from wmr_cosim.master.style import CONTROLLERS
+    from wmr_cosim.figures.style import CONTROLLERS
 
     found = [(x, y) for lab, x, y, _ in p["lines"] if lab == label]
     if not found and label in CONTROLLERS:

@@ -33,7 +33,8 @@ def _copy_sources(dest: Path) -> Path:
     """The files a wheel is built from, copied out of the checkout (a build in the checkout
     leaves build/lib behind, whose stale files would go into later wheels)."""
     with (ROOT / "pyproject.toml").open("rb") as f:
-        folders = set(tomllib.load(f)["tool"]["setuptools"]["package-dir"].values())
+        # the package itself, and the data folders pyproject maps into it
+        folders = {"wmr_cosim", *tomllib.load(f)["tool"]["setuptools"]["package-dir"].values()}
     dest.mkdir(parents=True)
     for name in ("pyproject.toml", "README.md"):
         shutil.copy2(ROOT / name, dest / name)

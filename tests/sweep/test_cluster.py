@@ -106,7 +106,7 @@ def test_a_worker_without_wmr_cosim_fails_the_study_in_seconds(
         cluster_venvs, dask_cluster, write_study, tmp_path, capsys):
     from distributed import Client
 
-    from wmr_cosim.master.cli import main
+    from wmr_cosim.cli import main
 
     dask_cluster.start_scheduler(cluster_venvs["bare"])
     dask_cluster.start_worker(cluster_venvs["wheel"], "good")

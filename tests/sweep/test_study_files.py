@@ -110,7 +110,7 @@ def test_samples_required_for_random_studies(write_study):
 
 
 def test_cli_reports_a_bad_study_in_one_line(write_study, capsys):
-    from wmr_cosim.master.cli import main
+    from wmr_cosim.cli import main
 
     path = write_study(GOOD_HEAD + '[parameters.mass]\nset = "plant.mass"\nvalues = [1.0]\n')
     assert main(["sweep", str(path), "--workers", "0", "--quiet"]) == 2

@@ -1,7 +1,7 @@
 """The report's figures: the paper's Figures 5-8 and what the paper's claims need besides.
 
-Every figure is written as PNG (:data:`wmr_cosim.master.style.DPI` dpi) and PDF, in the
-shared style of :mod:`wmr_cosim.master.style`. IAFC and AFC coincide to micrometres under
+Every figure is written as PNG (:data:`wmr_cosim.figures.style.DPI` dpi) and PDF, in the
+shared style of :mod:`wmr_cosim.figures.style`. IAFC and AFC coincide to micrometres under
 ideal sensors; they are drawn so that both show (AFC a wide light band with hollow squares,
 IAFC a thin dashed line with dots on it) and every error figure has an IAFC - AFC panel.
 Errors of millimetres get magnified views: insets in Fig. 5, a metric-window panel in
@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-from wmr_cosim.master.style import (CONTROLLERS, HATCHES, REFERENCE, WINDOW, axis_label, controller_kw,
+from wmr_cosim.figures.style import (CONTROLLERS, HATCHES, REFERENCE, WINDOW, axis_label, controller_kw,
                                     figure_style, legend_outside, log_spans_decades, save, scaled)
 
 CONDITIONS = ("without", "with")

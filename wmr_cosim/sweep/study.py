@@ -127,6 +127,7 @@ from typing import Any, Callable
 import numpy as np
 
 from wmr_cosim.master.errors import SystemWarning, UserError
+from wmr_cosim.master.toml_files import unknown_keys
 
 _STUDY_KEYS = {"name", "stop", "step", "metrics_from", "samples", "seed", "output", "figure",
                "metrics", "instances"}
@@ -216,15 +217,15 @@ def load_study(path: str | Path, fmu_dirs=()) -> Study:
     """Read a study file, expand it into runs and check every run (nothing runs).
 
     ``fmu_dirs`` (``--fmus DIR``) are looked in first for the systems' FMUs, by file name."""
-    from wmr_cosim.master.system import read_toml
+    from wmr_cosim.master.toml_files import read_toml
 
     path = Path(path)
     doc = read_toml(path, "study file")
-    _unknown(path, "the top level", doc, _TOP_KEYS)
+    unknown_keys(path, "the top level", doc, _TOP_KEYS)
     sd = doc.get("study", {})
     if not isinstance(sd, dict):
         raise UserError(f"{path}: 'study' must be a table [study]")
-    _unknown(path, "[study]", sd, _STUDY_KEYS)
+    unknown_keys(path, "[study]", sd, _STUDY_KEYS)
     name = sd.get("name", path.stem)
     if not isinstance(name, str) or not name:
         raise UserError(f"{path}: [study] name must be a non-empty string")
@@ -312,7 +313,7 @@ def _parse_parameter(path: Path, name: str, spec: Any) -> Parameter:
     if dist is not None and dist not in DISTRIBUTIONS:
         raise UserError(f"{where}: unknown distribution {dist!r}; use one of "
                         f"{', '.join(DISTRIBUTIONS)}")
-    _unknown(path, f"[parameters.{name}]", spec, allowed)
+    unknown_keys(path, f"[parameters.{name}]", spec, allowed)
     targets = spec.get("set")
     if isinstance(targets, str):
         targets = [targets]
@@ -579,13 +580,6 @@ def _system_digest(text: bytes) -> str:
         if isinstance(spec, dict):
             spec.pop("fmu", None)
     return hashlib.sha256(json.dumps(doc, sort_keys=True, default=str).encode()).hexdigest()
-
-
-def _unknown(path: Path, where: str, table: dict, allowed: set) -> None:
-    extra = sorted(set(table) - set(allowed))
-    if extra:
-        raise UserError(f"{path}: unknown key {extra[0]!r} in {where}; the keys are "
-                        f"{', '.join(sorted(allowed))}")
 
 
 def _opt_number(path: Path, table: dict, key: str, positive: bool = False):
@@ -1218,7 +1212,7 @@ METRIC_NAMES = {"x_pct": "x deviation (Table 1)", "y_pct": "y deviation (Table 1
 
 
 def _metric_axis_label(metric: str) -> str:
-    from wmr_cosim.master.style import axis_label
+    from wmr_cosim.figures.style import axis_label
 
     return axis_label(METRIC_NAMES.get(metric, metric), COLUMN_UNITS.get(metric))
 
@@ -1251,7 +1245,7 @@ def _parameter_units(study: Study) -> dict[str, str | None]:
 
 
 def _parameter_axis_label(p: Parameter, unit: str | None) -> str:
-    from wmr_cosim.master.style import axis_label
+    from wmr_cosim.figures.style import axis_label
 
     inst = {t.partition(".")[0] for t in p.targets}
     where = (f"{p.targets[0]}, " + ", ".join(t.partition(".")[2] for t in p.targets[1:])
@@ -1272,14 +1266,14 @@ def _cell_edges(values: list, log: bool) -> np.ndarray:
 
 def summary_figure(study: Study, rows: list[dict], path: Path | None = None) -> Path | None:
     """The study at a glance, as PNG (and a PDF beside it), in the shared style of
-    :mod:`wmr_cosim.master.style`; ``avg_pct`` when Table 1 metrics are on, else the first metric.
+    :mod:`wmr_cosim.figures.style`; ``avg_pct`` when Table 1 metrics are on, else the first metric.
 
     Two or more grid parameters: a heat map per system (small multiples) over the first two,
     each cell labelled with its value (the median over any further parameters); one grid
     parameter: the metric against it, a line per system; random studies: box plots per
     system. Axes carry the metric's unit and each parameter's unit from its FMU's model
     description; an axis whose values span a decade or more is logarithmic."""
-    from wmr_cosim.master.style import controller_kw, figure_style, legend_outside, log_spans_decades, save
+    from wmr_cosim.figures.style import controller_kw, figure_style, legend_outside, log_spans_decades, save
 
     ok = [r for r in rows if r.get("status") == "ok"]
     if not ok:
@@ -1355,7 +1349,7 @@ def _heatmaps(plt, study: Study, ok: list[dict], labels: list[str], label_of, me
     """Small multiples: a heat map of the metric per system over the first two grid parameters."""
     from matplotlib.colors import LogNorm, Normalize
 
-    from wmr_cosim.master.style import log_spans_decades
+    from wmr_cosim.figures.style import log_spans_decades
 
     # The parameter whose values span decades goes on the x axis (logarithmic).
     py, px = grid[0], grid[1]

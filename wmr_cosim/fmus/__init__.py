@@ -13,3 +13,10 @@ a block with dynamics, ``advance``; ``component_state``/``restore_component_stat
 the component's ``get_state``/``set_state``), then add ``"<Name>": "<block>_fmu"`` to
 ``REGISTRY``. Nothing else changes: the build bundles it and the tests' registry check finds it.
 """
+
+# The top-level fmus/ of a checkout is a symlink into wmr_cosim/: imported as "fmus" from the
+# checkout's root it would be a second copy of every module (its own UserError class, ...).
+if __name__ == "fmus":
+    raise ImportError("import wmr_cosim.fmus, not fmus: the top-level fmus/ is a view of "
+                      "wmr_cosim/fmus/ (README, Layout)")
+

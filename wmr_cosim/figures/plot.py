@@ -27,8 +27,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import UserError
-from .results import read_results, read_units
+from wmr_cosim.master.errors import UserError
+from wmr_cosim.master.results import read_results, read_units
 from .style import (REFERENCE, WINDOW, axis_label, figure_style, legend_outside, pretty_unit, save,
                     scaled)
 

@@ -111,6 +111,7 @@ from typing import Any, Iterable
 from xml.etree import ElementTree
 
 from .algorithms import ALGORITHMS  # the names a system file may give
+from .toml_files import read_toml, unknown_keys
 from .errors import SystemWarning, UserError
 
 #: FMI types the master can pass through connections.
@@ -374,30 +375,12 @@ def load_system(path: str | Path, *, values: dict[str, Any] | None = None,
     return system
 
 
-def read_toml(path: Path, what: str) -> dict:
-    """A TOML file (system or study) as a dict; every way of failing is a one-line UserError."""
-    if path.is_dir():
-        raise UserError(f"{path}: is a folder, not a {what}; give the path of a .toml file")
-    if not path.is_file():
-        raise UserError(f"{path}: {what} not found; check the path")
-    try:
-        data = path.read_bytes()
-        return tomllib.loads(data.decode("utf-8"))
-    except UnicodeDecodeError as e:
-        raise UserError(f"{path}: the {what} is not UTF-8 text (byte 0x{data[e.start]:02x} at "
-                        f"offset {e.start}); save it as UTF-8") from None
-    except tomllib.TOMLDecodeError as e:
-        raise UserError(f"{path}: not valid TOML ({e}); fix the syntax") from None
-    except OSError as e:
-        raise UserError(f"{path}: cannot read the {what} ({e.strerror})") from None
-
-
 def _build(path: Path, doc: dict, fmu_dirs: list[Path]) -> System:
-    _unknown_keys(path, "the top level", doc, _TOP_KEYS)
+    unknown_keys(path, "the top level", doc, _TOP_KEYS)
     sysdoc = doc.get("system", {})
     if not isinstance(sysdoc, dict):
         raise UserError(f"{path}: 'system' must be a table [system]")
-    _unknown_keys(path, "[system]", sysdoc, _SYSTEM_KEYS)
+    unknown_keys(path, "[system]", sysdoc, _SYSTEM_KEYS)
 
     name = sysdoc.get("name", path.stem)
     if not isinstance(name, str) or not name:
@@ -463,7 +446,7 @@ def _build_instance(path: Path, name: str, spec: Any, md_cache: dict, fmu_dirs: 
                         f"not starting with a digit")
     if not isinstance(spec, dict):
         raise UserError(f"{where}: must be a table [instances.{name}] with fmu = \"...\"")
-    _unknown_keys(path, f"[instances.{name}]", spec, _INSTANCE_KEYS)
+    unknown_keys(path, f"[instances.{name}]", spec, _INSTANCE_KEYS)
     if "fmu" not in spec or not isinstance(spec["fmu"], str):
         raise UserError(f"{where}: needs fmu = \"path/to/model.fmu\" (relative to the system file)")
     fmu = resolve_fmu(path.parent, spec["fmu"], fmu_dirs, where)
@@ -935,13 +918,6 @@ def _get_variable(path: Path, inst: Instance, var: str, context: str):
         raise UserError(f"{path}: instance '{inst.name}', variable '{var}' {context} but "
                         f"{inst.fmu.name} has no such variable; {hint}")
     return variables[var]
-
-
-def _unknown_keys(path: Path, where: str, table: dict, allowed: set) -> None:
-    extra = sorted(set(table) - allowed)
-    if extra:
-        raise UserError(f"{path}: unknown key {extra[0]!r} in {where}; the keys are "
-                        f"{', '.join(sorted(allowed))}")
 
 
 def _number(path: Path, table: dict, key: str, default):

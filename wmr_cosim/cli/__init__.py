@@ -15,7 +15,7 @@ from pathlib import Path
 
 from wmr_cosim import __version__
 
-from .errors import SystemWarning, UserError, os_error
+from wmr_cosim.master.errors import SystemWarning, UserError, os_error
 
 FMUS_HELP = ("folder of FMUs, used by file name before the system file's paths (repeatable; "
              "$WMR_COSIM_FMU_PATH is looked in after them)")
@@ -173,7 +173,7 @@ def _parse_sets(items: list[str]) -> dict[str, str]:
 
 
 def _load(path: Path, values=None, fmu_dirs=()):
-    from .system import load_system
+    from wmr_cosim.master.system import load_system
 
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", SystemWarning)
@@ -234,7 +234,7 @@ def _cmd_validate(args) -> int:
 
 
 def _cmd_plot(args) -> int:
-    from .plot import plot_results
+    from wmr_cosim.figures.plot import plot_results
 
     for p in plot_results(args.results, args.out):
         print(p)
@@ -250,7 +250,7 @@ def _cmd_build(args) -> int:
 
 
 def _cmd_examples(args) -> int:
-    from .examples import copy_examples
+    from wmr_cosim.master.examples import copy_examples
 
     for p in copy_examples(args.dir, force=args.force, build=not args.no_build):
         print(p)
@@ -267,8 +267,8 @@ def _cmd_host_env(args) -> int:
 
 
 def _cmd_export_ssp(args) -> int:
-    from .ssp import export_ssp
-    from .system import system_to_dict
+    from wmr_cosim.master.ssp import export_ssp
+    from wmr_cosim.master.system import system_to_dict
 
     system = _load(args.system, fmu_dirs=args.fmus)
     print(export_ssp(system_to_dict(system), args.ssp, name=system.name))
@@ -276,8 +276,8 @@ def _cmd_export_ssp(args) -> int:
 
 
 def _cmd_import_ssp(args) -> int:
-    from .ssp import import_ssp
-    from .system import write_system_toml
+    from wmr_cosim.master.ssp import import_ssp
+    from wmr_cosim.master.system import write_system_toml
 
     # The FMUs are extracted beside the new system file, which refers to them relatively.
     notes: list[str] = []
@@ -398,7 +398,7 @@ def main(argv: list[str] | None = None) -> int:
     atexit handlers and a flush of stdout/stderr, so pythonfmu's C++ exit code, which can
     abort a finished run (docs/interop.md), never runs (:mod:`wmr_cosim.master.exit`)."""
     if argv is None and getattr(sys.modules.get("__main__"), "main", None) is main:
-        from .exit import run_then_exit
+        from wmr_cosim.master.exit import run_then_exit
 
         run_then_exit(lambda: main(sys.argv[1:]))
     args = _parser().parse_args(argv)
