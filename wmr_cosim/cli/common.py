@@ -1,0 +1,35 @@
+"""What the command modules share: the ``--fmus`` help, the ``--debug`` option of every
+subcommand, and loading a system file with its warnings printed."""
+from __future__ import annotations
+
+import argparse
+import sys
+import warnings
+from pathlib import Path
+
+from wmr_cosim.master.errors import SystemWarning
+
+FMUS_HELP = ("folder of FMUs, used by file name before the system file's paths (repeatable; "
+             "$WMR_COSIM_FMU_PATH is looked in after them)")
+
+
+def add_debug(parser: argparse.ArgumentParser, help: str | None = None) -> None:
+    """``--debug`` after the subcommand too; SUPPRESS leaves the top-level default (False) alone
+    when it is not given there."""
+    parser.add_argument("--debug", action="store_true", default=argparse.SUPPRESS, help=help)
+
+
+def add_fmus(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--fmus", action="append", default=[], type=Path, metavar="DIR", help=FMUS_HELP)
+
+
+def load(path: Path, values=None, fmu_dirs=()):
+    """The system file at ``path``; its warnings go to stderr as ``warning: ...`` lines."""
+    from wmr_cosim.master.system import load_system
+
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always", SystemWarning)
+        system = load_system(path, values=values, fmu_dirs=fmu_dirs)
+    for w in caught:
+        print(f"warning: {w.message}", file=sys.stderr)
+    return system

@@ -1,0 +1,113 @@
+"""``wmr-cosim emulate-hardware``: serve the plant behind the RemotePlant UDP protocol, with fault
+injection (:mod:`wmr_cosim.hil.emulator`, imported when it runs)."""
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from wmr_cosim.master.errors import UserError
+
+from .common import add_debug
+
+
+def register(sub) -> None:
+    """Add ``emulate-hardware`` to the subparsers ``sub``."""
+    eh = sub.add_parser("emulate-hardware", help="serve the plant behind the RemotePlant UDP protocol "
+                        "(docs/hil.md), with fault injection")
+    eh.add_argument("--port", type=_port, required=True, metavar="P", help="UDP port (0: any free port; printed)")
+    eh.add_argument("--host", default="127.0.0.1", help="address to bind (default 127.0.0.1, loopback only)")
+    eh.add_argument("--lockstep", action="store_true", help="step once per command (default: real time)")
+    eh.add_argument("--period", type=float, default=1e-3, metavar="S", help="real-time plant step [s] (default 0.001)")
+    eh.add_argument("--loss", type=float, default=0.0, metavar="PCT", help="percent of datagrams dropped, each way")
+    eh.add_argument("--delay", type=float, default=0.0, metavar="S", help="delay of every reply [s]")
+    eh.add_argument("--jitter", type=float, default=0.0, metavar="S", help="extra uniform random delay [s]")
+    eh.add_argument("--disconnect-at", type=float, default=None, metavar="T",
+                    help="emulator time [s] from which the link is dead")
+    eh.add_argument("--seed", type=int, default=0, help="seed of the fault generator")
+    eh.add_argument("--duration", type=float, default=None, metavar="S", help="stop after S s of wall clock")
+    eh.add_argument("--params-from", type=Path, default=None, metavar="SYSTEM.toml",
+                    help="take the plant parameters of instance 'plant' from a system file")
+    eh.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
+                    help="set a WmrPlant parameter (repeatable; after --params-from)")
+    eh.add_argument("--priority", type=int, default=10, metavar="P",
+                    help="SCHED_FIFO priority while serving, when the OS allows it (0: normal; default 10)")
+    eh.add_argument("--cpu", type=int, default=None, metavar="N", help="pin the emulator to CPU N")
+    eh.add_argument("--spin", type=float, default=2.5e-4, metavar="S",
+                    help="spin (poll without sleeping) this long before each tick or expected command "
+                         "[s] (default 0.00025; 0: always sleep)")
+    eh.add_argument("--summary", type=Path, metavar="FILE.json", help="write the emulator's counters and "
+                    "timing as JSON when it stops")
+    add_debug(eh)
+    eh.set_defaults(handler=_cmd_emulate_hardware)
+
+
+def _port(text: str) -> int:
+    """A UDP port for argparse: 0-65535."""
+    try:
+        port = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a port number") from None
+    if not 0 <= port <= 65535:
+        raise argparse.ArgumentTypeError(f"{port} is not a UDP port; give 1-65535 (0: any free port)")
+    return port
+
+
+def _cmd_emulate_hardware(args) -> int:
+    import signal
+
+    from wmr_cosim.hil.emulator import HardwareEmulator, make_params, plant_params_from
+
+    values = plant_params_from(args.params_from) if args.params_from else {}
+    for item in args.set:
+        key, eq, value = item.partition("=")
+        if not eq:
+            raise UserError(f"--set {item!r}: expected NAME=VALUE, e.g. --set phi0=1.54")
+        values[key.strip()] = value.strip()
+    try:
+        emu = HardwareEmulator(make_params(values), host=args.host, port=args.port, lockstep=args.lockstep,
+                               period=args.period, loss=args.loss, delay=args.delay, jitter=args.jitter,
+                               disconnect_at=args.disconnect_at, seed=args.seed, priority=args.priority,
+                               cpu=args.cpu, spin=args.spin, freeze_gc=True)
+    except OSError as e:
+        raise UserError(f"emulate-hardware: cannot bind udp://{args.host}:{args.port} ({e.strerror or e})") from None
+    except ValueError as e:
+        raise UserError(f"emulate-hardware: {e}") from None
+    why = ["duration"] if args.duration is not None else ["stop"]
+
+    def on_sigterm(signum, frame):
+        why[0] = "SIGTERM"
+        emu.stop()
+
+    old_term = signal.signal(signal.SIGTERM, on_sigterm)
+    try:
+        with emu:
+            try:
+                _say(f"wmr-cosim: {emu.describe()}; Ctrl-C stops")
+                _say(f"wmr-cosim: emulator timing: {emu.realtime_setup()}")
+                emu.serve(duration=args.duration)
+            except KeyboardInterrupt:
+                why[0] = "Ctrl-C"
+    finally:
+        signal.signal(signal.SIGTERM, old_term)
+    if args.summary is not None:
+        try:
+            emu.write_summary(args.summary, stopped_by=why[0])
+        except OSError as e:
+            print(f"wmr-cosim: warning: cannot write the summary {args.summary} ({e.strerror or e})",
+                  file=sys.stderr)
+    _say(f"wmr-cosim: emulator stopped ({why[0]}): {emu.stats.summary()}")
+    return 0
+
+
+def _say(line: str) -> None:
+    """A line on stdout, flushed; a reader that went away (a closed pipe) is not an error."""
+    try:
+        print(line, flush=True)
+    except (BrokenPipeError, ValueError):
+        try:   # no "Exception ignored" when the interpreter flushes stdout at exit
+            import os
+
+            os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        except (OSError, ValueError):
+            pass

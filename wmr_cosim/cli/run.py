@@ -1,0 +1,113 @@
+"""``wmr-cosim run``, ``validate`` and ``plot``: simulate a system file, check one, plot a result."""
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+from wmr_cosim.master.errors import UserError
+
+from .common import add_debug, add_fmus, load
+
+
+def register(sub) -> None:
+    """Add ``run``, ``validate`` and ``plot`` to the subparsers ``sub``."""
+    r = sub.add_parser("run", help="simulate a system file")
+    r.add_argument("system", type=Path, metavar="SYSTEM.toml")
+    r.add_argument("--stop-time", type=float, metavar="T", help="stop time [s]")
+    r.add_argument("--step", type=float, metavar="H", help="base communication step [s]")
+    r.add_argument("--sampling", choices=("sampled", "newest"), default=None,
+                   help="override the system file's timing: 'sampled' (inputs held at t_k, '=>' within "
+                        "the step) or 'newest' (the earlier schedule, Gauss-Seidel's preview)")
+    r.add_argument("--set", action="append", default=[], metavar="INST.VAR=VALUE",
+                   help="set a parameter or unconnected input (repeatable)")
+    r.add_argument("--out", type=Path, metavar="FILE", help="results CSV (default from the system file)")
+    r.add_argument("--mat", action="store_true", help="also write a .mat file next to the CSV")
+    r.add_argument("--realtime", type=float, nargs="?", const=1.0, default=None, metavar="F",
+                   help="pace to the wall clock, F simulated seconds per second (default 1)")
+    add_fmus(r)
+    r.add_argument("--quiet", action="store_true", help="no progress bar, no summary")
+    r.add_argument("--summary", type=Path, metavar="FILE.json",
+                   help="write the run summary as JSON (steps, times, overhead, pacing, hardware links, "
+                        "how the run ended), also when it fails or is interrupted")
+    add_debug(r, help="show tracebacks and FMU log messages")
+    r.set_defaults(handler=_cmd_run)
+
+    v = sub.add_parser("validate", help="check a system file without running it")
+    v.add_argument("system", type=Path, metavar="SYSTEM.toml")
+    add_fmus(v)
+    add_debug(v)
+    v.set_defaults(handler=_cmd_validate)
+
+    pl = sub.add_parser("plot", help="plot a results CSV (PNG and PDF)")
+    pl.add_argument("results", type=Path, metavar="RESULT.csv")
+    pl.add_argument("--out", type=Path, metavar="DIR", help="folder for the figures (default: the CSV's)")
+    add_debug(pl)
+    pl.set_defaults(handler=_cmd_plot)
+
+
+def _parse_sets(items: list[str]) -> dict[str, str]:
+    values = {}
+    for item in items:
+        key, eq, value = item.partition("=")
+        if not eq or "." not in key:
+            raise UserError(f"--set {item!r}: expected INSTANCE.VARIABLE=VALUE, e.g. --set plant.m=10")
+        values[key.strip()] = value.strip()
+    return values
+
+
+def _cmd_run(args) -> int:
+    system = load(args.system, _parse_sets(args.set), args.fmus)
+    if args.sampling is not None:
+        system = system.with_timing(sampling=args.sampling)
+    progress = False if args.quiet else None
+    try:
+        system.run(stop_time=args.stop_time, step=args.step, out=args.out, mat=args.mat,
+                   realtime=args.realtime, progress=progress, debug=args.debug)
+    except KeyboardInterrupt:
+        st = system.stats
+        _write_summary(args, system)
+        where = f"; results up to t = {st.t_end:.9g} s are in {st.results_path}" if st else ""
+        print(f"wmr-cosim: interrupted{where}", file=sys.stderr)
+        return 130
+    except Exception as e:
+        _write_summary(args, system, " ".join(str(e).split()) or type(e).__name__)
+        if not args.quiet and system.stats is not None and system.stats.links:
+            # What the link did up to the failure helps more than anything with a HIL error.
+            for line in system.stats.summary()[-len(system.stats.links):]:
+                print(line, file=sys.stderr)
+        raise
+    _write_summary(args, system)
+    if not args.quiet:
+        for line in system.stats.summary():
+            print(line, file=sys.stderr)
+        print(f"results: {system.stats.results_path}", file=sys.stderr)
+        if args.summary:
+            print(f"summary: {args.summary}", file=sys.stderr)
+    return 0
+
+
+def _write_summary(args, system, error: str | None = None) -> None:
+    """``--summary FILE.json``: the run's :meth:`RunStats.to_dict`, when a run was started."""
+    if args.summary is None or system.stats is None:
+        return
+    try:
+        system.stats.write_json(args.summary, system=args.system, error=error)
+    except OSError as e:
+        print(f"wmr-cosim: warning: cannot write the summary {args.summary} ({e.strerror or e})", file=sys.stderr)
+
+
+def _cmd_validate(args) -> int:
+    system = load(args.system, fmu_dirs=args.fmus)
+    order = " -> ".join(system.execution_order())
+    print(f"{args.system}: OK, {len(system.instances)} instances, {len(system.connections)} "
+          f"connections, {system.n_steps} steps of {system.step:g} s, {system.algorithm} "
+          f"order {order}")
+    return 0
+
+
+def _cmd_plot(args) -> int:
+    from wmr_cosim.figures.plot import plot_results
+
+    for p in plot_results(args.results, args.out):
+        print(p)
+    return 0

@@ -1,0 +1,63 @@
+"""``wmr-cosim export-ssp`` and ``import-ssp``: a system file to an SSP archive and back. The SSP
+module is imported when they run.
+
+Two registration functions, not one: ``wmr-cosim --help`` lists ``paper`` between the two
+commands (the order they were added in), and the command line stays as it was."""
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+from .common import add_debug, add_fmus, load
+
+
+def register_export(sub) -> None:
+    """Add ``export-ssp`` to the subparsers ``sub``."""
+    e = sub.add_parser("export-ssp", help="write a system file as an SSP 1.0 archive")
+    e.add_argument("system", type=Path, metavar="SYSTEM.toml")
+    e.add_argument("ssp", type=Path, metavar="OUT.ssp")
+    add_fmus(e)
+    add_debug(e)
+    e.set_defaults(handler=_cmd_export_ssp)
+
+
+def register_import(sub) -> None:
+    """Add ``import-ssp`` to the subparsers ``sub``."""
+    i = sub.add_parser("import-ssp", help="turn an SSP 1.0/2.0 archive into a system file")
+    i.add_argument("ssp", type=Path, metavar="IN.ssp")
+    i.add_argument("toml", type=Path, metavar="OUT.toml")
+    i.add_argument("--step", type=float, metavar="H",
+                   help="base communication step [s] (default: the archive's libcosim or "
+                        "OMSimulator annotation)")
+    i.add_argument("--stop-time", type=float, metavar="T",
+                   help="stop time [s] (default: the archive's DefaultExperiment stopTime, else "
+                        "start + 1 s)")
+    i.add_argument("--parameter-set", metavar="NAME",
+                   help="apply only the parameter sets of this name (default: every binding)")
+    add_debug(i)
+    i.set_defaults(handler=_cmd_import_ssp)
+
+
+def _cmd_export_ssp(args) -> int:
+    from wmr_cosim.master.ssp import export_ssp
+    from wmr_cosim.master.system import system_to_dict
+
+    system = load(args.system, fmu_dirs=args.fmus)
+    print(export_ssp(system_to_dict(system), args.ssp, name=system.name))
+    return 0
+
+
+def _cmd_import_ssp(args) -> int:
+    from wmr_cosim.master.ssp import import_ssp
+    from wmr_cosim.master.system import write_system_toml
+
+    # The FMUs are extracted beside the new system file, which refers to them relatively.
+    notes: list[str] = []
+    spec = import_ssp(args.ssp, args.toml.parent, step=args.step, stop_time=args.stop_time,
+                      parameter_set=args.parameter_set, notes=notes)
+    for note in notes:
+        print(f"wmr-cosim: note: {note}", file=sys.stderr)
+    # The default sampled timing: every input holds its producer's output at t_k, as libcosim and
+    # ecos step an SSP (an SSP has no notion of a value passed within the macro step).
+    print(write_system_toml(spec, args.toml, name=args.toml.stem))
+    return 0
