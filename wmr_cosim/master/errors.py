@@ -1,25 +1,19 @@
 """Errors and warnings the master reports to its user.
 
-A :class:`UserError` is a problem the user can fix (a wrong system file, a failing FMU,
-a bad command-line value).  Its message is one line that names the system file, the
-instance and the variable where they apply, and says what to do; the CLI prints it
-without a traceback and exits with status 2.
+:class:`UserError` and :class:`SystemWarning` are defined in :mod:`wmr_cosim.errors` (the lowest
+layer, so that :mod:`wmr_cosim.fmi` raises the same class) and re-exported here; this module adds
+:class:`SimulationError` and the messages of a failed run.  A user error's message is one line
+that names the system file, the instance and the variable where they apply, and says what to do;
+the CLI prints it without a traceback and exits with status 2.
 """
 from __future__ import annotations
 
 import errno as _errno
 
+from wmr_cosim.errors import SystemWarning, UserError
 
-class UserError(Exception):
-    """A problem in the user's input or model, reported as a single line."""
-
-    def __init__(self, message: str):
-        # A message is printed as one line on stderr; fold anything multi-line.
-        super().__init__(" ".join(str(message).split("\n")))
-
-    @property
-    def message(self) -> str:
-        return str(self)
+__all__ = ["UserError", "SystemWarning", "SimulationError", "nonfinite_output", "fmu_call_failed",
+           "fmu_call_raised", "instantiate_failed", "os_error"]
 
 
 class SimulationError(UserError):
@@ -45,10 +39,6 @@ class SimulationError(UserError):
         self.time = time
         self.variable = variable
         self.results_path = results_path
-
-
-class SystemWarning(UserWarning):
-    """A system-file problem that does not stop a run (e.g. an unconnected input)."""
 
 
 # ---------------------------------------------------------------------------------------
