@@ -79,7 +79,7 @@ def test_wheel_holds_one_namespace_and_the_run_time_data(wheel):
     assert top == {"wmr_cosim"}
     for needed in ("wmr_cosim/fmus/build.py", "wmr_cosim/systems/iafc_circle.toml",
                    "wmr_cosim/studies/disturbance_sweep.toml", "wmr_cosim/components/plant.py",
-                   "wmr_cosim/master/cli.py"):
+                   "wmr_cosim/cli/__init__.py", "wmr_cosim/master/errors.py"):
         assert needed in names, needed
     shipped = {n.rsplit("/", 1)[1] for n in names if n.startswith("wmr_cosim/systems/") and n.endswith(".toml")}
     assert shipped == {p.name for p in (ROOT / "systems").glob("*.toml")}
@@ -135,3 +135,27 @@ def test_every_command_works_from_the_wheel_in_any_folder(venv, user_dir):
 
     # Nothing was written into site-packages.
     assert _site_files(venv) == before
+
+
+def test_an_editable_install_in_compat_mode_imports_every_module(tmp_path):
+    """setuptools' compat editable mode only puts the checkout's root on sys.path: every module
+    must be the file its import path names (no package-dir mapping of code), and the shipped
+    data is still found. The venv borrows this environment's dependencies (a .pth file)."""
+    env_dir = tmp_path / "compat"
+    _run([sys.executable, "-m", "venv", "--without-pip", env_dir], cwd=tmp_path)
+    site = next((env_dir / "lib").glob("python3*/site-packages"))
+    deps = next(p for p in sys.path if p.endswith("site-packages") and Path(p).is_dir())
+    (site / "zz_deps.pth").write_text(deps + "\n")
+    _run([sys.executable, "-m", "pip", "--python", env_dir / "bin" / "python", "install", "-q",
+          "--no-deps", "-e", ROOT, "--config-settings", "editable_mode=compat"], cwd=tmp_path,
+         env=_clean_env())
+    code = ("import pkgutil, wmr_cosim, importlib;"
+            "mods = [m.name for m in pkgutil.walk_packages(wmr_cosim.__path__, 'wmr_cosim.')];"
+            "[importlib.import_module(m) for m in mods if not m.startswith(('wmr_cosim.systems', 'wmr_cosim.studies')) and not m.endswith('__main__')];"
+            "from wmr_cosim.master.examples import shipped_files;"
+            "print(len(mods), len(shipped_files('systems')), len(shipped_files('studies')), wmr_cosim.__file__)")
+    out = _run([env_dir / "bin" / "python", "-c", code], cwd=tmp_path, env=_clean_env()).stdout.split()
+    n_modules, n_systems, n_studies, origin = int(out[0]), int(out[1]), int(out[2]), out[3]
+    assert n_modules > 40
+    assert (n_systems, n_studies) == (len(list((ROOT / "systems").glob("*.toml"))), 1)
+    assert Path(origin).resolve() == ROOT / "wmr_cosim" / "__init__.py"

@@ -21,7 +21,15 @@ def shipped_dir(kind: str) -> Path:
     """The folder of the shipped ``systems`` or ``studies`` (a real folder: pip never installs zipped)."""
     if kind not in KINDS:
         raise ValueError(f"kind must be one of {KINDS}, not {kind!r}")
-    return Path(str(importlib.resources.files(f"wmr_cosim.{kind}")))
+    try:
+        return Path(str(importlib.resources.files(f"wmr_cosim.{kind}")))
+    except ModuleNotFoundError:
+        # An editable install in setuptools' compat mode puts only the checkout's root on
+        # sys.path: the data folders that pyproject's package-dir maps are beside the package.
+        beside = Path(__file__).resolve().parents[2] / kind
+        if (beside / "__init__.py").is_file():
+            return beside
+        raise
 
 
 def shipped_files(kind: str) -> list[Path]:
