@@ -382,41 +382,64 @@ def _run_request(req: dict) -> dict[str, np.ndarray]:
 # --------------------------------------------------------------------------- libcosim
 
 def _run_libcosim(req: dict) -> dict[str, np.ndarray]:
-    from ctypes import POINTER, c_double, c_int, c_int64, c_size_t, c_uint32
-
-    from libcosimpy._internal import get_last_error_message, libcosimc, wrap_function
-    from libcosimpy.CosimEnums import CosimVariableType
-    from libcosimpy.CosimExecution import CosimExecution
+    from libcosimpy._internal import get_last_error_message
     from libcosimpy.CosimLogging import CosimLogLevel, log_output_level
-    from libcosimpy.CosimObserver import CosimObserver
-    from libcosimpy.CosimSlave import CosimLocalSlave
 
     log_output_level(CosimLogLevel.WARNING)
     n, step = req["n"], req["step"]
     step_ns = _ns(step, "step")
     keep = []  # objects whose C side must outlive the run
-    if req["mode"] == "fmu":
-        if req["start"] != 0.0:
-            raise HostError("libcosimpy creates single-FMU executions at t = 0; use start=0")
-        ex = CosimExecution.from_step_size(step_size=step_ns)
-        slave = CosimLocalSlave(fmu_path=req["path"], instance_name=req["instance"])
-        keep.append(slave)
-        idx = ex.add_local_slave(slave)
-        if idx < 0:
-            raise HostError(f"libcosim could not load {req['path']}: {get_last_error_message()}")
-        refs = {v.name.decode(): (v.reference, v.type) for v in ex.slave_variables(idx)}
-        for var, typ, value in req["values"]:
-            vr = refs[var][0]
-            ok = {"Real": ex.real_initial_value, "Integer": ex.integer_initial_value,
-                  "Boolean": ex.boolean_initial_value, "String": ex.string_initial_value}[typ](idx, vr, value)
-            if not ok:
-                raise HostError(f"libcosim: setting {req['instance']}.{var} = {value!r} failed: "
-                                f"{get_last_error_message()}")
-    else:
+    ex = _libcosim_execution(req, step_ns, keep)
+    obs, plan = _libcosim_observer(ex, req, n, keep)
+    t0 = _perf_counter()
+    stepped = ex.step(n)
+    _TIMING["stepping_s"] = _perf_counter() - t0
+    if not stepped:
+        raise HostError(f"libcosim: stepping failed: {get_last_error_message()}")
+    time, results = _libcosim_samples(obs, plan, n + 1)
+    if time is None:
+        time = req["start"] + step * np.arange(n + 1)
+    del keep
+    return {"time": time, **results}
+
+
+def _libcosim_execution(req: dict, step_ns: int, keep: list):
+    """The execution of one FMU (its initial values set) or of an SSP archive; what must
+    outlive it goes into ``keep``."""
+    from libcosimpy._internal import get_last_error_message
+    from libcosimpy.CosimExecution import CosimExecution
+    from libcosimpy.CosimSlave import CosimLocalSlave
+
+    if req["mode"] != "fmu":
         try:
-            ex = CosimExecution.from_ssp_file(req["path"], step_size=step_ns)
+            return CosimExecution.from_ssp_file(req["path"], step_size=step_ns)
         except AssertionError as exc:
             raise HostError(f"libcosim could not load {req['path']}: {get_last_error_message()}") from exc
+    if req["start"] != 0.0:
+        raise HostError("libcosimpy creates single-FMU executions at t = 0; use start=0")
+    ex = CosimExecution.from_step_size(step_size=step_ns)
+    slave = CosimLocalSlave(fmu_path=req["path"], instance_name=req["instance"])
+    keep.append(slave)
+    idx = ex.add_local_slave(slave)
+    if idx < 0:
+        raise HostError(f"libcosim could not load {req['path']}: {get_last_error_message()}")
+    refs = {v.name.decode(): (v.reference, v.type) for v in ex.slave_variables(idx)}
+    for var, typ, value in req["values"]:
+        vr = refs[var][0]
+        ok = {"Real": ex.real_initial_value, "Integer": ex.integer_initial_value,
+              "Boolean": ex.boolean_initial_value, "String": ex.string_initial_value}[typ](idx, vr, value)
+        if not ok:
+            raise HostError(f"libcosim: setting {req['instance']}.{var} = {value!r} failed: "
+                            f"{get_last_error_message()}")
+    return ex
+
+
+def _libcosim_observer(ex, req: dict, n: int, keep: list) -> tuple[Any, list]:
+    """A time-series observer of the recorded variables (in ``keep``), and the plan of what it
+    records: (instance, variable, type, slave index, value reference) each."""
+    from libcosimpy._internal import get_last_error_message
+    from libcosimpy.CosimEnums import CosimVariableType
+    from libcosimpy.CosimObserver import CosimObserver
 
     slaves = {s.name.decode(): s.index for s in ex.slave_infos()}
     refs_by_slave = {name: {v.name.decode(): v.reference for v in ex.slave_variables(i)}
@@ -434,16 +457,19 @@ def _run_libcosim(req: dict) -> dict[str, np.ndarray]:
         if not obs.start_time_series(si, vr, vt):
             raise HostError(f"libcosim: cannot observe {inst}.{var}: {get_last_error_message()}")
         plan.append((inst, var, typ, si, vr))
-    t0 = _perf_counter()
-    stepped = ex.step(n)
-    _TIMING["stepping_s"] = _perf_counter() - t0
-    if not stepped:
-        raise HostError(f"libcosim: stepping failed: {get_last_error_message()}")
+    return obs, plan
+
+
+def _libcosim_samples(obs, plan: list, count: int) -> tuple[np.ndarray | None, dict[str, np.ndarray]]:
+    """The ``count`` samples of each planned variable, and their times (None: nothing recorded)."""
+    from ctypes import POINTER, c_double, c_int, c_int64, c_size_t, c_uint32
+
+    from libcosimpy._internal import get_last_error_message, libcosimc, wrap_function
+    from libcosimpy.CosimObserver import CosimObserver
 
     # libcosimpy 0.0.6's time_series_*_samples trims its result by counting zero step
     # numbers, which also drops the genuine step 0: read the samples through the C API.
     results: dict[str, np.ndarray] = {}
-    count = n + 1
     time = None
     for inst, var, typ, si, vr in plan:
         ctype = c_double if typ == "Real" else c_int
@@ -464,10 +490,7 @@ def _run_libcosim(req: dict) -> dict[str, np.ndarray]:
         results[f"{inst}.{var}"] = np.array(vals[:], dtype=float if typ == "Real" else np.int64)
         if time is None:
             time = np.array(times[:], dtype=np.int64) * 1e-9
-    if time is None:
-        time = req["start"] + step * np.arange(count)
-    del keep
-    return {"time": time, **results}
+    return time, results
 
 
 # --------------------------------------------------------------------------- ecos
