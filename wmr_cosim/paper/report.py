@@ -118,98 +118,144 @@ def build_markdown(metrics: dict, ablation_rows: list[dict], stop: float,
                    extra_sections: list[str] | None = None) -> str:
     """The report's Markdown text; ``extra_sections``: Markdown lines put before the assumptions
     (the convergence in the step and the readings of the paper)."""
+    lines = _intro_lines(stop, total_time) + _table1_lines(metrics) + _claims_lines(metrics)
+    if results is not None:
+        lines += _tracking_lines(results)
+    lines += _ablation_lines(ablation_rows)
+    if delay_rows:
+        lines += _delay_lines(delay_rows)
+    if beyond is not None:
+        lines += _beyond_lines(*beyond)
+    if extra_sections:
+        lines += extra_sections + [""]
+    lines += [*_ASSUMPTIONS, *_files_lines(runs, total_time)]
+    return "\n".join(lines) + "\n"
+
+
+def _intro_lines(stop: float, total_time: float | None) -> list[str]:
+    """The title and how the runs were made (with the timing footnote's mark when timed)."""
     from wmr_cosim import __version__
 
-    lines = ["# Reproduction of Tang, Mailah & Jalil (2006): Table 1 and Figures 5–8", ""]
-    lines += [f"Runs: the co-simulation master over the FMUs, `systems/*_circle.toml`, {stop:g} s at "
-              f"h = 1 ms; the studies use the in-process loop, which equals the master to 1e-9. "
-              f"Made by wmr-cosim {__version__}" + ("[^timing]." if total_time is not None else "."), ""]
-    lines += ["## Table 1: percentage deviation from the reference trajectory", "",
-              "Mean |error| over t ≥ 5 s, in percent of the largest |reference| (x, y) or of π (heading).", "",
-              "| controller | disturbance | x [%] | y [%] | φ [%] | average [%] | paper: x / y / φ / average [%] |",
-              "|---|---|---:|---:|---:|---:|---:|"]
+    return ["# Reproduction of Tang, Mailah & Jalil (2006): Table 1 and Figures 5–8", "",
+            f"Runs: the co-simulation master over the FMUs, `systems/*_circle.toml`, {stop:g} s at "
+            f"h = 1 ms; the studies use the in-process loop, which equals the master to 1e-9. "
+            f"Made by wmr-cosim {__version__}" + ("[^timing]." if total_time is not None else "."), ""]
+
+
+def _table1_lines(metrics: dict) -> list[str]:
+    """Table 1, ours beside the paper's."""
+    lines = ["## Table 1: percentage deviation from the reference trajectory", "",
+             "Mean |error| over t ≥ 5 s, in percent of the largest |reference| (x, y) or of π (heading).", "",
+             "| controller | disturbance | x [%] | y [%] | φ [%] | average [%] | paper: x / y / φ / average [%] |",
+             "|---|---|---:|---:|---:|---:|---:|"]
     for (ctrl, cond), m in metrics.items():
         paper = " / ".join(f"{v:.2f}" for v in PAPER_TABLE1[(ctrl, cond)])
         lines.append(f"| {ctrl} | {cond} | {m['x_pct']:.3f} | {m['y_pct']:.3f} | {m['phi_pct']:.3f} | "
                      f"{m['avg_pct']:.3f} | {paper} |")
+    return lines
+
+
+def _claims_lines(metrics: dict) -> list[str]:
+    """The paper's claims, each against our Table 1."""
     fl = metrics[("F&L", "with")]["avg_pct"] / metrics[("F&L", "without")]["avg_pct"]
     afc = metrics[("AFC", "with")]["avg_pct"] / metrics[("AFC", "without")]["avg_pct"]
     iafc = metrics[("IAFC", "with")]["avg_pct"] / metrics[("IAFC", "without")]["avg_pct"]
-    lines += ["", "## The paper's claims against ours", "",
-              f"- F&L degrades with the disturbance: {fl:.3g}× here (paper: about 48×). **Holds.**",
-              f"- AFC and IAFC keep their undisturbed error: ×{afc:.2f} and ×{iafc:.2f}. **Holds.**",
-              f"- IAFC beats AFC with the disturbance (paper: 0.56 % against 1.03 %): here "
-              f"{metrics[('IAFC', 'with')]['avg_pct']:.4f} % against {metrics[('AFC', 'with')]['avg_pct']:.4f} %. "
-              "**Does not hold under ideal sensors**: the discrete AFC loop cancels the disturbance for any IN in "
-              "(0, 2 λ<sub>min</sub>(M̄)) = (0, 0.659 kg·m²) and the fuzzy IN hardly leaves 0.24 kg·m² when the heading error is a few mrad "
-              "(Figures 9 and 10). The ablation below shows where IN matters.",
-              "- Our absolute errors without disturbance are well below the paper's (AFC and IAFC about 10×, F&L "
-              "far more): the paper's metric, circle and initial conditions are unknown, and our reference heading "
-              "is the constraint-consistent one (README, model decisions 4 and 5; the section \"Which reading of "
-              "the paper gives its magnitudes?\" below measures the alternatives).", ""]
-    if results is not None:
-        lines += ["## Figures 5–8: tracking", "",
-                  "IAFC and AFC coincide to micrometres, so each is drawn to show through the other (AFC a wide "
-                  "orange band with hollow squares, IAFC blue dashes with dots) and every error figure has an "
-                  "IAFC − AFC panel. Errors are in millimetres and milliradians; magnified views show them."]
-        _figure(lines, "fig5_trajectory", "Fig. 5: circular trajectory tracking")
-        _figure(lines, "fig6_x_error", "Fig. 6: track error in x", diff_x=_diff_text(results, "x"))
-        _figure(lines, "fig7_y_error", "Fig. 7: track error in y", diff_y=_diff_text(results, "y"))
-        _figure(lines, "fig8_heading_error", "Fig. 8: orientation error", diff_phi=_diff_text(results, "phi"))
-        peak, window = _heading_stats(results)
-        lines += ["## Why IAFC equals AFC here: the estimated inertia and the torques", "",
-                  "The fuzzy system maps sin(e<sub>φ</sub>) to IN inside 0.12–0.36 kg·m², centred on 0.24 "
-                  f"kg·m² at zero error. The heading error peaks at {peak * 1e3:.0f} mrad in the start transient "
-                  f"and stays below {window * 1e3:.1f} mrad in the metric window (IAFC, with disturbance), so IN "
-                  "stays within a few percent of AFC's fixed 0.24 kg·m², and either value lets the AFC loop "
-                  "cancel the disturbance."]
-        _figure(lines, "fig9_inertia", "IN(t) of IAFC and AFC", in_text=_in_stats(results))
-        _figure(lines, "fig10_torques", "motor torques of IAFC and AFC")
-    lines += ["## Ablation: when does the fuzzy IN matter? (average %, with disturbance)", "",
-              "| condition | IAFC [%] | AFC, fixed IN [%] |", "|---|---:|---:|"]
+    return ["", "## The paper's claims against ours", "",
+            f"- F&L degrades with the disturbance: {fl:.3g}× here (paper: about 48×). **Holds.**",
+            f"- AFC and IAFC keep their undisturbed error: ×{afc:.2f} and ×{iafc:.2f}. **Holds.**",
+            f"- IAFC beats AFC with the disturbance (paper: 0.56 % against 1.03 %): here "
+            f"{metrics[('IAFC', 'with')]['avg_pct']:.4f} % against {metrics[('AFC', 'with')]['avg_pct']:.4f} %. "
+            "**Does not hold under ideal sensors**: the discrete AFC loop cancels the disturbance for any IN in "
+            "(0, 2 λ<sub>min</sub>(M̄)) = (0, 0.659 kg·m²) and the fuzzy IN hardly leaves 0.24 kg·m² when the heading error is a few mrad "
+            "(Figures 9 and 10). The ablation below shows where IN matters.",
+            "- Our absolute errors without disturbance are well below the paper's (AFC and IAFC about 10×, F&L "
+            "far more): the paper's metric, circle and initial conditions are unknown, and our reference heading "
+            "is the constraint-consistent one (README, model decisions 4 and 5; the section \"Which reading of "
+            "the paper gives its magnitudes?\" below measures the alternatives).", ""]
+
+
+def _tracking_lines(results: dict) -> list[str]:
+    """Figures 5-8 (tracking), then Figures 9 and 10 (why IAFC equals AFC)."""
+    lines = ["## Figures 5–8: tracking", "",
+             "IAFC and AFC coincide to micrometres, so each is drawn to show through the other (AFC a wide "
+             "orange band with hollow squares, IAFC blue dashes with dots) and every error figure has an "
+             "IAFC − AFC panel. Errors are in millimetres and milliradians; magnified views show them."]
+    _figure(lines, "fig5_trajectory", "Fig. 5: circular trajectory tracking")
+    _figure(lines, "fig6_x_error", "Fig. 6: track error in x", diff_x=_diff_text(results, "x"))
+    _figure(lines, "fig7_y_error", "Fig. 7: track error in y", diff_y=_diff_text(results, "y"))
+    _figure(lines, "fig8_heading_error", "Fig. 8: orientation error", diff_phi=_diff_text(results, "phi"))
+    peak, window = _heading_stats(results)
+    lines += ["## Why IAFC equals AFC here: the estimated inertia and the torques", "",
+              "The fuzzy system maps sin(e<sub>φ</sub>) to IN inside 0.12–0.36 kg·m², centred on 0.24 "
+              f"kg·m² at zero error. The heading error peaks at {peak * 1e3:.0f} mrad in the start transient "
+              f"and stays below {window * 1e3:.1f} mrad in the metric window (IAFC, with disturbance), so IN "
+              "stays within a few percent of AFC's fixed 0.24 kg·m², and either value lets the AFC loop "
+              "cancel the disturbance."]
+    _figure(lines, "fig9_inertia", "IN(t) of IAFC and AFC", in_text=_in_stats(results))
+    _figure(lines, "fig10_torques", "motor torques of IAFC and AFC")
+    return lines
+
+
+def _ablation_lines(ablation_rows: list[dict]) -> list[str]:
+    """The ablation table: IAFC against AFC's fixed IN under non-ideal conditions."""
+    lines = ["## Ablation: when does the fuzzy IN matter? (average %, with disturbance)", "",
+             "| condition | IAFC [%] | AFC, fixed IN [%] |", "|---|---:|---:|"]
     for row in ablation_rows:
         lines.append(f"| {row['condition']} | {_fmt(row['IAFC'])} | {_fmt(row['AFC'])} |")
-    if delay_rows:
-        cols = [k for k in delay_rows[0] if k != "delay"]
-        lines += ["", "## Where IN matters: acceleration-sensor latency (average %, with disturbance)", "",
-                  "With ideal sensors any IN in (0, 2 λ<sub>min</sub>(M̄)) cancels the disturbance, so IN hardly matters. A late "
-                  "acceleration reading shrinks the stable range of IN: then a fixed IN chosen too large "
-                  "diverges, and the fuzzy IN, centred on the band's middle (0.24 kg·m²), diverges with it. "
-                  "Neither is an advantage of the fuzzy estimate; a smaller IN is.", "",
-                  "| reading late by [ms] | " + " | ".join(f"AFC, IN = {c.split()[1]} kg·m² [%]"
-                                                          if c.startswith("AFC") else f"{c} [%]" for c in cols) + " |",
-                  "|---:" * (len(cols) + 1) + "|"]
-        for row in delay_rows:
-            lines.append(f"| {row['delay']} | " + " | ".join(_fmt(row[c]) for c in cols) + " |")
-        _figure(lines, "fig11_in_latency", "average deviation against sensor latency and IN")
-    if beyond is not None:
-        names, brows = beyond
-        lines += ["## Beyond the paper: other loading and operating conditions (average %, in-process loop)", "",
-                  "RAC alone (no compensation) and a disturbance observer (DOB, 100 rad/s) beside the paper's "
-                  "three; the first row is without disturbance.", "",
-                  "| condition | " + " | ".join(f"{n} [%]" for n in names) + " |",
-                  "|---" + "|---:" * len(names) + "|"]
-        for row in brows:
-            lines.append(f"| {row['condition']} | " + " | ".join(_fmt(row[n]) for n in names) + " |")
-        _figure(lines, "beyond_paper", "every controller under other conditions")
-    if extra_sections:
-        lines += extra_sections + [""]
-    lines += ["## Assumptions", "",
-              "- Circle of radius 1 m about the origin at 0.5 rad/s (v = 0.5 m/s), robot at rest on the reference "
-              "posture; heading consistent with the nonholonomic constraint (lags the tangent by asin(d/R)).",
-              "- Inertias I<sub>c</sub> = 15.625, I<sub>w</sub> = 0.005, I<sub>m</sub> = 0.0025 kg·m² (not in the "
-              "paper); fixed IN = 0.24 kg·m².",
-              "- \"With disturbance\" = constant 6 N·m and harmonic 3 sin(0.5 t) + 3, 3 sin(0.5 t + π) + 3 N·m "
-              "together.",
-              "- Metric: 100 · mean |error| / max |reference| over t ≥ 5 s; heading error wrapped, divided by π.",
-              "- RAC gains all 10; α = 1 on the feedback part of the lateral command (README decision 5).",
-              "- F&L gains k<sub>1</sub> = 5 1/s, k<sub>2</sub> = 25 1/m², k<sub>3</sub> = 10 1/m, "
-              "k<sub>4</sub> = 20 1/s (not in the paper).", ""]
-    lines += ["## Files", "",
-              "- `table1.csv`: Table 1; `timings.csv`: seconds per part of this report.",
-              "- `fig*.png`, `beyond_paper.png`: the figures (PNG, 200 dpi), each with a vector copy (`.pdf`).",
-              "- `report.md`, `report.html`; `report_screenshot.png`: this page in headless Chromium (when "
-              "Chromium is installed)."]
+    return lines
+
+
+def _delay_lines(delay_rows: list[dict]) -> list[str]:
+    """The table and Figure 11 of IN against the acceleration-sensor latency."""
+    cols = [k for k in delay_rows[0] if k != "delay"]
+    lines = ["", "## Where IN matters: acceleration-sensor latency (average %, with disturbance)", "",
+             "With ideal sensors any IN in (0, 2 λ<sub>min</sub>(M̄)) cancels the disturbance, so IN hardly matters. A late "
+             "acceleration reading shrinks the stable range of IN: then a fixed IN chosen too large "
+             "diverges, and the fuzzy IN, centred on the band's middle (0.24 kg·m²), diverges with it. "
+             "Neither is an advantage of the fuzzy estimate; a smaller IN is.", "",
+             "| reading late by [ms] | " + " | ".join(f"AFC, IN = {c.split()[1]} kg·m² [%]"
+                                                     if c.startswith("AFC") else f"{c} [%]" for c in cols) + " |",
+             "|---:" * (len(cols) + 1) + "|"]
+    for row in delay_rows:
+        lines.append(f"| {row['delay']} | " + " | ".join(_fmt(row[c]) for c in cols) + " |")
+    _figure(lines, "fig11_in_latency", "average deviation against sensor latency and IN")
+    return lines
+
+
+def _beyond_lines(names: list[str], brows: list[dict]) -> list[str]:
+    """The table and figure of every controller under other conditions."""
+    lines = ["## Beyond the paper: other loading and operating conditions (average %, in-process loop)", "",
+             "RAC alone (no compensation) and a disturbance observer (DOB, 100 rad/s) beside the paper's "
+             "three; the first row is without disturbance.", "",
+             "| condition | " + " | ".join(f"{n} [%]" for n in names) + " |",
+             "|---" + "|---:" * len(names) + "|"]
+    for row in brows:
+        lines.append(f"| {row['condition']} | " + " | ".join(_fmt(row[n]) for n in names) + " |")
+    _figure(lines, "beyond_paper", "every controller under other conditions")
+    return lines
+
+
+_ASSUMPTIONS = (
+    "## Assumptions", "",
+    "- Circle of radius 1 m about the origin at 0.5 rad/s (v = 0.5 m/s), robot at rest on the reference "
+    "posture; heading consistent with the nonholonomic constraint (lags the tangent by asin(d/R)).",
+    "- Inertias I<sub>c</sub> = 15.625, I<sub>w</sub> = 0.005, I<sub>m</sub> = 0.0025 kg·m² (not in the "
+    "paper); fixed IN = 0.24 kg·m².",
+    "- \"With disturbance\" = constant 6 N·m and harmonic 3 sin(0.5 t) + 3, 3 sin(0.5 t + π) + 3 N·m "
+    "together.",
+    "- Metric: 100 · mean |error| / max |reference| over t ≥ 5 s; heading error wrapped, divided by π.",
+    "- RAC gains all 10; α = 1 on the feedback part of the lateral command (README decision 5).",
+    "- F&L gains k<sub>1</sub> = 5 1/s, k<sub>2</sub> = 25 1/m², k<sub>3</sub> = 10 1/m, "
+    "k<sub>4</sub> = 20 1/s (not in the paper).", "")
+
+
+def _files_lines(runs: list[Path] | None, total_time: float | None) -> list[str]:
+    """What the report folder holds, and the timing footnote."""
+    lines = ["## Files", "",
+             "- `table1.csv`: Table 1; `timings.csv`: seconds per part of this report.",
+             "- `fig*.png`, `beyond_paper.png`: the figures (PNG, 200 dpi), each with a vector copy (`.pdf`).",
+             "- `report.md`, `report.html`; `report_screenshot.png`: this page in headless Chromium (when "
+             "Chromium is installed)."]
     if runs:
         size = sum(p.stat().st_size for p in runs)
         lines.append(f"- `runs/`: the {len(runs)} Table 1 runs, every recorded variable at every step, "
@@ -220,7 +266,7 @@ def build_markdown(metrics: dict, ablation_rows: list[dict], stop: float,
     if total_time is not None:
         lines += ["", f"[^timing]: The runs, figures and this report took {total_time:.0f} s on this machine; "
                       "the time of each part is in `timings.csv`."]
-    return "\n".join(lines) + "\n"
+    return lines
 
 
 # -- HTML ----------------------------------------------------------------------------------------
