@@ -95,7 +95,7 @@ class InstanceAdapter:
     def open(cls, inst, system_path, callbacks, session, current, t_start: float, t_stop: float):
         """Instantiate ``inst`` (or reuse a slave ``session`` kept) and set it up; ``current``
         tracks the FMI call in progress for error messages."""
-        from fmpy.fmi2 import FMU2Slave
+        from wmr_cosim.fmi import new_slave
 
         from .errors import instantiate_failed
 
@@ -109,8 +109,9 @@ class InstanceAdapter:
             current[1] = "fmi2Reset"
             reused.reset()
         else:
-            slave = FMU2Slave(guid=md.guid, unzipDirectory=extract(inst.fmu),
-                              modelIdentifier=md.coSimulation.modelIdentifier, instanceName=name)
+            # fmpy's slave class of the FMU's kind (wmr_cosim.fmi.kinds); the transfer calls
+            # below are FMI 2.0's (fmi2GetReal, ...), the one API of the kinds supported.
+            slave = new_slave(md, extract(inst.fmu), name)
             adapter = cls(name, slave, inst.decimation, inst.fmu, hold_gil)
             callbacks.targets[name] = adapter
             try:

@@ -81,10 +81,12 @@ Validation
 
 Every check raises :class:`wmr_cosim.master.errors.UserError` with a one-line message that names
 the system file, the instance and the variable and says what to do: a missing FMU
-file, a file that is not an FMU, an FMI version other than 2.0 or an FMU without
-co-simulation, an unknown instance or variable, a wrong causality (a connection must
-go from an output to an input; values may be set on parameters and unconnected
-inputs), a type or unit mismatch, an input fed twice, and an algebraic loop.
+file, a file that is not an FMU, an FMU of a kind the master does not run (an FMI version
+or interface type not in :data:`wmr_cosim.fmi.kinds.KINDS`: FMI 2.0 co-simulation), an
+unknown instance or variable, a wrong causality (a connection must go from an output to an
+input; values may be set on parameters and unconnected inputs), a type or unit mismatch,
+an input fed twice (the rules of every connection are :mod:`wmr_cosim.master.connections`),
+and an algebraic loop. FMUs are read by :func:`wmr_cosim.fmi.read_fmu`.
 
 An input nobody feeds is not an error: a :class:`wmr_cosim.master.errors.SystemWarning` is issued
 and kept in :attr:`System.warnings`, and the input keeps its start value.
@@ -104,13 +106,15 @@ import os
 import re
 import tomllib
 import warnings
-import zipfile
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Iterable
-from xml.etree import ElementTree
+
+# feedthrough, feedthrough_outputs and variable_unit are also this module's names (as before).
+from wmr_cosim.fmi import feedthrough, feedthrough_outputs, read_fmu, variable_unit
 
 from .algorithms import ALGORITHMS  # the names a system file may give
+from .connections import ConnectionChecker
 from .toml_files import read_toml, unknown_keys
 from .errors import SystemWarning, UserError
 
@@ -451,7 +455,7 @@ def _build_instance(path: Path, name: str, spec: Any, md_cache: dict, fmu_dirs: 
         raise UserError(f"{where}: needs fmu = \"path/to/model.fmu\" (relative to the system file)")
     fmu = resolve_fmu(path.parent, spec["fmu"], fmu_dirs, where)
     if fmu not in md_cache:
-        md_cache[fmu] = read_fmu_description(fmu, where)
+        md_cache[fmu] = read_fmu(fmu, where).model_description
     md = md_cache[fmu]
     inst = Instance(name=name, fmu=fmu, parameters={}, decimation=1, record=[],
                     model_description=md)
@@ -513,70 +517,6 @@ def resolve_fmu(base: Path, ref: str, fmu_dirs: Iterable[str | Path] = (), where
                     f"or fix the fmu path, which is relative to the system file")
 
 
-def read_fmu_description(fmu: Path, where: str):
-    """Check that ``fmu`` is an FMI 2.0 co-simulation FMU and return its model description."""
-    if not fmu.exists():
-        raise UserError(f"{where}: FMU file {fmu} not found; build it (wmr-cosim build) "
-                        f"or fix the fmu path, which is relative to the system file")
-    try:
-        with zipfile.ZipFile(fmu) as z:
-            xml = z.read("modelDescription.xml")
-            damaged = z.testzip()   # every member's CRC: a damaged archive fails here, not mid-run
-    except zipfile.BadZipFile as e:
-        what = "damaged" if "CRC" in str(e) else "not a zip archive"
-        raise UserError(f"{where}: {fmu} is not an FMU ({what}); point fmu to a .fmu file "
-                        f"or rebuild it") from None
-    except KeyError:
-        raise UserError(f"{where}: {fmu} is not an FMU (no modelDescription.xml inside); "
-                        f"point fmu to a .fmu file") from None
-    except OSError as e:
-        raise UserError(f"{where}: cannot read {fmu} ({e}); check the file") from None
-    if damaged is not None:
-        raise UserError(f"{where}: {fmu} is a damaged FMU archive (bad CRC of {damaged}); "
-                        f"rebuild or download it again")
-    try:
-        root = ElementTree.fromstring(xml)
-    except ElementTree.ParseError as e:
-        raise UserError(f"{where}: {fmu} has a malformed modelDescription.xml ({e}); "
-                        f"rebuild the FMU") from None
-    version = root.get("fmiVersion")
-    if version != "2.0":
-        raise UserError(f"{where}: {fmu} is an FMI {version} FMU; this master runs FMI 2.0 "
-                        f"co-simulation FMUs only; export it as FMI 2.0 co-simulation")
-    if root.find("CoSimulation") is None:
-        kinds = [k for k in ("ModelExchange",) if root.find(k) is not None]
-        raise UserError(f"{where}: {fmu} supports {' and '.join(kinds) or 'no FMI kind'} but not "
-                        f"co-simulation; export it as an FMI 2.0 co-simulation FMU")
-    _check_platform_binary(fmu, root.find("CoSimulation").get("modelIdentifier"), where)
-    import fmpy  # deferred: importing fmpy costs time and is only needed here
-
-    try:
-        return fmpy.read_model_description(str(fmu), validate=False)
-    except Exception as e:  # fmpy raises plain Exceptions on malformed descriptions
-        msg = " ".join(str(e).split())
-        raise UserError(f"{where}: {fmu} has an invalid modelDescription.xml ({msg}); "
-                        f"check it with `fmpy validate {fmu}`") from None
-
-
-def _check_platform_binary(fmu: Path, model_identifier: str | None, where: str) -> None:
-    """A UserError unless ``fmu`` holds the co-simulation binary of this platform
-    (``binaries/<platform>/<modelIdentifier><ext>``); the message lists the platforms it has."""
-    from fmpy import platform, sharedLibraryExtension
-
-    with zipfile.ZipFile(fmu) as z:
-        names = z.namelist()
-    binary = f"binaries/{platform}/{model_identifier}{sharedLibraryExtension}"
-    if binary in names:
-        return
-    have = sorted({n.split("/")[1] for n in names
-                   if n.startswith("binaries/") and n.count("/") >= 2 and not n.endswith("/")})
-    sources = any(n.startswith("sources/") and not n.endswith("/") for n in names)
-    has = (f"it has binaries for {', '.join(have)}" if have else "it has no binaries") + (
-        " and source code (compile it for this platform, e.g. `fmpy compile`)" if sources else "")
-    raise UserError(f"{where}: {fmu} has no binary for this platform ({binary} is missing); "
-                    f"{has}; use an FMU built for {platform}")
-
-
 # ---------------------------------------------------------------------------------------
 # Checks
 
@@ -606,38 +546,67 @@ def steps_between(start: float, stop: float, step: float, path: Path | None = No
     return n
 
 
-def _check_connections(system: System) -> None:
-    """Types, units, double feeding, set-and-connected inputs, unconnected inputs, loops."""
-    path = system.path
-    fed: dict[tuple[str, str], Connection] = {}
-    for c in system.connections:
-        src = system.instances[c.src_instance]
-        dst = system.instances[c.dst_instance]
-        sv_src = src.variables[c.src_variable]
-        sv_dst = dst.variables[c.dst_variable]
-        where = f"{path}: connection {c}"
-        if sv_src.type != sv_dst.type:
-            raise UserError(f"{where}: type mismatch, {c.src_instance}.{c.src_variable} is "
-                            f"{sv_src.type} but {c.dst_instance}.{c.dst_variable} is "
-                            f"{sv_dst.type}; connect variables of the same type")
-        if sv_src.type not in TRANSFER_TYPES:
-            raise UserError(f"{where}: {sv_src.type} connections are not supported; "
+class _FileConnections(ConnectionChecker):
+    """The connection rules (:mod:`wmr_cosim.master.connections`) in a system file's words,
+    plus the master's own: a type it can pass, matching units, and an input that is not also
+    given a value."""
+
+    def __init__(self, path: Path, instances: dict[str, Instance]):
+        super().__init__()
+        self.path, self.instances = path, instances
+
+    def target(self, c: Connection) -> tuple[str, str]:
+        return (c.dst_instance, c.dst_variable)
+
+    def check_types(self, c: Connection, src, dst) -> None:
+        super().check_types(c, src, dst)
+        where = f"{self.path}: connection {c}"
+        if src.type not in TRANSFER_TYPES:
+            raise UserError(f"{where}: {src.type} connections are not supported; "
                             f"connect Real, Integer, Boolean or Enumeration variables")
-        u_src, u_dst = variable_unit(sv_src), variable_unit(sv_dst)
+        u_src, u_dst = variable_unit(src), variable_unit(dst)
         if u_src is not None and u_dst is not None and u_src != u_dst:
             raise UserError(f"{where}: unit mismatch, {c.src_instance}.{c.src_variable} is in "
                             f"[{u_src}] but {c.dst_instance}.{c.dst_variable} expects [{u_dst}]; "
                             f"connect matching quantities or insert a conversion block")
-        key = (c.dst_instance, c.dst_variable)
-        if key in fed:
-            raise UserError(f"{path}: instance '{c.dst_instance}', variable '{c.dst_variable}': "
-                            f"input fed twice, by {fed[key].src_instance}.{fed[key].src_variable} "
-                            f"and {c.src_instance}.{c.src_variable}; remove one connection")
-        fed[key] = c
-        if c.dst_variable in dst.parameters:
-            raise UserError(f"{path}: instance '{c.dst_instance}', variable '{c.dst_variable}': "
+
+    def check_feed(self, c: Connection, dst) -> None:
+        super().check_feed(c, dst)
+        if c.dst_variable in self.instances[c.dst_instance].parameters:
+            raise UserError(f"{self.path}: instance '{c.dst_instance}', variable '{c.dst_variable}': "
                             f"the input is connected and also given a value; remove the value "
                             f"or the connection")
+
+    def not_from_output(self, c: Connection, src) -> UserError:
+        return UserError(f"{self.path}: instance '{c.src_instance}', variable '{c.src_variable}': "
+                         f"connection {c} starts at a variable of causality {src.causality}; a "
+                         f"connection must start at an output")
+
+    def not_into_input(self, c: Connection, dst) -> UserError:
+        return UserError(f"{self.path}: instance '{c.dst_instance}', variable '{c.dst_variable}': "
+                         f"connection {c} ends at a variable of causality {dst.causality}; a "
+                         f"connection must end at an input")
+
+    def type_mismatch(self, c: Connection, src, dst) -> UserError:
+        return UserError(f"{self.path}: connection {c}: type mismatch, {c.src_instance}."
+                         f"{c.src_variable} is {src.type} but {c.dst_instance}.{c.dst_variable} is "
+                         f"{dst.type}; connect variables of the same type")
+
+    def fed_twice(self, c: Connection, first: Connection) -> UserError:
+        return UserError(f"{self.path}: instance '{c.dst_instance}', variable '{c.dst_variable}': "
+                         f"input fed twice, by {first.src_instance}.{first.src_variable} "
+                         f"and {c.src_instance}.{c.src_variable}; remove one connection")
+
+
+def _check_connections(system: System) -> None:
+    """The connection rules (causality, types, units, double feeding, set-and-connected
+    inputs), then unconnected inputs, loops and the connections passed within the step."""
+    path = system.path
+    rules = _FileConnections(path, system.instances)
+    for c in system.connections:
+        rules.check(c, system.instances[c.src_instance].variables[c.src_variable],
+                    system.instances[c.dst_instance].variables[c.dst_variable])
+    fed = rules.fed
     system.warnings = []
     for inst in system.instances.values():
         for var in inst.inputs:
@@ -691,11 +660,6 @@ def _check_in_step(system: System) -> None:
                 raise UserError(f"{path}: [system] order steps '{c.dst_instance}' before '{c.src_instance}' "
                                 f"but connection {c} passes a value within the macro step; put "
                                 f"'{c.src_instance}' first or write '->'")
-
-
-def feedthrough_outputs(md) -> set[str]:
-    """The outputs that depend on an input at the same instant (see :func:`feedthrough`)."""
-    return {o for outs in feedthrough(md).values() for o in outs}
 
 
 def _check_value(path: Path, inst: Instance, var: str, value: Any, connected: set,
@@ -790,18 +754,6 @@ def find_algebraic_loop(system: System) -> list[str]:
     return [start] + min(back, key=len)[:-1]
 
 
-def feedthrough(md) -> dict[str, list[str]]:
-    """``{input: [outputs depending on it at the same instant]}`` from a model description."""
-    inputs = [v for v in md.modelVariables if v.causality == "input"]
-    result: dict[str, list[str]] = {v.name: [] for v in inputs}
-    for unknown in md.outputs:
-        deps = unknown.dependencies
-        sources = inputs if deps is None else [d for d in deps if d.causality == "input"]
-        for d in sources:
-            result[d.name].append(unknown.variable.name)
-    return result
-
-
 def _undeclared_in_loop(system: System, loop: list[str]) -> list[str]:
     out = []
     for node in loop:
@@ -851,6 +803,7 @@ def _parse_connections(path: Path, entries: Any, instances: dict[str, Instance])
     if not isinstance(entries, list):
         raise UserError(f"{path}: connections must be a list, e.g. "
                         f"connections = [\"plant.x -> controller.x\"]")
+    rules = _FileConnections(path, instances)
     result: list[Connection] = []
     for entry in entries:
         same_step = False
@@ -887,17 +840,12 @@ def _parse_connections(path: Path, entries: Any, instances: dict[str, Instance])
                                 f"name of an input of '{d_inst}'; connect variables explicitly")
             result.extend(Connection(s_inst, o, d_inst, o, same_step) for o in matched)
             continue
-        sv = _get_variable(path, s, s_var, f"in connection {label}")
-        if sv.causality != "output":
-            raise UserError(f"{path}: instance '{s_inst}', variable '{s_var}': connection {label} "
-                            f"starts at a variable of causality {sv.causality}; a connection "
-                            f"must start at an output")
-        dv = _get_variable(path, d, d_var, f"in connection {label}")
-        if dv.causality != "input":
-            raise UserError(f"{path}: instance '{d_inst}', variable '{d_var}': connection {label} "
-                            f"ends at a variable of causality {dv.causality}; a connection "
-                            f"must end at an input")
-        result.append(Connection(s_inst, s_var, d_inst, d_var, same_step))
+        conn = Connection(s_inst, s_var, d_inst, d_var, same_step)   # str(conn) == label
+        # Each end's causality is checked as it is read (before the next lookup), so a file
+        # with several problems reports the first one written; _check_connections checks again.
+        rules.check_source(conn, _get_variable(path, s, s_var, f"in connection {label}"))
+        rules.check_target(conn, _get_variable(path, d, d_var, f"in connection {label}"))
+        result.append(conn)
     return result
 
 
@@ -925,14 +873,6 @@ def _number(path: Path, table: dict, key: str, default):
     if isinstance(value, bool) or not isinstance(value, (int, float)):
         raise UserError(f"{path}: [system] {key} = {value!r} must be a number of seconds")
     return float(value)
-
-
-def variable_unit(sv) -> str | None:
-    """The unit of a model variable: its own, else its declared type's."""
-    if getattr(sv, "unit", None):
-        return sv.unit
-    dt = getattr(sv, "declaredType", None)
-    return getattr(dt, "unit", None) or None
 
 
 # ---------------------------------------------------------------------------------------

@@ -1,0 +1,111 @@
+"""Facts about an FMU's variables: units, direct feedthrough, and the interface the SSP code reads.
+
+Two views of one modelDescription.xml:
+
+- over fmpy's ``ModelDescription`` (what the master runs with): :func:`variable_unit`,
+  :func:`feedthrough`, :func:`feedthrough_outputs`;
+- over the XML root itself (what the SSP import and export read, without fmpy):
+  :func:`interface`, the variables as plain dicts with their units and declared types, the unit
+  definitions as base units (:func:`base_unit`, shared with the SSD's own ``ssc:BaseUnit``) and
+  the enumeration types.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from xml.etree import ElementTree
+
+#: The type elements of a ScalarVariable.
+TYPES = ("Real", "Integer", "Boolean", "String", "Enumeration")
+#: The exponents of a BaseUnit, in the order :func:`base_unit` gives them.
+BASE_UNIT_EXPONENTS = ("kg", "m", "s", "A", "K", "mol", "cd", "rad")
+
+
+# -- over fmpy's ModelDescription -----------------------------------------------------------
+
+def variable_unit(sv) -> str | None:
+    """The unit of a model variable: its own, else its declared type's."""
+    if getattr(sv, "unit", None):
+        return sv.unit
+    dt = getattr(sv, "declaredType", None)
+    return getattr(dt, "unit", None) or None
+
+
+def feedthrough(md) -> dict[str, list[str]]:
+    """``{input: [outputs depending on it at the same instant]}`` from a model description.
+
+    An output without a ``dependencies`` attribute depends on every input (FMI 2.0)."""
+    inputs = [v for v in md.modelVariables if v.causality == "input"]
+    result: dict[str, list[str]] = {v.name: [] for v in inputs}
+    for unknown in md.outputs:
+        deps = unknown.dependencies
+        sources = inputs if deps is None else [d for d in deps if d.causality == "input"]
+        for d in sources:
+            result[d.name].append(unknown.variable.name)
+    return result
+
+
+def feedthrough_outputs(md) -> set[str]:
+    """The outputs that depend on an input at the same instant (see :func:`feedthrough`)."""
+    return {o for outs in feedthrough(md).values() for o in outs}
+
+
+# -- over the XML root ----------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class Interface:
+    """An FMU's variables, unit definitions and enumeration types, read from its XML.
+
+    Attributes
+    ----------
+    variables : dict
+        ``{name: {"causality", "variability", "type", "start", "unit", "declaredType"}}`` in
+        modelDescription order; ``unit`` is the variable's own or its declared type's.
+    units : dict
+        ``{unit name: base unit}`` (see :func:`base_unit`).
+    enums : dict
+        ``{enumeration type: {item name: value}}``.
+    """
+
+    variables: dict[str, dict[str, str | None]]
+    units: dict[str, tuple]
+    enums: dict[str, dict[str, int]]
+
+
+def interface(root: ElementTree.Element) -> Interface:
+    """The :class:`Interface` of the modelDescription.xml root ``root``."""
+    type_units: dict[str, str | None] = {}
+    enums: dict[str, dict[str, int]] = {}
+    for st in root.iter("SimpleType"):
+        for c in st:
+            if c.tag == "Real":
+                type_units[st.get("name")] = c.get("unit")
+            elif c.tag == "Enumeration":
+                enums[st.get("name")] = {it.get("name"): int(it.get("value"))
+                                         for it in c.iter("Item")}
+    units: dict[str, tuple] = {}
+    for u in root.iter("Unit"):
+        units[u.get("name")] = base_unit(u.find("BaseUnit"))
+    variables: dict[str, dict[str, str | None]] = {}
+    for sv in root.iter("ScalarVariable"):
+        typ = next((c for c in sv if c.tag in TYPES), None)
+        declared = typ.get("declaredType") if typ is not None else None
+        unit = typ.get("unit") if typ is not None else None
+        if unit is None and declared is not None:
+            unit = type_units.get(declared)
+        variables[sv.get("name")] = {
+            "causality": sv.get("causality", "local"),
+            "variability": sv.get("variability", "continuous"),
+            "type": typ.tag if typ is not None else "Real",
+            "start": typ.get("start") if typ is not None else None,
+            "unit": unit,
+            "declaredType": declared,
+        }
+    return Interface(variables, units, enums)
+
+
+def base_unit(bu: ElementTree.Element | None) -> tuple:
+    """(exponents kg m s A K mol cd rad, factor, offset) of an FMI or SSP BaseUnit."""
+    if bu is None:
+        return ((0,) * 8, 1.0, 0.0)
+    exps = tuple(int(bu.get(k, 0)) for k in BASE_UNIT_EXPONENTS)
+    return (exps, float(bu.get("factor", 1.0)), float(bu.get("offset", 0.0)))
