@@ -71,7 +71,7 @@ def study_text(text: str, out: Path, systems: Path, fmus: Path | None = None) ->
 
 
 def _have_pyarrow() -> bool:
-    from wmr_cosim.sweep.study import _have_pyarrow as have
+    from wmr_cosim.sweep import _have_pyarrow as have
 
     return have()
 
@@ -87,7 +87,7 @@ def serial_reference(tmp_path_factory, sweep_dirs):
 
     Run ids hash contents, not paths: a copy of the same FMUs and system files elsewhere (on
     a worker, or in another test's folder) gives the same ids."""
-    from wmr_cosim.sweep.study import run_study
+    from wmr_cosim.sweep import run_study
 
     fmus, systems = sweep_dirs
     tmp = tmp_path_factory.mktemp("sweep_serial")
@@ -100,7 +100,7 @@ def serial_reference(tmp_path_factory, sweep_dirs):
 
 def same_rows(rows, reference):
     """Every run of the reference exactly once, with equal metrics."""
-    from wmr_cosim.sweep.study import METRIC_COLUMNS
+    from wmr_cosim.sweep import METRIC_COLUMNS
 
     ids = [r["run_id"] for r in rows]
     assert len(ids) == len(set(ids)), "a run is in the table twice"

@@ -25,7 +25,7 @@ from pathlib import Path
 import pytest
 
 from wmr_cosim import __version__
-from wmr_cosim.sweep.study import load_study, read_table, run_study
+from wmr_cosim.sweep import load_study, read_table, run_study
 
 from .conftest import ROOT, STUDY_20, SYSTEMS, same_rows, study_text
 

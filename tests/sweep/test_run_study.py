@@ -13,7 +13,7 @@ import time
 
 import pytest
 
-from wmr_cosim.sweep.study import read_table, run_study
+from wmr_cosim.sweep import read_table, run_study
 
 from .conftest import STUDY_20, needs_pyarrow, same_rows
 
@@ -35,7 +35,7 @@ def test_local_cluster_equals_serial_runs(write_study, serial_reference, tmp_pat
 def test_killed_worker_loses_no_finished_run(write_study, serial_reference, tmp_path):
     # Either table format: without pyarrow the study writes killed.csv.
     path = write_study(STUDY_20 % "killed.parquet")
-    from wmr_cosim.sweep.study import load_study
+    from wmr_cosim.sweep import load_study
 
     table = load_study(path).output
     killed = []
@@ -104,7 +104,7 @@ def test_existing_scheduler(write_study, tmp_path):
     path = write_study(STUDY_20 % "remote.parquet")
     with LocalCluster(n_workers=1, threads_per_worker=1, processes=True,
                       dashboard_address=None) as cluster:
-        from wmr_cosim.sweep.study import load_study
+        from wmr_cosim.sweep import load_study
 
         study = load_study(path)
         study.runs = study.runs[:4]
@@ -138,10 +138,10 @@ def test_a_failing_run_is_an_error_row_and_the_study_goes_on(write_study, tmp_pa
 def test_a_cluster_left_without_workers_stops_the_study_with_a_message(write_study, tmp_path, monkeypatch):
     from distributed import LocalCluster
 
-    from wmr_cosim.sweep import study as sweep
+    from wmr_cosim.sweep.backends import dask_backend
     from wmr_cosim.master.errors import UserError
 
-    monkeypatch.setattr(sweep, "NO_WORKERS_TIMEOUT", 1.0)
+    monkeypatch.setattr(dask_backend, "NO_WORKERS_TIMEOUT", 1.0)
     # 8 s runs (about 0.3 s each): the 18 left cannot all be done before the retirement lands
     path = write_study((STUDY_20 % "orphan.csv").replace("stop = 1.0", "stop = 8.0"))
 

@@ -13,8 +13,8 @@ import pytest
 
 from wmr_cosim import __version__
 from wmr_cosim.master.errors import UserError
-from wmr_cosim.sweep.study import (WORKER_MODULES, _files_plugin, _worker_functions, execute_run,
-                                    load_study, run_study, worker_problem)
+from wmr_cosim.sweep import (WORKER_MODULES, WorkerState, _files_plugin, _worker_functions, execute_run,
+                             load_study, run_study, worker_problem)
 
 from .conftest import ROOT, STUDY_20, SYSTEMS, study_text
 
@@ -105,9 +105,10 @@ def test_a_worker_run_uses_the_shipped_files_only(sweep_dirs, tmp_path):
     assert plugin.files is None
     (tmp_path / "client").rename(tmp_path / "gone")
     with Session() as session:
-        state = {"session": session, "systems": {}, "runs": 0,
-                 "locate": lambda sha, name: shipped / "wmr-cosim-files" / sha / name}
+        state = WorkerState(session=session,
+                            locate=lambda sha, name: shipped / "wmr-cosim-files" / sha / name)
         row = execute_run(run, state=state)
+    assert state.runs == 1 and len(state.systems) == 1
     assert row["status"] == "ok", row["message"]
     assert row["controller"] == "FlController.fmu" and row["avg_pct"] > 0
 
@@ -147,9 +148,9 @@ def test_the_probe_names_a_missing_module_and_the_version():
 def test_a_scheduler_without_workers_fails_with_a_message(write_study, monkeypatch):
     from distributed import LocalCluster
 
-    from wmr_cosim.sweep import study as sweep
+    from wmr_cosim.sweep.backends import dask_backend
 
-    monkeypatch.setattr(sweep, "WORKER_WAIT_TIMEOUT", 1.0)
+    monkeypatch.setattr(dask_backend, "WORKER_WAIT_TIMEOUT", 1.0)
     path = write_study(STUDY_20 % "none.csv")
     with LocalCluster(n_workers=0, processes=False, protocol="tcp", host="127.0.0.1",
                       dashboard_address=None) as cluster:
@@ -177,7 +178,7 @@ class _FakeClient:
 def test_another_python_minor_version_fails_before_any_code_is_shipped():
     import sys
 
-    from wmr_cosim.sweep.study import check_workers
+    from wmr_cosim.sweep import check_workers
 
     here = sys.version.split()[0]
     major, minor = sys.version_info[:2]

@@ -4,7 +4,7 @@ from __future__ import annotations
 import pytest
 
 from wmr_cosim.master.errors import UserError
-from wmr_cosim.sweep.study import load_study, run_study
+from wmr_cosim.sweep import load_study, run_study
 
 from .conftest import STUDY_20
 
@@ -136,7 +136,7 @@ def test_shipped_study_loads(sweep_dirs, tmp_path):
 def test_csv_table_keeps_text_columns_that_look_like_numbers(tmp_path):
     # Run ids are 16 hex digits: "906907571952e141" parses as a float and "1234567890123456"
     # as an int. Read back as numbers, a resumed study would not find its finished runs.
-    from wmr_cosim.sweep.study import read_table, write_table
+    from wmr_cosim.sweep import read_table, write_table
 
     rows = [{"run_id": "906907571952e141", "system": "1", "constant": 6.0, "status": "ok", "message": "12"},
             {"run_id": "1234567890123456", "system": "IAFC", "constant": 3, "status": "error", "message": "x"}]
@@ -162,7 +162,7 @@ def test_a_value_outside_the_fmus_range_is_refused_before_any_run(write_study):
 
 def test_reading_a_missing_table_names_it_and_what_to_do(tmp_path):
     from wmr_cosim.master.errors import UserError
-    from wmr_cosim.sweep.study import read_table, write_table
+    from wmr_cosim.sweep import read_table, write_table
 
     with pytest.raises(UserError, match=r"nothere\.csv: no such study table; run the study first"):
         read_table(tmp_path / "nothere.csv")
@@ -174,10 +174,10 @@ def test_reading_a_missing_table_names_it_and_what_to_do(tmp_path):
 
 def test_reading_parquet_without_pyarrow_says_how_to_install_it(tmp_path, monkeypatch):
     from wmr_cosim.master.errors import UserError
-    from wmr_cosim.sweep import study
+    from wmr_cosim.sweep import table
 
     (tmp_path / "t.parquet").write_bytes(b"PAR1")
-    monkeypatch.setattr(study, "_have_pyarrow", lambda: False)
+    monkeypatch.setattr(table, "_have_pyarrow", lambda: False)
     with pytest.raises(UserError, match=r"t\.parquet: reading a Parquet study table needs pyarrow: "
                                         r"pip install 'wmr-cosim\[parquet\]'"):
-        study.read_table(tmp_path / "t.parquet")
+        table.read_table(tmp_path / "t.parquet")

@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import pytest
 
-from wmr_cosim.sweep.study import load_study, summary_figure
+from wmr_cosim.sweep import load_study, summary_figure
 
 GRID = """
     [study]
