@@ -14,7 +14,7 @@ import math
 import sys
 import time
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any, Callable, NamedTuple
 
 import numpy as np
 
@@ -438,10 +438,8 @@ def run_paper(out: Path, quick: bool = False, progress: bool | None = None,
     ``progress``: show which part runs and how many runs are done on stderr (default: when
     stderr is a terminal). ``screenshot``: render report.html in headless Chromium into
     report_screenshot.png (default: when a Chromium is installed)."""
-    from wmr_cosim.fmus.build import build_all
-
     from . import browser
-    from .figures import all_figures, n_figure_jobs
+    from .figures import n_figure_jobs
 
     if progress is None:
         progress = sys.stderr.isatty()
@@ -454,65 +452,14 @@ def run_paper(out: Path, quick: bool = False, progress: bool | None = None,
     try:
         out.mkdir(parents=True, exist_ok=True)
         timings = {}
-        t0 = time.perf_counter()
-        bar.part("building the FMUs")
-        fmus = out / "fmus"
-        build_all(fmus)
-        bar.step()
-        timings["build FMUs"] = time.perf_counter() - t0
+        fmus = _build_fmus(out, bar, timings)
         stop = 8.0 if quick else 20.0
         metrics, results, run_times = run_table1(out, stop, fmus, tick=bar.part, done=bar.step)
         timings.update(run_times)
-        def timed(label: str, key: str, work: Callable[[], Any]):
-            """One in-process part: shown on the bar while it runs, its seconds in ``timings``."""
-            t0 = time.perf_counter()
-            bar.part(label)
-            result = work()
-            timings[key] = time.perf_counter() - t0
-            return result
-
-        rows = timed("ablation: IAFC against AFC (in-process)", "ablation (in-process)",
-                     lambda: ablation(stop, tick=bar.step))
-        delay_rows = timed("IN against sensor latency (in-process)", "IN against sensor delay (in-process)",
-                           lambda: in_against_delay(stop, tick=bar.step))
-        beyond = timed("beyond the paper (in-process)", "beyond the paper (in-process)",
-                       lambda: beyond_paper(stop, tick=bar.step))
-        steps = CONVERGENCE_STEPS[:3] if quick else CONVERGENCE_STEPS
-        conv = timed("convergence in the step, both timings (in-process)",
-                     "convergence in h, both timings (in-process)", lambda: convergence(stop, steps))
-        bar.step()
-        assumption_rows = timed("readings of the paper (in-process)", "readings of the paper (in-process)",
-                                lambda: assumptions(stop))
-        bar.step()
-        t0 = time.perf_counter()
-        files = [write_table1(out, metrics)]
-
-        def figure_part(name):
-            bar.part(f"figure: {name}")
-
-        files += all_figures(out, results, delay_rows, beyond, progress=figure_part, done=bar.step)
-        timings["figures"] = time.perf_counter() - t0
-        t0 = time.perf_counter()
-        bar.part("report")
-        runs = run_csvs(out)
-        files += list(write_report(out, metrics, rows, stop, beyond, delay_rows, results=results,
-                                   runs=runs, total_time=time.perf_counter() - t_all,
-                                   extra_sections=convergence_lines(conv, stop) + [""] + assumptions_lines(assumption_rows)))
-        bar.step()
-        timings["report"] = time.perf_counter() - t0
+        studies = _in_process_studies(stop, quick, bar, timings)
+        files, runs = _write_tables_figures_report(out, stop, metrics, results, studies, bar, timings, t_all)
         if chromium is not None:
-            t0 = time.perf_counter()
-            bar.part("report screenshot (headless Chromium)")
-            try:
-                files.append(browser.screenshot(out / "report.html", out / "report_screenshot.png", chromium))
-            except RuntimeError as e:   # the report stands without its screenshot
-                if screenshot:
-                    raise
-                bar.write(f"wmr-cosim paper: warning: no report screenshot: {e}")
-                if not progress:
-                    print(f"wmr-cosim paper: warning: no report screenshot: {e}", file=sys.stderr)
-            bar.step()
-            timings["report screenshot"] = time.perf_counter() - t0
+            files += _screenshot(out, chromium, screenshot, progress, bar, timings)
         timings["total"] = time.perf_counter() - t_all
         files.append(write_timings(out, timings))
         size = sum(p.stat().st_size for p in runs)
@@ -524,3 +471,101 @@ def run_paper(out: Path, quick: bool = False, progress: bool | None = None,
     finally:
         bar.close()
     return files + runs, timings
+
+
+def _build_fmus(out: Path, bar: _Progress, timings: dict[str, float]) -> Path:
+    """Build the FMUs into ``out/fmus``, which it returns."""
+    from wmr_cosim.fmus.build import build_all
+
+    t0 = time.perf_counter()
+    bar.part("building the FMUs")
+    fmus = out / "fmus"
+    build_all(fmus)
+    bar.step()
+    timings["build FMUs"] = time.perf_counter() - t0
+    return fmus
+
+
+class _Studies(NamedTuple):
+    """The in-process parts of the report, as their functions return them."""
+    ablation: list[dict]
+    delays: list[dict]
+    beyond: tuple[list[str], list[dict]]
+    convergence: dict
+    assumptions: list[dict]
+
+
+def _in_process_studies(stop: float, quick: bool, bar: _Progress, timings: dict[str, float]) -> _Studies:
+    """The ablation, the latency study, beyond the paper, the convergence in the step and the
+    readings of the paper; each part's seconds in ``timings``."""
+    def timed(label: str, key: str, work: Callable[[], Any]):
+        """One in-process part: shown on the bar while it runs, its seconds in ``timings``."""
+        t0 = time.perf_counter()
+        bar.part(label)
+        result = work()
+        timings[key] = time.perf_counter() - t0
+        return result
+
+    rows = timed("ablation: IAFC against AFC (in-process)", "ablation (in-process)",
+                 lambda: ablation(stop, tick=bar.step))
+    delay_rows = timed("IN against sensor latency (in-process)", "IN against sensor delay (in-process)",
+                       lambda: in_against_delay(stop, tick=bar.step))
+    beyond = timed("beyond the paper (in-process)", "beyond the paper (in-process)",
+                   lambda: beyond_paper(stop, tick=bar.step))
+    steps = CONVERGENCE_STEPS[:3] if quick else CONVERGENCE_STEPS
+    conv = timed("convergence in the step, both timings (in-process)",
+                 "convergence in h, both timings (in-process)", lambda: convergence(stop, steps))
+    bar.step()
+    assumption_rows = timed("readings of the paper (in-process)", "readings of the paper (in-process)",
+                            lambda: assumptions(stop))
+    bar.step()
+    return _Studies(rows, delay_rows, beyond, conv, assumption_rows)
+
+
+def _write_tables_figures_report(out: Path, stop: float, metrics: dict, results: dict, studies: _Studies,
+                                 bar: _Progress, timings: dict[str, float],
+                                 t_all: float) -> tuple[list[Path], list[Path]]:
+    """table1.csv, the figures and the report (its total time counted from ``t_all``); returns
+    (the files written, the run CSVs)."""
+    from .figures import all_figures
+
+    t0 = time.perf_counter()
+    files = [write_table1(out, metrics)]
+
+    def figure_part(name):
+        bar.part(f"figure: {name}")
+
+    files += all_figures(out, results, studies.delays, studies.beyond, progress=figure_part, done=bar.step)
+    timings["figures"] = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    bar.part("report")
+    runs = run_csvs(out)
+    extra = convergence_lines(studies.convergence, stop) + [""] + assumptions_lines(studies.assumptions)
+    files += list(write_report(out, metrics, studies.ablation, stop, studies.beyond, studies.delays,
+                               results=results, runs=runs, total_time=time.perf_counter() - t_all,
+                               extra_sections=extra))
+    bar.step()
+    timings["report"] = time.perf_counter() - t0
+    return files, runs
+
+
+def _screenshot(out: Path, chromium, screenshot: bool | None, progress: bool, bar: _Progress,
+                timings: dict[str, float]) -> list[Path]:
+    """report_screenshot.png in headless Chromium (a list of it; empty when it failed and was
+    not asked for)."""
+    from . import browser
+
+    files = []
+    t0 = time.perf_counter()
+    bar.part("report screenshot (headless Chromium)")
+    try:
+        files.append(browser.screenshot(out / "report.html", out / "report_screenshot.png", chromium))
+    except RuntimeError as e:   # the report stands without its screenshot
+        if screenshot:
+            raise
+        bar.write(f"wmr-cosim paper: warning: no report screenshot: {e}")
+        if not progress:
+            print(f"wmr-cosim paper: warning: no report screenshot: {e}", file=sys.stderr)
+    bar.step()
+    timings["report screenshot"] = time.perf_counter() - t0
+    return files
