@@ -37,7 +37,9 @@ stops the FMU at instantiation with the command to run instead of NaN outputs la
 pythonfmu, and that every FMU there gives the project's results to 1e-12.
 
 The build is idempotent: beside each ``<Name>.fmu`` a ``<Name>.fmu.stamp`` records the source
-digest and the FMU's own digest; an FMU whose stamp matches is not rebuilt.
+digest and the FMU's own digest; an FMU whose stamp matches is not rebuilt. A freshly built FMU is
+read back through the project's FMU reader (:func:`wmr_cosim.fmi.read_fmu`) and checked against what
+the build meant before it replaces the old one.
 """
 from __future__ import annotations
 
@@ -253,9 +255,39 @@ def _build_one(name: str, out_dir: Path, stage: Path, digest: str) -> Path:
             sys.path.remove(str(script.parent))
         _forget_modules(package)
     _add_bytecode(tmp_dest)
+    try:
+        _check_built(tmp_dest, name)
+    except BaseException:
+        tmp_dest.unlink(missing_ok=True)
+        raise
     fmu = out_dir / f"{name}.fmu"
     os.replace(tmp_dest, fmu)  # atomic: a reader never sees half an FMU
     return fmu
+
+
+def _check_built(fmu: Path, name: str) -> None:
+    """Read the FMU just built back through :func:`wmr_cosim.fmi.read_fmu` (every check a system
+    file's FMU gets: archive, FMI kind, this platform's binary, fmpy's parse) and check that it is
+    what the build meant: FMU ``name``, made by pythonfmu (the master keeps the GIL for those),
+    with the options of ``BUILD_OPTIONS`` and a definition of every unit it uses (a few ms)."""
+    from wmr_cosim.errors import UserError
+    from wmr_cosim.fmi import read_fmu
+
+    md = read_fmu(fmu, f"wmr-cosim build {name}").model_description
+    cs = md.coSimulation
+    wrong = [f"{what} {value!r}" for what, value in (("model name", md.modelName),
+                                                    ("model identifier", cs.modelIdentifier))
+             if value != name]
+    if not (md.generationTool or "").startswith("PythonFMU"):
+        wrong.append(f"generation tool {md.generationTool!r}")
+    wrong += [f"{option} = {getattr(cs, option)!r}" for option, value in BUILD_OPTIONS.items()
+              if getattr(cs, option) != value]
+    undefined = sorted({v.unit for v in md.modelVariables if v.unit} - {u.name for u in md.unitDefinitions})
+    if undefined:
+        wrong.append(f"no definition of the units {', '.join(undefined)}")
+    if wrong:
+        raise UserError(f"wmr-cosim build {name}: the built FMU is not the one meant ({'; '.join(wrong)}); "
+                        f"check that pythonfmu is the tested version (0.7.0)")
 
 
 def _add_bytecode(fmu: Path) -> None:
