@@ -13,6 +13,7 @@ import copy
 import itertools
 import math
 import warnings
+from collections.abc import Mapping
 from pathlib import Path
 
 import numpy as np
@@ -245,7 +246,7 @@ def _check_system(study: Study, system, run: dict) -> None:
                         f"system {run['system']}")
 
 
-def with_fmus(system, fmus: dict[str, str]):
+def with_fmus(system, fmus: Mapping[str, str | Path]):
     """A copy of ``system`` whose instances ``{name: fmu path}`` use other FMUs (same
     parameters, decimation; recording every output), checked like the system file."""
     if not fmus:

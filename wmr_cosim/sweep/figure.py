@@ -112,7 +112,7 @@ def summary_figure(study: Study, rows: list[dict], path: Path | None = None) -> 
             fig = _line_plot(plt, study, ok, labels, label_of, metric, grid[0], units, ylog)
         else:
             fig = _heatmaps(plt, study, ok, labels, label_of, metric, grid, units)
-        formats = (path.suffix.lstrip(".") or "png",)
+        formats: tuple[str, ...] = (path.suffix.lstrip(".") or "png",)
         formats += ("pdf",) if formats[0] != "pdf" else ("png",)
         save(fig, path, formats=formats)
     return path
@@ -171,8 +171,6 @@ def _line_plot(plt, study: Study, ok: list[dict], labels: list[str], label_of, m
 def _heatmaps(plt, study: Study, ok: list[dict], labels: list[str], label_of, metric: str,
               grid: list[Parameter], units: dict):
     """Small multiples: a heat map of the metric per system over the first two grid parameters."""
-    from matplotlib.colors import LogNorm, Normalize
-
     from wmr_cosim.figures.style import log_spans_decades
 
     # The parameter whose values span decades goes on the x axis (logarithmic).
@@ -194,23 +192,13 @@ def _heatmaps(plt, study: Study, ok: list[dict], labels: list[str], label_of, me
         ax = axes[k // ncol][k % ncol]
         xs, xnum = axes_vals[px.name]
         ys, ynum = axes_vals[py.name]
-        z = np.full((len(ys), len(xs)), np.nan)
-        for i, yv in enumerate(ys):
-            for j, xv in enumerate(xs):
-                cell = [r[metric] for r in ok if label_of(r) == lab and r[px.name] == xv and r[py.name] == yv]
-                if cell:
-                    z[i, j] = float(np.median(cell))
+        z = _cell_medians([r for r in ok if label_of(r) == lab], metric, px, xs, py, ys)
         xlog = xnum and all(v > 0 for v in xs) and log_spans_decades(xs, 1.0)
         ylog = ynum and all(v > 0 for v in ys) and log_spans_decades(ys, 1.0)
         xe = _cell_edges(xs, xlog) if xnum else np.arange(len(xs) + 1) - 0.5
         ye = _cell_edges(ys, ylog) if ynum else np.arange(len(ys) + 1) - 0.5
         finite = z[np.isfinite(z)]
-        if finite.size:
-            lo, hi = float(finite.min()), float(finite.max())
-            hi = hi if hi > lo else lo * 1.001 + 1e-12
-            norm = LogNorm(lo, hi) if lo > 0 and log_spans_decades([lo, hi], 1.0) else Normalize(lo, hi)
-        else:
-            norm = Normalize(0, 1)
+        norm = _colour_norm(finite)
         cmap = plt.get_cmap("viridis").with_extremes(bad="0.8")
         mesh = ax.pcolormesh(xe, ye, np.ma.masked_invalid(z), cmap=cmap, norm=norm, shading="flat")
         if xlog:
@@ -239,3 +227,27 @@ def _heatmaps(plt, study: Study, ok: list[dict], labels: list[str], label_of, me
     fig.suptitle(f"{study.name}: {len(ok)} runs, {METRIC_NAMES.get(metric, metric)} per cell "
                  f"(each panel its own colour scale{note})")
     return fig
+
+
+def _cell_medians(rows: list[dict], metric: str, px: Parameter, xs: list, py: Parameter, ys: list) -> np.ndarray:
+    """z[i, j]: the median metric of the rows at (xs[j], ys[i]); NaN where there is none."""
+    z = np.full((len(ys), len(xs)), np.nan)
+    for i, yv in enumerate(ys):
+        for j, xv in enumerate(xs):
+            cell = [r[metric] for r in rows if r[px.name] == xv and r[py.name] == yv]
+            if cell:
+                z[i, j] = float(np.median(cell))
+    return z
+
+
+def _colour_norm(finite: np.ndarray):
+    """The colour scale of one panel over its finite values (logarithmic over decades)."""
+    from matplotlib.colors import LogNorm, Normalize
+
+    from wmr_cosim.figures.style import log_spans_decades
+
+    if not finite.size:
+        return Normalize(0, 1)
+    lo, hi = float(finite.min()), float(finite.max())
+    hi = hi if hi > lo else lo * 1.001 + 1e-12
+    return LogNorm(lo, hi) if lo > 0 and log_spans_decades([lo, hi], 1.0) else Normalize(lo, hi)

@@ -27,7 +27,8 @@ def needed_variables(metrics, roles: dict[str, str]) -> dict[str, tuple[str, ...
     """{instance: the variables it must record} for ``metrics``.  The poses are read by
     every metric (:func:`compute_metrics` takes them first), the controller's outputs only
     by ``rms_torque`` and ``time_saturated``."""
-    need = {roles["plant"]: ("x", "y", "phi"), roles["trajectory"]: ("x_r", "y_r", "phi_r")}
+    need: dict[str, tuple[str, ...]] = {roles["plant"]: ("x", "y", "phi"),
+                                        roles["trajectory"]: ("x_r", "y_r", "phi_r")}
     if "rms_torque" in metrics or "time_saturated" in metrics:
         need[roles["controller"]] = ("tau_r", "tau_l", "time_saturated")
     return need
