@@ -80,7 +80,7 @@ def local(el: ET.Element) -> str:
     return split_tag(el.tag)[1]
 
 
-def annotations(el: ET.Element) -> list[ET.Element]:
+def annotations_of(el: ET.Element) -> list[ET.Element]:
     """The ``ssd:Annotations/ssc:Annotation`` children of ``el``."""
     return el.findall(f"{q('ssd', 'Annotations')}/{q('ssc', 'Annotation')}")
 

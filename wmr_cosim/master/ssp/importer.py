@@ -24,7 +24,7 @@ import xml.etree.ElementTree as ET
 from pathlib import Path
 
 from .archive import Archive
-from .common import DEFAULT_STOP_TIME, OSP_ANNOTATION_TYPE, SSD_NAME, SspError, annotations, float_attr, q
+from .common import DEFAULT_STOP_TIME, OSP_ANNOTATION_TYPE, SSD_NAME, SspError, annotations_of, float_attr, q
 from .flatten import Flow, decimate, flat_system
 from .fmus import read_component_fmus
 from .model import ImportState, System
@@ -107,7 +107,7 @@ def _experiment(state: ImportState, root: ET.Element, top: System, step_arg, sto
         xerr = state.err("ssd:DefaultExperiment")
         start = float_attr(exp, "startTime", 0.0, xerr)
         stop = float_attr(exp, "stopTime", None, xerr)
-        for ann in annotations(exp):
+        for ann in annotations_of(exp):
             if ann.get("type") == OSP_ANNOTATION_TYPE:
                 fs = ann.find(f"{q('osp', 'Algorithm')}/{q('osp', 'FixedStepAlgorithm')}")
                 if fs is not None:

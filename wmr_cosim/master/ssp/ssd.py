@@ -19,7 +19,7 @@ from __future__ import annotations
 import xml.etree.ElementTree as ET
 
 from .common import (FMU_TYPE, NS, OMS_ANNOTATION_TYPE, OSP_ANNOTATION_TYPE, SSD_TYPE, SSP_TYPE,
-                     TRANSFORMATIONS, annotations, bool_attr, float_attr, is_, local, q, show,
+                     TRANSFORMATIONS, annotations_of, bool_attr, float_attr, is_, local, q, show,
                      split_tag, ssp_type)
 from .model import Component, Connector, Edge, ImportState, System, label
 
@@ -107,7 +107,7 @@ def children(state: ImportState, el: ET.Element, container: str, child: str | No
 
 def oms_annotation(state: ImportState, el: ET.Element, s: System) -> None:
     """What OMSimulator's annotation of a system says about its master and solver."""
-    for ann in annotations(el):
+    for ann in annotations_of(el):
         if ann.get("type") != OMS_ANNOTATION_TYPE:
             continue
         err = state.err(f"{s.where}/ssc:Annotation[{OMS_ANNOTATION_TYPE}]")
@@ -186,7 +186,7 @@ def component(state: ImportState, el: ET.Element, path: tuple, member: str, swhe
         if c.name in comp.connectors:
             raise state.refuse(where, f"connector {c.name!r} is declared twice")
         comp.connectors[c.name] = c
-    for ann in annotations(el):
+    for ann in annotations_of(el):
         if ann.get("type") == OSP_ANNOTATION_TYPE:
             hint = ann.find(q("osp", "StepSizeHint"))
             if hint is not None:
