@@ -56,7 +56,7 @@ def main() -> None:
 
     from wmr_cosim import master
     from wmr_cosim.fmus.build import build_all
-    from wmr_cosim.sweep.study import load_study, run_study
+    from wmr_cosim.sweep import load_study, run_study
 
     with tempfile.TemporaryDirectory(prefix="bench_sweep_") as tmp:
         tmp = Path(tmp)

@@ -1,5 +1,5 @@
 """The shape of wmr_cosim.sweep: one file per role, short functions, every file saying what it
-is for, and the names code imported from the single study.py it once was still there."""
+is for, and the names code imported from the single study.py it once was, now from the package."""
 from __future__ import annotations
 
 import ast
@@ -41,9 +41,8 @@ def test_every_file_says_what_it_is_for_and_the_package_lists_them():
     assert "``backends/``" in listing
 
 
-@pytest.mark.parametrize("module", ["wmr_cosim.sweep", "wmr_cosim.sweep.study"])
-def test_the_old_names_still_import(module):
-    mod = importlib.import_module(module)
+def test_the_old_names_import_from_the_package():
+    mod = importlib.import_module("wmr_cosim.sweep")
     missing = [n for n in OLD_NAMES if not hasattr(mod, n)]
     assert missing == []
     assert mod.run_study is wmr_cosim.sweep.runner.run_study

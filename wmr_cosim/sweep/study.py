@@ -277,25 +277,3 @@ def _listed_values(path: Path, where: str, vals: Any, fmu_swap: bool) -> list:
             raise UserError(f"{where}: the values of an FMU swap are FMU file paths")
         vals = [str((path.parent / v).resolve()) for v in vals]
     return list(vals)
-
-
-# ---------------------------------------------------------------------------------------
-# Names this module had when it held the whole sweep (before it was split by role); code
-# that imports them from here (benchmarks/bench_sweep.py: run_study) still gets them.  They
-# resolve through the package, which imports this module as one of its parts, so they are
-# looked up only when asked for: importing them here would be an import cycle.
-
-_MOVED = frozenset({
-    "StudyResult", "run_study", "read_table", "write_table", "summary_figure", "execute_run",
-    "compute_metrics", "with_fmus", "check_workers", "worker_problem", "WORKER_MODULES",
-    "WORKER_WAIT_TIMEOUT", "NO_WORKERS_TIMEOUT", "SHIPPED_DIR", "TEXT_COLUMNS",
-    "METRIC_COLUMNS", "COLUMN_UNITS", "METRIC_NAMES", "_worker_code", "_worker_functions",
-    "_files_plugin", "_check_pythons", "_have_pyarrow"})
-
-
-def __getattr__(name: str):
-    if name in _MOVED:
-        import wmr_cosim.sweep as package
-
-        return getattr(package, name)
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
