@@ -115,7 +115,7 @@ from wmr_cosim.fmi import feedthrough, feedthrough_outputs, read_fmu, variable_u
 
 from .algorithms import ALGORITHMS  # the names a system file may give
 from .connections import ConnectionChecker
-from .toml_files import read_toml, unknown_keys
+from .toml_files import name_in, read_toml, section, unknown_keys
 from .errors import SystemWarning, UserError
 
 #: FMI types the master can pass through connections.
@@ -381,14 +381,8 @@ def load_system(path: str | Path, *, values: dict[str, Any] | None = None,
 
 def _build(path: Path, doc: dict, fmu_dirs: list[Path]) -> System:
     unknown_keys(path, "the top level", doc, _TOP_KEYS)
-    sysdoc = doc.get("system", {})
-    if not isinstance(sysdoc, dict):
-        raise UserError(f"{path}: 'system' must be a table [system]")
-    unknown_keys(path, "[system]", sysdoc, _SYSTEM_KEYS)
-
-    name = sysdoc.get("name", path.stem)
-    if not isinstance(name, str) or not name:
-        raise UserError(f"{path}: [system] name must be a non-empty string")
+    sysdoc = section(path, doc, "system", _SYSTEM_KEYS)
+    name = name_in(path, sysdoc, "system")
     start = _number(path, sysdoc, "start", 0.0)
     if "stop" not in sysdoc or "step" not in sysdoc:
         raise UserError(f"{path}: [system] needs 'stop' and 'step' (in seconds), "

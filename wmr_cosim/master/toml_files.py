@@ -32,3 +32,20 @@ def unknown_keys(path: Path, where: str, table: dict, allowed) -> None:
     if extra:
         raise UserError(f"{path}: unknown key {extra[0]!r} in {where}; the keys are "
                         f"{', '.join(sorted(allowed))}")
+
+
+def section(path: Path, doc: dict, key: str, allowed) -> dict:
+    """The table ``[key]`` of ``doc`` (empty when absent), checked to be a table of known keys."""
+    table = doc.get(key, {})
+    if not isinstance(table, dict):
+        raise UserError(f"{path}: '{key}' must be a table [{key}]")
+    unknown_keys(path, f"[{key}]", table, allowed)
+    return table
+
+
+def name_in(path: Path, table: dict, key: str) -> str:
+    """The ``name`` of the table ``[key]``: the file's stem by default, else a non-empty string."""
+    name = table.get("name", path.stem)
+    if not isinstance(name, str) or not name:
+        raise UserError(f"{path}: [{key}] name must be a non-empty string")
+    return name

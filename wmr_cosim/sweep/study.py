@@ -93,7 +93,7 @@ from pathlib import Path
 from typing import Any
 
 from wmr_cosim.master.errors import UserError
-from wmr_cosim.master.toml_files import read_toml, unknown_keys
+from wmr_cosim.master.toml_files import name_in, read_toml, section, unknown_keys
 
 from .expand import DISTRIBUTIONS, GRID_KINDS, distribution_args, expand, grid_values
 from .metrics import METRICS
@@ -115,13 +115,8 @@ def load_study(path: str | Path, fmu_dirs=()) -> Study:
     path = Path(path)
     doc = read_toml(path, "study file")
     unknown_keys(path, "the top level", doc, _TOP_KEYS)
-    sd = doc.get("study", {})
-    if not isinstance(sd, dict):
-        raise UserError(f"{path}: 'study' must be a table [study]")
-    unknown_keys(path, "[study]", sd, _STUDY_KEYS)
-    name = sd.get("name", path.stem)
-    if not isinstance(name, str) or not name:
-        raise UserError(f"{path}: [study] name must be a non-empty string")
+    sd = section(path, doc, "study", _STUDY_KEYS)
+    name = name_in(path, sd, "study")
     stop = _opt_number(path, sd, "stop", positive=True)
     step = _opt_number(path, sd, "step", positive=True)
     metrics_from = _opt_number(path, sd, "metrics_from")
