@@ -29,7 +29,20 @@ def load(path: Path, values=None, fmu_dirs=()):
 
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", SystemWarning)
-        system = load_system(path, values=values, fmu_dirs=fmu_dirs)
+        system = load_system(path, fmu_dirs=fmu_dirs)
     for w in caught:
         print(f"warning: {w.message}", file=sys.stderr)
-    return system
+    return with_checked_values(system, values) if values else system
+
+
+def with_checked_values(system, values: dict):
+    """``system.with_values(values)``, a name the FMU lacks reported with the near names it has
+    (:func:`wmr_cosim.master.near_names.unknown_value_target`)."""
+    from wmr_cosim.master.errors import UserError
+    from wmr_cosim.master.near_names import unknown_value_target
+
+    for key in values:
+        message = unknown_value_target(system, str(key))
+        if message:
+            raise UserError(message)
+    return system.with_values(values)

@@ -19,8 +19,9 @@ from pathlib import Path
 import numpy as np
 
 from wmr_cosim.master.errors import SystemWarning, UserError
+from wmr_cosim.master.near_names import unknown_value_target
 
-from .metrics import needed_variables
+from .metrics import metric_reads
 from .model import Parameter, Study
 from .run_ids import run_id, ship, system_digest
 
@@ -221,6 +222,9 @@ def check_run(study: Study, base, run: dict, checks: _Checks) -> None:
         if ck in checks.checked:
             continue
         try:
+            near = unknown_value_target(system, target)
+            if near:
+                raise UserError(near)
             system.with_values({target: value})
         except UserError as e:
             raise UserError(f"{study.path}: {entry_of(study, target)} sets {target} = "
@@ -231,19 +235,33 @@ def check_run(study: Study, base, run: dict, checks: _Checks) -> None:
 def _check_system(study: Study, system, run: dict) -> None:
     """The system of ``run`` records what the metrics read, and the metric window starts
     within its time span."""
-    for inst, vars_ in needed_variables(study.metrics, run["roles"]).items():
+    for inst, reads in metric_reads(study.metrics, run["roles"]).items():
         if inst not in system.instances:
             raise UserError(f"{study.path}: [study] instances: system {run['system']} "
                             f"({system.path}) has no instance '{inst}' for the metrics; "
                             f"name it in [study] instances")
-        missing = [v for v in vars_ if v not in system.instances[inst].record]
-        if missing:
-            raise UserError(f"{study.path}: system {run['system']}: the metrics need "
-                            f"{inst}.{missing[0]} recorded ({system.path})")
+        _check_recorded(study, system, run, system.instances[inst], reads)
     if not system.start <= study.metrics_from < system.stop:
         raise UserError(f"{study.path}: [study] metrics_from = {study.metrics_from} s must "
                         f"lie in [start, stop) = [{system.start}, {system.stop}) s of "
                         f"system {run['system']}")
+
+
+def _check_recorded(study: Study, system, run: dict, inst, reads) -> None:
+    """Every variable a metric of the study reads is an output of ``inst``'s FMU and recorded;
+    the message names the FMU, the metric and what to do."""
+    for var, metric in reads:
+        if var in inst.record:
+            continue
+        what = f"metric '{metric}'" if metric != "every metric" else "every metric"
+        if var not in inst.variables or inst.variables[var].causality != "output":
+            drop = (f"drop '{metric}' from [study] metrics or " if metric != "every metric" else "")
+            raise UserError(f"{study.path}: system {run['system']}: {what} reads {inst.name}.{var} "
+                            f"but {inst.fmu.name} (instance '{inst.name}') has no output '{var}'; "
+                            f"{drop}use an FMU with that output")
+        raise UserError(f"{study.path}: system {run['system']}: {what} reads {inst.name}.{var} "
+                        f"but {system.path} does not record it; add '{var}' to "
+                        f"[instances.{inst.name}] record")
 
 
 def with_fmus(system, fmus: Mapping[str, str | Path]):

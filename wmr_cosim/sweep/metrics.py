@@ -23,14 +23,30 @@ COLUMN_UNITS = {"x_pct": "%", "y_pct": "%", "phi_pct": "%", "avg_pct": "%", "max
                 "rms_torque": "N.m", "time_saturated": "s"}
 
 
+#: metric -> {role: the variables it reads}; a metric needs only what it reads.
+METRIC_READS = {
+    "table1": {"plant": ("x", "y", "phi"), "trajectory": ("x_r", "y_r", "phi_r")},
+    "max_position_error": {"plant": ("x", "y"), "trajectory": ("x_r", "y_r")},
+    "rms_torque": {"controller": ("tau_r", "tau_l")},
+    "time_saturated": {"controller": ("time_saturated",)},
+}
+
+
 def needed_variables(metrics, roles: dict[str, str]) -> dict[str, tuple[str, ...]]:
-    """{instance: the variables it must record} for ``metrics``.  The poses are read by
-    every metric (:func:`compute_metrics` takes them first), the controller's outputs only
-    by ``rms_torque`` and ``time_saturated``."""
-    need: dict[str, tuple[str, ...]] = {roles["plant"]: ("x", "y", "phi"),
-                                        roles["trajectory"]: ("x_r", "y_r", "phi_r")}
-    if "rms_torque" in metrics or "time_saturated" in metrics:
-        need[roles["controller"]] = ("tau_r", "tau_l", "time_saturated")
+    """{instance: the variables it must record} for ``metrics``: the union of what each metric
+    reads (:data:`METRIC_READS`), and the poses (:func:`compute_metrics` takes them first)."""
+    return {inst: tuple(v for v, _ in reads) for inst, reads in metric_reads(metrics, roles).items()}
+
+
+def metric_reads(metrics, roles: dict[str, str]) -> dict[str, list[tuple[str, str]]]:
+    """{instance: [(variable, the first metric that reads it, or "every metric"), ...]}."""
+    need: dict[str, list[tuple[str, str]]] = {}
+    steps = [("every metric", METRIC_READS["table1"])]   # the poses: compute_metrics reads them first
+    steps += [(m, METRIC_READS[m]) for m in METRICS if m in metrics]
+    for metric, reads in steps:
+        for role, variables in reads.items():
+            have = need.setdefault(roles[role], [])
+            have.extend((v, metric) for v in variables if v not in {x for x, _ in have})
     return need
 
 
