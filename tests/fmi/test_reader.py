@@ -51,10 +51,10 @@ def test_new_slave_is_fmpys_slave_of_the_kind(built_fmu, tmp_path):
 
 
 @pytest.mark.parametrize("name, edit, problem, message", [
-    ("Fmi3.fmu", lambda x: x.replace('fmiVersion="2.0"', 'fmiVersion="3.0"'), "version",
-     "is an FMI 3.0 FMU; this master runs FMI 2.0 co-simulation FMUs only"),
-    ("MeOnly.fmu", lambda x: x.replace("<CoSimulation", "<ModelExchange"), "interface",
-     "supports ModelExchange but not co-simulation; export it as an FMI 2.0 co-simulation FMU"),
+    ("Fmi1.fmu", lambda x: x.replace('fmiVersion="2.0"', 'fmiVersion="1.0"'), "version",
+     "is an FMI 1.0 FMU; this master runs FMI 2.0 or 3.0, co-simulation or Model Exchange FMUs only"),
+    ("SeOnly.fmu", lambda x: x.replace("<CoSimulation", "<ScheduledExecution"), "interface",
+     "has only the Scheduled Execution interface, which is not supported"),
 ])
 def test_fmus_of_other_kinds_are_refused_naming_the_file(edited, name, edit, problem, message):
     fmu = edited(name, edit)

@@ -348,10 +348,10 @@ def _with_model_description_edit(fmu, out, old: bytes, new: bytes):
     return out
 
 
-def test_fmi3_fmu_is_refused(archive, tmp_path, block_fmu):
-    fmi3 = _with_model_description_edit(block_fmu, tmp_path / "Fmi3.fmu", b'fmiVersion="2.0"', b'fmiVersion="3.0"')
-    path = write_ssp(tmp_path / "f3.ssp", ssd(system("root", block("a", "u")), experiment=osp_step(H)), fmi3)
-    with pytest.raises(SspError, match=r"Component 'a'.*is an FMI 3.0 FMU"):
+def test_fmi1_fmu_is_refused(archive, tmp_path, block_fmu):
+    fmi1 = _with_model_description_edit(block_fmu, tmp_path / "Fmi1.fmu", b'fmiVersion="2.0"', b'fmiVersion="1.0"')
+    path = write_ssp(tmp_path / "f1.ssp", ssd(system("root", block("a", "u")), experiment=osp_step(H)), fmi1)
+    with pytest.raises(SspError, match=r"Component 'a'.*is an FMI 1.0 FMU"):
         import_ssp(path, tmp_path / "o")
 
 

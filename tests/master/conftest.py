@@ -25,10 +25,10 @@ def fmu_dir(tmp_path_factory) -> Path:
         FmuBuilder.build_FMU(SRC / f"mstest_{m}.py", dest=out,
                              project_files=[SRC / "mstest_common.py"])
     # Broken variants for the validation tests.
-    _rewrite(out / "MsTestDahlquist.fmu", out / "Fmi3.fmu",
-             lambda xml: xml.replace('fmiVersion="2.0"', 'fmiVersion="3.0"'))
-    _rewrite(out / "MsTestDahlquist.fmu", out / "MeOnly.fmu",
-             lambda xml: xml.replace("<CoSimulation", "<ModelExchange"))
+    _rewrite(out / "MsTestDahlquist.fmu", out / "Fmi1.fmu",
+             lambda xml: xml.replace('fmiVersion="2.0"', 'fmiVersion="1.0"'))
+    _rewrite(out / "MsTestDahlquist.fmu", out / "NoInterface.fmu",
+             lambda xml: xml.replace("<CoSimulation", "<OtherInterface"))
     (out / "NotAZip.fmu").write_text("this is not an FMU\n")
     with zipfile.ZipFile(out / "NoDescription.fmu", "w") as z:
         z.writestr("resources/readme.txt", "no modelDescription.xml here")

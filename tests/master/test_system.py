@@ -96,9 +96,10 @@ def test_fmu_dirs_come_first_then_the_path_then_the_environment(make_system, fmu
 @pytest.mark.parametrize("fmu, fragment", [
     ("NotAZip.fmu", r"is not an FMU \(not a zip archive\)"),
     ("NoDescription.fmu", r"is not an FMU \(no modelDescription\.xml inside\)"),
-    ("Fmi3.fmu", r"is an FMI 3\.0 FMU; this master runs FMI 2\.0 co-simulation FMUs only"),
-    ("MeOnly.fmu", r"supports ModelExchange but not co-simulation; export it as an FMI 2\.0 "
-                   r"co-simulation FMU"),
+    ("Fmi1.fmu", r"is an FMI 1\.0 FMU; this master runs FMI 2\.0 or 3\.0, co-simulation or "
+                 r"Model Exchange FMUs only"),
+    ("NoInterface.fmu", r"supports no FMI kind but not co-simulation or Model Exchange; export it "
+                        r"as an FMI 2\.0 or 3\.0, co-simulation or Model Exchange FMU"),
 ])
 def test_not_a_usable_fmu(make_system, fmu, fragment):
     p = make_system(BASE + f'[instances.a]\nfmu = "{{fmus}}/{fmu}"\n')

@@ -72,11 +72,16 @@ def read_contents(fmu: Path, where: str, *, test_crc: bool) -> Contents:
     return Contents(xml, names)
 
 
-def check_platform_binary(fmu: Path, names, model_identifier: str | None, where: str) -> None:
+def check_platform_binary(fmu: Path, names, model_identifier: str | None, where: str,
+                          platform_name: str = "platform") -> None:
     """An :class:`FmuError` unless the members ``names`` of ``fmu`` hold the binary of this
     platform (``binaries/<platform>/<modelIdentifier><ext>``); the message lists the platforms
-    it has."""
-    from fmpy import platform, sharedLibraryExtension
+    it has. ``platform_name``: fmpy's name of this platform in the FMU's FMI version
+    (:attr:`.kinds.Kind.platform`: ``platform``, e.g. linux64, or ``platform_tuple``, x86_64-linux)."""
+    import fmpy
+    from fmpy import sharedLibraryExtension
+
+    platform = getattr(fmpy, platform_name)
 
     binary = f"binaries/{platform}/{model_identifier}{sharedLibraryExtension}"
     if binary in names:

@@ -23,7 +23,7 @@ from typing import Any
 from xml.etree import ElementTree
 
 from .archive import Contents, FmuError, check_platform_binary, read_contents
-from .kinds import Kind, UnsupportedFmu, identify
+from .kinds import Kind, UnsupportedFeature, UnsupportedFmu, identify, refused_feature
 from .variables import Interface, interface
 
 
@@ -82,10 +82,12 @@ class Fmu:
         return self.kind
 
 
-def read_fmu(fmu: Path, where: str) -> Fmu:
-    """Check that ``fmu`` is an FMU the project can run here and read it (module docstring).
+def read_fmu(fmu: Path, where: str, interface: str | None = None) -> Fmu:
+    """Check that ``fmu`` is an FMU the project can run here and read it (module docstring);
+    ``interface`` asks for one interface type (:func:`.kinds.identify`).
 
-    A missing path fails as "not found"; a folder fails as a file that cannot be read."""
+    A missing path fails as "not found"; a folder fails as a file that cannot be read; a
+    feature the master does not run (:func:`.kinds.refused_feature`) fails naming it."""
     fmu = Path(fmu)
     if not fmu.exists():
         raise FmuError(f"{where}: FMU file {fmu} not found; build it (wmr-cosim build) "
@@ -93,9 +95,12 @@ def read_fmu(fmu: Path, where: str) -> Fmu:
                        problem="missing", fmu=fmu)
     contents = read_contents(fmu, where, test_crc=True)
     root = _parse(fmu, contents, where)
-    kind = identify(root, fmu, where)
+    kind = identify(root, fmu, where, interface)
+    refused = refused_feature(root)
+    if refused is not None:
+        raise UnsupportedFeature(f"{where}: {fmu} cannot run here: {refused}")
     check_platform_binary(fmu, contents.names,
-                          root.find(kind.interface).get("modelIdentifier"), where)
+                          root.find(kind.interface).get("modelIdentifier"), where, kind.platform)
     result = Fmu(fmu, root, contents, kind, None)
     result._model_description = _fmpy_description(fmu, where)
     return result

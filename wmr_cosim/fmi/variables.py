@@ -22,6 +22,22 @@ BASE_UNIT_EXPONENTS = ("kg", "m", "s", "A", "K", "mol", "cd", "rad")
 
 # -- over fmpy's ModelDescription -----------------------------------------------------------
 
+#: The master's transfer type of each FMI 3.0 variable type: what it may be connected to and
+#: how it is held (FMI 2.0 types are their own). Int64, UInt32 and UInt64 are "Integer64",
+#: held as float64 (exact to 2**53) and connected only to each other.
+FMI3_TRANSFER_TYPES = {"Float64": "Real", "Float32": "Real", "Int8": "Integer", "UInt8": "Integer",
+                       "Int16": "Integer", "UInt16": "Integer", "Int32": "Integer",
+                       "Int64": "Integer64", "UInt32": "Integer64", "UInt64": "Integer64",
+                       "Boolean": "Boolean", "String": "String", "Enumeration": "Enumeration",
+                       "Binary": "Binary", "Clock": "Clock"}
+
+
+def transfer_type(sv) -> str:
+    """The master's type of a model variable: FMI 2.0's ``Real``, ``Integer``, ``Boolean``,
+    ``Enumeration``, ``String``, or for FMI 3.0 :data:`FMI3_TRANSFER_TYPES`'s."""
+    return FMI3_TRANSFER_TYPES.get(sv.type, sv.type)
+
+
 def variable_unit(sv) -> str | None:
     """The unit of a model variable: its own, else its declared type's."""
     if getattr(sv, "unit", None):

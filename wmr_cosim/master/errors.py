@@ -85,6 +85,14 @@ def fmu_call_raised(ex, instance: str, call: str, error: Exception, t: float, de
         instance=instance, time=t, results_path=ex.recorder.path)
 
 
+def fmu_stopped(ex, instance: str, error: Exception, detail: str) -> SimulationError:
+    """An instance ended the run (:class:`wmr_cosim.master.adapters.StopRun`: terminateSimulation,
+    an early return, an event iteration that does not converge)."""
+    return SimulationError(
+        f"{ex.system.path}: instance '{instance}': {error}" + (f" ({detail[:300]})" if detail else "")
+        + f"; {_kept(ex)}", instance=instance, time=ex.t0 + ex.k * ex.h, results_path=ex.recorder.path)
+
+
 def instantiate_failed(system_path, instance: str, fmu_name: str, error: Exception, detail: str,
                        t0: float) -> SimulationError:
     return SimulationError(f"{system_path}: instance '{instance}': {fmu_name} failed to "

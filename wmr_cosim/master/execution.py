@@ -19,7 +19,8 @@ from pathlib import Path
 import numpy as np
 
 from .algorithms import ALGORITHMS
-from .errors import fmu_call_failed, fmu_call_raised
+from .errors import fmu_call_failed, fmu_call_raised, fmu_stopped
+from .adapters import StopRun, adapter_class
 from .instance import Callbacks, FmuCallRaised, InstanceAdapter
 from .layout import ValueLayout
 from . import observers
@@ -115,8 +116,9 @@ class Execution:
         system = self.system
         t_stop = self.t0 + self.n_steps * self.h
         for n, inst in system.instances.items():
-            self.adapters[n] = InstanceAdapter.open(inst, system.path, self.callbacks, self.session,
-                                                    self.current, self.t0, t_stop)
+            # The adapter of the instance's kind (FMI 2.0 co-simulation: InstanceAdapter).
+            self.adapters[n] = adapter_class(inst).open(inst, system.path, self.callbacks,
+                                                        self.session, self.current, self.t0, t_stop)
         for n, inst in system.instances.items():
             self.adapters[n].bind(inst, system.inputs_of(n), self.layout)
 
@@ -135,7 +137,7 @@ class Execution:
             adapters[n].get_outputs()
         for n in adapters:
             current[:] = [n, "fmi2ExitInitializationMode"]
-            adapters[n].slave.exitInitializationMode()
+            adapters[n].exit_initialization()
         # Outputs may change when initialization ends (an FMU that computes them from its
         # parameters then), so exchange once more: the row recorded at t0 and the inputs of
         # the first step are then consistent.
@@ -217,6 +219,8 @@ class Execution:
         if adapter is not None and status is not None and status >= 4:
             adapter.fatal = True
         detail = adapter.last_log() if adapter is not None else ""
+        if isinstance(error, StopRun):
+            raise fmu_stopped(self, name, error, detail) from None
         if error is None:
             raise fmu_call_failed(self, name, call, status, t, detail) from None
         raise fmu_call_raised(self, name, call, error, t, detail) from None

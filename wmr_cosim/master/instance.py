@@ -200,6 +200,9 @@ class InstanceAdapter:
     def do_step_function(self):
         return raw(self.slave, "fmi2DoStep", self.hold_gil)
 
+    def exit_initialization(self) -> None:
+        self.slave.exitInitializationMode()
+
     def last_error(self) -> str:
         """The FMU's last logged message of status discard or worse, or ""."""
         return next((msg for status, msg in reversed(self.log) if status >= 2), "")

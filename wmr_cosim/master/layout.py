@@ -19,7 +19,11 @@ from typing import Any
 
 import numpy as np
 
-KIND_OF_TYPE = {"Real": "r", "Integer": "i", "Enumeration": "i", "Boolean": "b"}
+from wmr_cosim.fmi import transfer_type
+
+#: The array of each transfer type (:func:`wmr_cosim.fmi.transfer_type`; FMI 3.0's Int64, UInt32
+#: and UInt64 are held as float64, exact to 2**53).
+KIND_OF_TYPE = {"Real": "r", "Integer": "i", "Enumeration": "i", "Boolean": "b", "Integer64": "r"}
 DTYPE_OF_KIND = {"r": np.float64, "i": np.int32, "b": np.int32}
 
 
@@ -57,7 +61,7 @@ class ValueLayout:
             inst = system.instances[n]
             for var in self.read_order(inst, n):
                 sv = inst.variables[var]
-                kind = KIND_OF_TYPE[sv.type]
+                kind = KIND_OF_TYPE[transfer_type(sv)]
                 self.position[(n, var)] = (kind, len(self.per_kind[kind]))
                 self.per_kind[kind].append((n, sv))
         self.buffer = {k: np.zeros(2 * len(v), dtype=DTYPE_OF_KIND[k]) for k, v in self.per_kind.items()}
@@ -114,8 +118,9 @@ def start_value(sv) -> float | int:
     s = sv.start
     if s is None:
         return 0
-    if sv.type == "Boolean":
+    t = transfer_type(sv)
+    if t == "Boolean":
         return 1 if str(s).lower() in ("true", "1") else 0
-    if sv.type in ("Integer", "Enumeration"):
+    if t in ("Integer", "Enumeration"):
         return int(s)
     return float(s)

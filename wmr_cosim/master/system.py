@@ -111,15 +111,16 @@ from pathlib import Path
 from typing import Any, Iterable
 
 # feedthrough, feedthrough_outputs and variable_unit are also this module's names (as before).
-from wmr_cosim.fmi import feedthrough, feedthrough_outputs, read_fmu, variable_unit
+from wmr_cosim.fmi import INTERFACES, feedthrough, feedthrough_outputs, read_fmu, transfer_type, variable_unit
 
 from .algorithms import ALGORITHMS  # the names a system file may give
 from .connections import ConnectionChecker
 from .toml_files import name_in, read_toml, section, unknown_keys
 from .errors import SystemWarning, UserError
 
-#: FMI types the master can pass through connections.
-TRANSFER_TYPES = ("Real", "Integer", "Boolean", "Enumeration")
+#: FMI types the master can pass through connections (FMI 3.0 types by
+#: :func:`wmr_cosim.fmi.transfer_type`: Float64 and Float32 are Real, ...).
+TRANSFER_TYPES = ("Real", "Integer", "Boolean", "Enumeration", "Integer64")
 
 #: The most base steps a run may have (its rows are reserved before the first step).
 MAX_STEPS = 10**9
@@ -128,7 +129,7 @@ FMU_PATH_ENV = "WMR_COSIM_FMU_PATH"
 _SYSTEM_KEYS = {"name", "start", "stop", "step", "algorithm", "sampling", "order", "output"}
 #: The values of ``[system] sampling`` (see the module docstring, Timing).
 SAMPLINGS = ("sampled", "newest")
-_INSTANCE_KEYS = {"fmu", "decimation", "record", "parameters"}
+_INSTANCE_KEYS = {"fmu", "decimation", "record", "parameters", "interface", "solver"}
 _TOP_KEYS = {"system", "instances", "connections"}
 _NAME_RE = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*$")
 
@@ -175,6 +176,10 @@ class Instance:
     decimation: int
     record: list[str]
     model_description: Any = field(repr=False)
+    #: Its :class:`wmr_cosim.fmi.Kind` (FMI version and interface type); None: FMI 2.0 co-simulation.
+    kind: Any = field(default=None, repr=False)
+    #: Model Exchange only: the integrator's settings (:mod:`wmr_cosim.master.solvers`).
+    solver: Any = field(default=None, repr=False)
 
     def __post_init__(self):
         self._variables = {v.name: v for v in self.model_description.modelVariables}
@@ -411,7 +416,7 @@ def _build(path: Path, doc: dict, fmu_dirs: list[Path]) -> System:
     if not isinstance(instdoc, dict) or not instdoc:
         raise UserError(f"{path}: no instances; add at least one [instances.NAME] table "
                         f"with fmu = \"path/to/model.fmu\"")
-    md_cache: dict[Path, Any] = {}
+    md_cache: dict[tuple, Any] = {}
     instances: dict[str, Instance] = {}
     for inst_name, spec in instdoc.items():
         instances[inst_name] = _build_instance(path, inst_name, spec, md_cache, fmu_dirs)
@@ -448,11 +453,16 @@ def _build_instance(path: Path, name: str, spec: Any, md_cache: dict, fmu_dirs: 
     if "fmu" not in spec or not isinstance(spec["fmu"], str):
         raise UserError(f"{where}: needs fmu = \"path/to/model.fmu\" (relative to the system file)")
     fmu = resolve_fmu(path.parent, spec["fmu"], fmu_dirs, where)
-    if fmu not in md_cache:
-        md_cache[fmu] = read_fmu(fmu, where).model_description
-    md = md_cache[fmu]
+    interface = spec.get("interface")
+    if interface is not None and interface not in INTERFACES:
+        raise UserError(f"{where}: interface = {interface!r} is unknown; use "
+                        f"{' or '.join(repr(i) for i in INTERFACES)} (or leave it out)")
+    if (fmu, interface) not in md_cache:
+        md_cache[(fmu, interface)] = read_fmu(fmu, where, interface)
+    read = md_cache[(fmu, interface)]
     inst = Instance(name=name, fmu=fmu, parameters={}, decimation=1, record=[],
-                    model_description=md)
+                    model_description=read.model_description, kind=read.kind)
+    _instance_solver(path, inst, spec)
 
     decimation = spec.get("decimation", 1)
     if isinstance(decimation, bool) or not isinstance(decimation, int) or decimation < 1:
@@ -471,17 +481,31 @@ def _build_instance(path: Path, name: str, spec: Any, md_cache: dict, fmu_dirs: 
     record = spec.get("record")
     variables = inst.variables
     if record is None:
-        inst.record = [v for v in inst.outputs if variables[v].type in TRANSFER_TYPES]
+        inst.record = [v for v in inst.outputs if transfer_type(variables[v]) in TRANSFER_TYPES]
     else:
         if not isinstance(record, list) or not all(isinstance(r, str) for r in record):
             raise UserError(f"{where}: record must be a list of variable names, e.g. [\"x\", \"y\"]")
         for r in record:
             sv = _get_variable(path, inst, r, "is listed in record")
-            if sv.type not in TRANSFER_TYPES:
+            if transfer_type(sv) not in TRANSFER_TYPES:
                 raise UserError(f"{where}, variable '{r}': a {sv.type} cannot be recorded; "
                                 f"record Real, Integer, Boolean or Enumeration variables")
         inst.record = list(dict.fromkeys(record))
     return inst
+
+
+def _instance_solver(path: Path, inst: Instance, spec: dict) -> None:
+    """``[instances.NAME.solver]``: only for a Model Exchange instance (see :mod:`.solvers`)."""
+    from .solvers import solver_settings
+
+    solver = spec.get("solver")
+    where = f"{path}: instance '{inst.name}'"
+    if inst.kind is not None and inst.kind.model_exchange:
+        inst.solver = solver_settings(where, solver if solver is not None else {})
+    elif solver is not None:
+        raise UserError(f"{where}: a solver is given but {inst.fmu.name} runs as "
+                        f"{inst.kind.label if inst.kind else 'co-simulation'}; remove [instances."
+                        f"{inst.name}.solver] or add interface = \"ModelExchange\"")
 
 
 def fmu_search_path(fmu_dirs: Iterable[str | Path] = ()) -> tuple[list[Path], list[Path]]:
@@ -552,10 +576,13 @@ class _FileConnections(ConnectionChecker):
     def target(self, c: Connection) -> tuple[str, str]:
         return (c.dst_instance, c.dst_variable)
 
+    def type(self, variable) -> str:
+        return transfer_type(variable)
+
     def check_types(self, c: Connection, src, dst) -> None:
         super().check_types(c, src, dst)
         where = f"{self.path}: connection {c}"
-        if src.type not in TRANSFER_TYPES:
+        if transfer_type(src) not in TRANSFER_TYPES:
             raise UserError(f"{where}: {src.type} connections are not supported; "
                             f"connect Real, Integer, Boolean or Enumeration variables")
         u_src, u_dst = variable_unit(src), variable_unit(dst)
@@ -662,7 +689,7 @@ def _check_value(path: Path, inst: Instance, var: str, value: Any, connected: se
     against the variable's FMI ``min``/``max`` (and that a Real is finite)."""
     sv = _get_variable(path, inst, var, "is given a value")
     value = _converted_value(path, inst, var, sv, value, connected, from_text=from_text)
-    if sv.type in ("Real", "Integer") and not isinstance(value, bool):
+    if transfer_type(sv) in ("Real", "Integer", "Integer64") and not isinstance(value, bool):
         _check_range(path, inst, sv, value)
     return value
 
@@ -674,7 +701,7 @@ def _check_range(path: Path, inst: Instance, sv, value) -> None:
     low = float(sv.min) if sv.min is not None else -math.inf
     high = float(sv.max) if sv.max is not None else math.inf
     if not low <= value <= high:
-        unit = f" {inst.unit(sv.name)}" if sv.type == "Real" and inst.unit(sv.name) else ""
+        unit = f" {inst.unit(sv.name)}" if transfer_type(sv) == "Real" and inst.unit(sv.name) else ""
         bounds = (f"[{sv.min}, {sv.max}]" if sv.min is not None and sv.max is not None else
                   f">= {sv.min}" if sv.min is not None else f"<= {sv.max}")
         raise UserError(f"{where}: value {value!r} is out of its range {bounds}{unit} "
@@ -690,8 +717,10 @@ def _converted_value(path: Path, inst: Instance, var: str, sv, value: Any, conne
     if (inst.name, var) in connected:
         raise UserError(f"{where}: the input is connected and also given a value; remove the "
                         f"value or the connection")
-    t = sv.type
-    bad = UserError(f"{where}: value {value!r} is not a valid {t}; give a "
+    t = transfer_type(sv)
+    if t == "Integer64":
+        t = "Integer"
+    bad = UserError(f"{where}: value {value!r} is not a valid {sv.type}; give a "
                     + {"Real": "number", "Integer": "whole number", "Enumeration": "whole number",
                        "Boolean": "true or false", "String": "string"}.get(t, "value"))
     if from_text:
