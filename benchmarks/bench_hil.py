@@ -179,8 +179,11 @@ def breakdown(args) -> dict:
 
     plant = WmrPlant()
     out = plant.outputs()
-    cmd = hil.pack_command(5, 0.1, 1e-3, (0.1, 0.2, 0.3, 0.4), lockstep=True)
-    meas = hil.pack_measurement(5, 4, 0.1, out)
+    key = bytes(range(32))
+    cmd = hil.pack_command(9, 5, 0.1, 1e-3, (0.1, 0.2, 0.3, 0.4), lockstep=True)
+    meas = hil.pack_measurement(9, 5, 4, 0.1, out)
+    cmd_k = hil.pack_command(9, 5, 0.1, 1e-3, (0.1, 0.2, 0.3, 0.4), lockstep=True, key=key)
+    meas_k = hil.pack_measurement(9, 5, 4, 0.1, out, key=key)
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     sock.bind(("127.0.0.1", 0))
     sock.setblocking(False)
@@ -194,13 +197,19 @@ def breakdown(args) -> dict:
         except BlockingIOError:
             pass
 
-    costs = {"pack a COMMAND": micro(lambda: hil.pack_command(5, 0.1, 1e-3, (0.1, 0.2, 0.3, 0.4), lockstep=True)),
+    costs = {"pack a COMMAND": micro(lambda: hil.pack_command(9, 5, 0.1, 1e-3, (0.1, 0.2, 0.3, 0.4), lockstep=True)),
              "parse a COMMAND": micro(lambda: hil.unpack(cmd)),
              "plant step (RK4)": micro(lambda: plant.step(plant.t, 1e-3, 0.1, 0.1)),
              "plant outputs": micro(plant.outputs),
-             "pack a MEASUREMENT": micro(lambda: hil.pack_measurement(5, 4, 0.1, out)),
+             "pack a MEASUREMENT": micro(lambda: hil.pack_measurement(9, 5, 4, 0.1, out)),
              "parse a MEASUREMENT": micro(lambda: hil.unpack(meas)),
-             "sendto (152 bytes)": micro(lambda: sock.sendto(meas, addr), 5000),
+             # the optional shared key (HMAC-SHA256 truncated to 16 bytes): its cost per datagram
+             "pack a COMMAND with a key": micro(lambda: hil.pack_command(9, 5, 0.1, 1e-3, (0.1, 0.2, 0.3, 0.4),
+                                                                         lockstep=True, key=key)),
+             "parse a COMMAND with a key": micro(lambda: hil.unpack(cmd_k, key)),
+             "pack a MEASUREMENT with a key": micro(lambda: hil.pack_measurement(9, 5, 4, 0.1, out, key=key)),
+             "parse a MEASUREMENT with a key": micro(lambda: hil.unpack(meas_k, key)),
+             "sendto (160 bytes)": micro(lambda: sock.sendto(meas, addr), 5000),
              "recvfrom, nothing queued": micro(empty_recv)}
     sock.close()
     sink.close()

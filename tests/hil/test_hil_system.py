@@ -146,20 +146,22 @@ def test_malformed_packets_to_the_fmu_port_are_dropped_and_counted(hil_fmus, tmp
         ints = lambda names: r.fmu.getInteger([r.vars[n].valueReference for n in names])  # noqa: E731
         (port,) = ints(["hil_local_port"])
         assert port > 0
-        good = hil.pack_measurement(10**6, 0, 0.0, [5.0] * 16)
-        bad = [b"", b"garbage!" * 3, b"XXXX" + good[4:], good[:4] + b"\x02" + good[5:], good[:-8],
-               good[:24] + b"\xff" * 8 + good[32:]]   # the last: a NaN value
+        good = hil.pack_measurement(1, 10**6, 0, 0.0, [5.0] * 16)
+        bad = [b"", b"garbage!" * 3, b"XXXX" + good[4:], good[:4] + b"\x03" + good[5:], good[:-8],
+               good[:32] + b"\xff" * 8 + good[40:]]   # the last: a NaN value
         for k in range(2):
-            for data in bad:
-                junk.sendto(data, ("127.0.0.1", port))
+            for data in bad:   # from the endpoint's port, so that they get past the address check
+                emu.sock.sendto(data, ("127.0.0.1", port))
+            junk.sendto(good, ("127.0.0.1", port))     # from elsewhere: foreign
             r.set(tau_r=1.0, tau_l=0.5)
             r.step(1e-3)
-        malformed, bad_version, replies = ints(["hil_malformed", "hil_bad_version", "hil_replies"])
-        assert (malformed, bad_version, replies) == (10, 2, 3)
+        malformed, bad_version, replies, foreign = ints(["hil_malformed", "hil_bad_version", "hil_replies",
+                                                         "hil_foreign"])
+        assert (malformed, bad_version, replies, foreign) == (10, 2, 3, 2)
         assert 5.0 not in r.get(PLANT_OUTPUTS)
         assert r.get(["x"]) == [emu.plant.outputs().x]
         warnings = [m for s, m in r.logs if s == 1]
-        assert any("bad magic" in m for m in warnings) and any("version 2" in m for m in warnings)
+        assert any("bad magic" in m for m in warnings) and any("version 3" in m for m in warnings)
     finally:
         junk.close()
         r.close()

@@ -73,22 +73,28 @@ def test_no_hardware_fails_fast_with_a_clear_message():
 
 
 class FakeRobot:
-    """A minimal robot side on a raw socket: answers QUERY and COMMAND until told to go silent."""
+    """A minimal robot side on a raw socket: answers HELLO, QUERY and COMMAND until told to go
+    silent (``stuck_ack``: acknowledges that seq whatever comes, like a robot that kept its seq)."""
 
-    def __init__(self):
+    def __init__(self, stuck_ack=None):
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.bind(("127.0.0.1", 0))
         self.sock.settimeout(0.5)
         self.port = self.sock.getsockname()[1]
         self.seq = 0
+        self.stuck_ack = stuck_ack
 
     def serve_one(self, silent=False):
         data, addr = self.sock.recvfrom(2048)
         m = hil.unpack(data)
-        if not silent:
+        if m.kind == hil.HELLO:
+            self.sock.sendto(hil.pack(hil.WELCOME, m.session, 0, 0.0, (0.0, 100.0, 0.1, 1.0, 0.1, 2.0),
+                                      flags=m.flags & hil.FLAG_LOCKSTEP), addr)
+        elif not silent and m.kind != hil.STOP:
             self.seq += 1
-            self.sock.sendto(hil.pack_measurement(self.seq, m.seq if m.kind == hil.COMMAND else 0, m.time,
-                                                  [float(self.seq)] * 16), addr)
+            ack = m.seq if m.kind == hil.COMMAND else 0
+            self.sock.sendto(hil.pack_measurement(m.session, self.seq, ack if self.stuck_ack is None else self.stuck_ack,
+                                                  m.time, [float(self.seq)] * 16), addr)
         return m
 
     def close(self):
@@ -102,6 +108,7 @@ def test_silent_link_commands_zero_torque_and_fails():
     seen = []
 
     def serve():
+        seen.append(robot.serve_one())           # HELLO
         seen.append(robot.serve_one())           # QUERY
         seen.append(robot.serve_one())           # first command, answered
         end = time.monotonic() + 3.0
@@ -142,19 +149,24 @@ def test_bad_datagrams_to_the_link_are_dropped_and_counted(emulator):
     junk = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     try:
         link.connect(0.0)
-        good = hil.pack_measurement(1, 0, 0.0, [123.0] * 16)   # seq 1: older than what came already
-        bad = [b"hello", b"XXXX" + good[4:], good[:4] + b"\x07" + good[5:], good[:60],
-               hil.pack(hil.QUERY, 1, 0.0), good]
+        good = hil.pack_measurement(link.session, 1, 0, 0.0, [123.0] * 16)  # seq 1: older than what came already
+        bad = [b"hello", b"XXXX" + good[4:], good[:5] + b"\x07" + good[6:], good[:4] + b"\x01" + good[5:],
+               hil.pack(hil.QUERY, link.session, 1, 0.0), good]
         for k in range(50):
-            junk.sendto(bad[k % len(bad)], ("127.0.0.1", link.local_port))
+            # from the endpoint's own port (as a robot with a bug would send them): every one gets
+        # as far as the checks after the address (one from elsewhere is only "foreign")
+            emu.sock.sendto(bad[k % len(bad)], ("127.0.0.1", link.local_port))
+        for k in range(7):
+            junk.sendto(good, ("127.0.0.1", link.local_port))
         time.sleep(0.01)
         for k in range(20):
             out = link.step(k * H, H, (0.0,) * 4)
             assert 123.0 not in out
         c = link.counts
         print(f"junk to the link: {c}")
-        # 50 datagrams cycling through 6 kinds: 26 malformed, 8 of each other kind
-        assert (c["malformed"], c["bad_version"], c["foreign"], c["out_of_order"]) == (26, 8, 8, 8)
+        # 50 datagrams cycling through 6 kinds: 26 malformed, 8 of each other kind; and 7 from
+        # another port, foreign whatever they hold
+        assert (c["malformed"], c["bad_version"], c["foreign"], c["out_of_order"]) == (26, 8, 15, 8)
         assert c["replies"] > 10
     finally:
         junk.close()

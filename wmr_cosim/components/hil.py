@@ -1,118 +1,40 @@
-"""Hardware in the loop: the UDP message layout and the link a ``RemotePlant`` FMU drives.
+"""Hardware in the loop, host side: the link a ``RemotePlant`` FMU drives, and its parameters.
 
-Protocol version 1 (documented for the robot side in ``docs/hil.md``). Every message is one
-UDP datagram, little-endian, fixed size per kind, fields naturally aligned::
+The wire (protocol version 2: layout, kinds, flags, refusal codes, the optional tag) is
+:mod:`.hil_wire`, re-exported here; what a robot must do is ``docs/hil.md``.
 
-    offset size type     field
-     0      4   char[4]  magic  b"WMRH"
-     4      1   uint8    version (1)
-     5      1   uint8    kind: 1 COMMAND, 2 MEASUREMENT, 3 QUERY, 4 STOP
-     6      2   uint16   flags: bit 0 LOCKSTEP, bit 1 RESET (others 0)
-     8      4   uint32   seq: the sender's sequence number (+1 per new message; a resend repeats it)
-    12      4   uint32   ack: MEASUREMENT: seq of the last COMMAND applied (0: none); else 0
-    16      8   float64  time [s]: COMMAND/QUERY/STOP: host simulation time t_k;
-                         MEASUREMENT: the time the values refer to (robot clock)
-    24      ..  float64  values: COMMAND: h, tau_r, tau_l, tau_d_r, tau_d_l     (64 bytes in all)
-                                 MEASUREMENT: the 16 PLANT_OUTPUTS in order  (152 bytes in all)
-                                 QUERY, STOP: none                           (24 bytes)
-
-:class:`HilLink` is the host side: it sends commands, waits (lockstep) or takes the newest
-measurement (real time), resends on timeout, drops and counts malformed, wrong-version,
-foreign and out-of-order packets, and raises :class:`HardwareLinkLost` when the link has
-been silent past ``link_timeout``. Timeouts use the wall clock (``time.perf_counter``): a
-hardware link is the one block that must; it never paces the simulation (the master does).
-Nothing here raises on a bad packet; messages for the FMU log are queued in
-:attr:`HilLink.messages` as ``(level, text)`` with level "info", "warning" or "error".
+:class:`HilLink` opens a *session* with the robot (HELLO with a random session id, the mode and
+options; the robot answers WELCOME or refuses, and that refusal becomes one line saying which
+side to change), then sends commands, waits (lockstep) or takes the newest measurement (real
+time), resends on timeout, and takes measurements only from the robot's address and port with
+its session id: everything else is dropped and counted (``foreign``, ``other_session``,
+``malformed``, ``bad_version``, ``bad_auth``, ``out_of_order``). It raises
+:class:`HardwareLinkLost` when the link has been silent past ``link_timeout``, when measurements
+come but none acknowledges a command for as long (a stall: the robot is not applying this
+session's commands), and when the robot refuses a command (a torque beyond its limit, ...).
+Timeouts use the wall clock (``time.perf_counter``): a hardware link is the one block that must;
+it never paces the simulation (the master does). Nothing here raises on a bad packet; messages
+for the FMU log are queued in :attr:`HilLink.messages` as ``(level, text)`` with level "info",
+"warning" or "error".
 """
 from __future__ import annotations
 
 import ipaddress
 import math
+import secrets
 import select
 import socket
-import struct
 import time
 from dataclasses import dataclass
-from typing import NamedTuple
 
+from .hil_wire import (COMMAND, FLAG_AUTH, FLAG_LOCKSTEP, FLAG_RESET, HELLO, KIND_NAMES,  # noqa: F401
+                       MAX_SIZE, MEASUREMENT, MEASUREMENT_VALUES, COMMAND_VALUES, OK, QUERY, REFUSALS,
+                       REFUSED_AUTH_REQUIRED, REFUSED_AUTH_UNSUPPORTED, REFUSED_BUSY, REFUSED_H, REFUSED_MODE,
+                       REFUSED_STEP, REFUSED_TIME_BACKWARDS, REFUSED_TIME_JUMP, REFUSED_TORQUE, SEQ_MOD, SIZES,
+                       STOP, TAG_SIZE, V1_HEADER, VERSION, WELCOME, WELCOME_VALUES, HEADER, Message, PacketError, pack,
+                       pack_command, pack_measurement, pack_v1_query, peek_v1, seq_newer, seq_next, unpack)
 from .parameters import Params, param
-from .plant import PLANT_INPUTS, PLANT_OUTPUTS
-
-MAGIC = b"WMRH"
-VERSION = 1
-COMMAND, MEASUREMENT, QUERY, STOP = 1, 2, 3, 4
-KIND_NAMES = {COMMAND: "COMMAND", MEASUREMENT: "MEASUREMENT", QUERY: "QUERY", STOP: "STOP"}
-FLAG_LOCKSTEP = 0x0001
-FLAG_RESET = 0x0002
-
-HEADER = struct.Struct("<4sBBHIId")          # magic, version, kind, flags, seq, ack, time
-COMMAND_VALUES = ("h",) + PLANT_INPUTS       # what a COMMAND carries after the header
-MEASUREMENT_VALUES = PLANT_OUTPUTS
-_BODY = {COMMAND: struct.Struct(f"<{len(COMMAND_VALUES)}d"),
-         MEASUREMENT: struct.Struct(f"<{len(MEASUREMENT_VALUES)}d"),
-         QUERY: struct.Struct("<"), STOP: struct.Struct("<")}
-SIZES = {k: HEADER.size + b.size for k, b in _BODY.items()}   # 64, 152, 24, 24
-MAX_SIZE = 2048   # receive buffer: anything longer is malformed anyway
-SEQ_MOD = 1 << 32
-
-
-class Message(NamedTuple):
-    kind: int
-    flags: int
-    seq: int
-    ack: int
-    time: float
-    values: tuple[float, ...]
-
-
-class PacketError(ValueError):
-    """A datagram that is not a valid message; ``reason`` is "malformed" or "version"."""
-
-    def __init__(self, reason: str, detail: str):
-        super().__init__(detail)
-        self.reason = reason
-
-
-def pack(kind: int, seq: int, time_: float, values=(), *, flags: int = 0, ack: int = 0) -> bytes:
-    """One datagram of ``kind`` (values in the order of COMMAND_VALUES / MEASUREMENT_VALUES)."""
-    body = _BODY[kind]
-    return HEADER.pack(MAGIC, VERSION, kind, flags, seq % SEQ_MOD, ack % SEQ_MOD, float(time_)) + \
-        body.pack(*[float(v) for v in values])
-
-
-def pack_command(seq: int, t: float, h: float, inputs, *, lockstep: bool) -> bytes:
-    return pack(COMMAND, seq, t, (h, *inputs), flags=FLAG_LOCKSTEP if lockstep else 0)
-
-
-def pack_measurement(seq: int, ack: int, t: float, outputs) -> bytes:
-    return pack(MEASUREMENT, seq, t, outputs, ack=ack)
-
-
-def unpack(data: bytes) -> Message:
-    """Parse a datagram; raises :class:`PacketError` (never anything else) if it is not valid:
-    wrong size, magic, kind or version, or a non-finite time or value."""
-    n = len(data)
-    if n < HEADER.size:
-        raise PacketError("malformed", f"{n} bytes, shorter than the {HEADER.size}-byte header")
-    magic, version, kind, flags, seq, ack, t = HEADER.unpack_from(data)
-    if magic != MAGIC:
-        raise PacketError("malformed", f"bad magic {magic!r} (expected {MAGIC!r})")
-    if version != VERSION:
-        raise PacketError("version", f"protocol version {version} (this side speaks {VERSION})")
-    body = _BODY.get(kind)
-    if body is None:
-        raise PacketError("malformed", f"unknown message kind {kind}")
-    if n != HEADER.size + body.size:
-        raise PacketError("malformed", f"{KIND_NAMES[kind]} of {n} bytes (expected {HEADER.size + body.size})")
-    values = body.unpack_from(data, HEADER.size)
-    if not math.isfinite(t) or not math.isfinite(sum(values)):
-        raise PacketError("malformed", f"{KIND_NAMES[kind]} with a non-finite time or value")
-    return Message(kind, flags, seq, ack, t, values)
-
-
-def seq_newer(a: int, b: int) -> bool:
-    """Whether sequence number a is newer than b (serial-number arithmetic, RFC 1982)."""
-    return 0 < (a - b) % SEQ_MOD < (1 << 31)
+from .plant import PLANT_INPUTS
 
 
 def is_loopback(host: str) -> bool:
@@ -232,20 +154,24 @@ class HilParams(Params):
 
 
 class HardwareLinkLost(RuntimeError):
-    """The hardware has been silent past ``link_timeout`` (zero torque was commanded)."""
+    """The link cannot go on: the hardware is silent past ``link_timeout``, stalled, refused the
+    session or a command, or speaks another protocol (zero torque was commanded)."""
 
 
-COUNTERS = ("replies", "lost", "stale", "retries", "malformed", "bad_version", "out_of_order", "foreign")
+COUNTERS = ("replies", "lost", "stale", "retries", "malformed", "bad_version", "out_of_order", "foreign",
+            "other_session", "bad_auth")
 COUNTER_DESCRIPTIONS = {
     "replies": "measurements accepted",
     "lost": "lockstep: steps whose reply never came (after the retries); realtime: measurements "
             "missing from the hardware's sequence numbers",
     "stale": "steps that held the last measurement (no fresh one in time)",
     "retries": "lockstep: commands resent after reply_timeout",
-    "malformed": "datagrams dropped: wrong size, magic, kind or a non-finite value",
+    "malformed": "datagrams dropped: wrong size, magic, kind, flags or a non-finite value",
     "bad_version": "datagrams dropped: another protocol version",
     "out_of_order": "measurements dropped: older than or equal to the last accepted one, or answering an older command",
-    "foreign": "datagrams dropped: from another host than the endpoint, or not a MEASUREMENT",
+    "foreign": "datagrams dropped: from another address or port than the endpoint's, or not a MEASUREMENT",
+    "other_session": "datagrams dropped: from the endpoint but with another session id than this link's",
+    "bad_auth": "datagrams dropped: a missing, unexpected or wrong authentication tag",
 }
 _RTT_RING = 4096
 #: Waiting for a reply, poll the socket without sleeping this long before blocking in select [s].
@@ -253,18 +179,27 @@ _RTT_RING = 4096
 #: (on a virtual machine an idle CPU is halted and takes 50-100 us to wake), and that wake-up
 #: was most of the lockstep round trip.
 REPLY_SPIN = 5e-4
+#: Counters whose moves say what a robot did while the link starved (for the lost/stall lines).
+_DROP_COUNTERS = ("out_of_order", "foreign", "other_session", "malformed", "bad_version", "bad_auth")
+
+
+def new_session_id() -> int:
+    """A random session id, never 0."""
+    return secrets.randbits(32) or 1
 
 
 class HilLink:
     """The host side of one hardware link (the core of the ``RemotePlant`` FMU).
 
     ``HilLink(params)`` resolves the host and binds the local socket (loopback only when the
-    host is loopback); :meth:`connect` queries the first measurement; :meth:`step` sends one
-    command and returns the measurement the step ends with. :meth:`close` sends STOP.
+    host is loopback); :meth:`connect` opens the session (HELLO/WELCOME) and queries the first
+    measurement; :meth:`step` sends one command and returns the measurement the step ends with.
+    :meth:`close` sends STOP, which ends the session.
     """
 
-    def __init__(self, params: HilParams, initial: tuple[float, ...]):
+    def __init__(self, params: HilParams, initial: tuple[float, ...], *, key: bytes | None = None):
         self.params = params
+        self.key = key
         self.lockstep = params.mode == "lockstep"
         self.measurement = tuple(float(v) for v in initial)
         self.hw_time = 0.0       # hardware time of the held measurement (0 before the first)
@@ -276,15 +211,22 @@ class HilLink:
         self.rtt_hist = LatencyHistogram()   # every acknowledged command's round trip
         self.messages: list[tuple[str, str]] = []
         self.lost_reason: str | None = None
-        self.seq = 0                       # last command seq sent
+        self.session = new_session_id()
+        self.welcome: dict[str, float] = {}  # what the robot accepted (WELCOME_VALUES)
+        self.seq = 0                       # last command seq sent in this session
         self.last_meas_seq: int | None = None
         self.last_ack = 0
+        self.t_sent = 0.0                  # simulation time of the last command
         self._sent_at = [0.0] * _RTT_RING
         self._sent_seq = [-1] * _RTT_RING
         self._warnings = 0
         self._suppressed = 0
         self._next_summary = -math.inf
         self._last_valid = time.perf_counter()
+        self._ack_at = self._last_valid    # when the acknowledged seq last advanced
+        self._drops_at_valid = dict.fromkeys(_DROP_COUNTERS, 0)
+        self._v1_peer = False
+        self._busy: str | None = None    # the robot's BUSY refusal, if that was its answer
         self.sock = None
         try:
             infos = socket.getaddrinfo(params.host, params.port, socket.AF_INET, socket.SOCK_DGRAM)
@@ -310,7 +252,7 @@ class HilLink:
         if self.sock is None:
             return
         try:
-            self.sock.sendto(pack(STOP, self.seq + 1, t), self.peer)
+            self.sock.sendto(pack(STOP, self.session, seq_next(self.seq), t, key=self.key), self.peer)
         except OSError:
             pass
         self.sock.close()
@@ -321,77 +263,131 @@ class HilLink:
         if sock is not None:
             sock.close()
 
-    def connect(self, t0: float) -> None:
-        """QUERY (with RESET) until the first measurement arrives; raises HardwareLinkLost after
-        ``link_timeout``."""
+    def connect(self, t0: float, h: float = 0.0) -> None:
+        """Open the session: HELLO (with RESET: a simulator restarts at ``t0``) until WELCOME,
+        then QUERY until the first measurement. ``h``: the communication step if known (0: the
+        first COMMAND tells the robot). Raises HardwareLinkLost after ``link_timeout`` or on a
+        refusal, with one line saying which side to change."""
         p = self.params
         flags = FLAG_RESET | (FLAG_LOCKSTEP if self.lockstep else 0)
-        data = pack(QUERY, 0, t0, flags=flags)
         start = time.perf_counter()
         deadline = start + p.link_timeout
+        self._exchange(pack(HELLO, self.session, 0, t0, (h,), flags=flags, key=self.key), deadline,
+                       want=WELCOME, t0=t0)
+        query = pack(QUERY, self.session, 0, t0, flags=flags & FLAG_LOCKSTEP, key=self.key)
+        self._exchange(query, deadline, want=MEASUREMENT, t0=t0)
+        self.messages.append(("info", f"connected to {self.where} ({p.mode}, session {self.session:08x}) in "
+                              f"{1e3 * (time.perf_counter() - start):.1f} ms, hardware time {self.hw_time:.6g} s"))
+        self._ack_at = self._last_valid
+
+    def _exchange(self, data: bytes, deadline: float, *, want: int, t0: float) -> None:
+        """Send ``data`` every ``reply_timeout`` until a message of kind ``want`` is accepted;
+        between tries, a protocol-1 QUERY probe names a v1 robot (a v2 robot drops it)."""
+        p = self.params
+        tries = 0
         while True:
             self._send(data)
-            m = self._wait(min(p.reply_timeout, max(deadline - time.perf_counter(), 0.0)), ack=None)
-            if m is not None:
-                self.messages.append(("info", f"connected to {self.where} ({p.mode}) in "
-                                      f"{1e3 * (time.perf_counter() - start):.1f} ms, hardware time {self.hw_time:.6g} s"))
+            got = self._wait(min(p.reply_timeout, max(deadline - time.perf_counter(), 0.0)), ack=None, want=want)
+            if got is not None:
                 return
+            if self._v1_peer:
+                self._fail(f"{self.where} speaks protocol version 1; this wmr-cosim speaks version {VERSION}: "
+                           f"update the robot side to docs/hil.md (protocol {VERSION}) or use wmr-cosim < 0.3")
+            tries += 1
+            if tries == 1 and want == WELCOME:
+                self._send(pack_v1_query(t0))
             if time.perf_counter() >= deadline:
-                self.lost_reason = (f"no reply from {self.where} within link_timeout = {p.link_timeout:g} s at "
-                                    f"start-up; is the hardware (or `wmr-cosim emulate-hardware --port "
-                                    f"{self.peer[1]}{' --lockstep' if self.lockstep else ''}`) running?")
-                raise HardwareLinkLost(self.lost_reason)
+                if self._busy is not None:
+                    self._fail(self._busy)
+                what = "WELCOME to the HELLO" if want == WELCOME else "measurement after the WELCOME"
+                drops = self._drops_text()
+                self._fail(f"no reply from {self.where} within link_timeout = {p.link_timeout:g} s at "
+                           f"start-up (no {what}{'; ' + drops if drops else ''}); is the hardware (or "
+                           f"`wmr-cosim emulate-hardware --port {self.peer[1]}"
+                           f"{' --lockstep' if self.lockstep else ''}`) running, speaking protocol "
+                           f"{VERSION}{', with the same key' if self.key else ''}?")
+
+    def _fail(self, reason: str) -> None:
+        self.lost_reason = reason
+        raise HardwareLinkLost(reason)
 
     def step(self, t: float, h: float, inputs) -> tuple[float, ...]:
         """Send the command for [t, t + h]; return the measurement the step ends with (the held
-        one if none came in time). Raises HardwareLinkLost when the link is lost."""
+        one if none came in time). Raises HardwareLinkLost when the link is lost, stalled or a
+        command was refused."""
         if self.lost_reason is not None:
             raise HardwareLinkLost(self.lost_reason)
         p = self.params
-        self.seq = (self.seq + 1) % SEQ_MOD or 1
-        seq = self.seq
-        data = pack_command(seq, t, h, inputs, lockstep=self.lockstep)
+        self.seq = seq = seq_next(self.seq)
+        self.t_sent = t
+        data = pack_command(self.session, seq, t, h, inputs, lockstep=self.lockstep, key=self.key)
         now = time.perf_counter()
         self._sent_at[seq % _RTT_RING] = now
         self._sent_seq[seq % _RTT_RING] = seq
-        fresh = False
         if self.lockstep:
-            for attempt in range(p.retries + 1):
-                if attempt:
-                    self.counts["retries"] += 1
-                self._send(data)
-                if self._wait(p.reply_timeout, ack=seq) is not None:
-                    fresh = True
-                    break
-                if time.perf_counter() - self._last_valid > p.link_timeout:
-                    break
-            if not fresh:
-                self.counts["lost"] += 1
+            fresh = self._lockstep_exchange(data, seq)
         else:
             self._send(data)
             fresh = self._drain()
             if not fresh and p.realtime_wait > 0.0:
                 fresh = self._wait(p.realtime_wait, ack=None) is not None
+        now = time.perf_counter()
         if not fresh:
             self.counts["stale"] += 1
-            silent = time.perf_counter() - self._last_valid
+            silent = now - self._last_valid
             if silent > p.link_timeout:
-                self._lose(t, h, silent)
+                self._lose(t, h, self._lost_text(silent))
             self._warn(t, f"no {'reply' if self.lockstep else 'fresh measurement'} from {self.where} in the "
                        f"step from t = {t:.9g} s; holding the last measurement (hardware time "
                        f"{self.hw_time:.6g} s)")
+        if not self.lockstep and now - self._ack_at > p.link_timeout:
+            # (in lockstep a reply must acknowledge its command, so a stall is a lost link)
+            self._lose(t, h, self._stall_text(now - self._ack_at))
         return self.measurement
 
+    def _lockstep_exchange(self, data: bytes, seq: int) -> bool:
+        p = self.params
+        for attempt in range(p.retries + 1):
+            if attempt:
+                self.counts["retries"] += 1
+            self._send(data)
+            if self._wait(p.reply_timeout, ack=seq) is not None:
+                return True
+            if time.perf_counter() - self._last_valid > p.link_timeout:
+                break
+        self.counts["lost"] += 1
+        return False
+
     # -- internals -----------------------------------------------------------------------------
-    def _lose(self, t: float, h: float, silent: float) -> None:
-        zero = pack_command(self.seq, t, h, (0.0,) * len(PLANT_INPUTS), lockstep=self.lockstep)
+    def _drops_text(self) -> str:
+        """The drop counters that moved since the last valid measurement, in words."""
+        moved = {k: self.counts[k] - self._drops_at_valid[k] for k in _DROP_COUNTERS}
+        moved = {k: v for k, v in moved.items() if v}
+        return ("datagrams came but were dropped: " + ", ".join(f"{k} {v}" for k, v in moved.items())) \
+            if moved else ""
+
+    def _lost_text(self, silent: float) -> str:
+        drops = self._drops_text()
+        did = (f"; {drops}" + ("; the hardware answers older commands: it is not applying this session's "
+                                "commands" if "out_of_order" in drops else "")) if drops else ""
+        return (f"link to {self.where} lost at t = {self.t_sent:.9g} s: no valid measurement for {silent:.3g} s "
+                f"(link_timeout {self.params.link_timeout:g} s){did}; zero torque commanded; check the "
+                f"hardware and the network")
+
+    def _stall_text(self, since: float) -> str:
+        return (f"link to {self.where} stalled at t = {self.t_sent:.9g} s: measurements come "
+                f"(replies {self.counts['replies']}) but none acknowledged a command for {since:.3g} s "
+                f"(last ack {self.last_ack}, commands sent up to seq {self.seq}, link_timeout "
+                f"{self.params.link_timeout:g} s): the hardware is not applying this session's commands "
+                f"(docs/hil.md, sessions); zero torque commanded")
+
+    def _lose(self, t: float, h: float, reason: str) -> None:
+        zero = pack_command(self.session, self.seq, t, h, (0.0,) * len(PLANT_INPUTS), lockstep=self.lockstep,
+                            key=self.key)
         for _ in range(3):
             self._send(zero)
         self.messages.append(("warning", f"link counts when it was lost: {self.summary()}"))
-        self.lost_reason = (f"link to {self.where} lost at t = {t:.9g} s: no valid measurement for "
-                            f"{silent:.3g} s (link_timeout {self.params.link_timeout:g} s); zero torque "
-                            f"commanded; check the hardware and the network")
-        raise HardwareLinkLost(self.lost_reason)
+        self._fail(reason)
 
     def _send(self, data: bytes) -> None:
         try:
@@ -422,9 +418,10 @@ class HilLink:
                 fresh = True
         return fresh
 
-    def _wait(self, timeout: float, ack: int | None):
-        """Wait up to ``timeout`` for an acceptable measurement (answering ``ack`` if given):
-        polling for the first :data:`REPLY_SPIN`, then blocking in select."""
+    def _wait(self, timeout: float, ack: int | None, want: int = MEASUREMENT):
+        """Wait up to ``timeout`` for an acceptable message of kind ``want`` (a measurement
+        answering ``ack`` if given): polling for the first :data:`REPLY_SPIN`, then blocking in
+        select."""
         perf = time.perf_counter
         start = perf()
         deadline = start + timeout
@@ -441,52 +438,134 @@ class HilLink:
                     return None
                 select.select([self.sock], [], [], remaining)
                 continue
-            if got is not False and self._accept(got, ack=ack):
-                if not self.lockstep:
+            if got is not False and self._accept(got, ack=ack, want=want):
+                if not self.lockstep and want == MEASUREMENT:
                     self._drain()   # take the newest if several are queued
                 return self.measurement
         return None
 
-    def _accept(self, got, ack: int | None) -> bool:
+    def _parse(self, got) -> Message | None:
+        """The message of a datagram if it is from the endpoint, of this session and valid;
+        else None, counted."""
         data, addr = got
-        if addr[0] != self.peer[0]:
+        if addr[0] != self.peer[0] or addr[1] != self.peer[1]:
             self.counts["foreign"] += 1
-            return False
+            return None
         try:
-            m = unpack(data)
+            m = unpack(data, self.key)
         except PacketError as e:
-            key = "bad_version" if e.reason == "version" else "malformed"
+            key = {"version": "bad_version", "auth": "bad_auth"}.get(e.reason, "malformed")
             self.counts[key] += 1
+            if e.reason == "version" and peek_v1(data):
+                self._v1_peer = True
             self._warn(None, f"dropped a datagram from {addr[0]}:{addr[1]}: {e}")
+            return None
+        if m.session != self.session:
+            self.counts["other_session"] += 1
+            return None
+        return m
+
+    def _accept(self, got, ack: int | None, want: int = MEASUREMENT) -> bool:
+        m = self._parse(got)
+        if m is None:
             return False
-        if m.kind != MEASUREMENT:
+        if m.kind == WELCOME:
+            if want == WELCOME:
+                return self._welcome(m)
+            self.counts["out_of_order"] += 1   # a late answer to a resent HELLO
+            return False
+        if m.kind != MEASUREMENT or want != MEASUREMENT:
             self.counts["foreign"] += 1
             return False
         if self.last_meas_seq is not None and not seq_newer(m.seq, self.last_meas_seq):
             self.counts["out_of_order"] += 1
             return False
+        if m.code != OK and m.ack:
+            self._refused(m)
         if ack is not None and m.ack != ack:
             # lockstep: the late answer to an earlier command
             self.counts["out_of_order"] += 1
             return False
-        if self.last_meas_seq is not None:
-            self.counts["lost"] += (m.seq - self.last_meas_seq) % SEQ_MOD - 1 if not self.lockstep else 0
+        self._take(m)
+        return True
+
+    def _take(self, m: Message) -> None:
+        if self.last_meas_seq is not None and not self.lockstep:
+            self.counts["lost"] += (m.seq - self.last_meas_seq) % SEQ_MOD - 1
         self.last_meas_seq = m.seq
         now = time.perf_counter()
         self._last_valid = now
-        if m.ack and m.ack != self.last_ack and self._sent_seq[m.ack % _RTT_RING] == m.ack:
-            rtt = now - self._sent_at[m.ack % _RTT_RING]
-            self.rtt_last = rtt
-            self.rtt_sum += rtt
-            self.rtt_n += 1
-            if rtt > self.rtt_max:
-                self.rtt_max = rtt
-            self.rtt_hist.add(rtt)
+        self._drops_at_valid = {k: self.counts[k] for k in _DROP_COUNTERS}
+        if m.ack and m.ack != self.last_ack:
+            if seq_newer(m.ack, self.last_ack) or not self.last_ack:
+                self._ack_at = now
+            if self._sent_seq[m.ack % _RTT_RING] == m.ack:
+                rtt = now - self._sent_at[m.ack % _RTT_RING]
+                self.rtt_last = rtt
+                self.rtt_sum += rtt
+                self.rtt_n += 1
+                if rtt > self.rtt_max:
+                    self.rtt_max = rtt
+                self.rtt_hist.add(rtt)
         self.last_ack = m.ack
         self.measurement = m.values
         self.hw_time = m.time
         self.counts["replies"] += 1
+
+    def _welcome(self, m: Message) -> bool:
+        """Take the robot's WELCOME, or fail with what to change if it refused."""
+        w = dict(zip(WELCOME_VALUES, m.values))
+        robot_lockstep = bool(m.flags & FLAG_LOCKSTEP)
+        if m.code == OK and robot_lockstep != self.lockstep:
+            m = m._replace(code=REFUSED_MODE)   # a robot that accepted the wrong mode: refuse here
+        if m.code == REFUSED_BUSY:
+            # transient (another session is ending, or a stray sender holds it): try again until
+            # link_timeout, then say so
+            self._busy = self._refusal_text(m.code, w, robot_lockstep)
+            return False
+        if m.code != OK:
+            self._fail(self._refusal_text(m.code, w, robot_lockstep))
+        self.welcome = w
         return True
+
+    def _refusal_text(self, code: int, w: dict, robot_lockstep: bool) -> str:
+        where, mode = self.where, self.params.mode
+        if code == REFUSED_MODE:
+            if robot_lockstep:
+                return (f"{where} steps in lockstep but mode = '{mode}': set the plant's mode = "
+                        f"\"lockstep\" (or start the hardware in real time, without --lockstep)")
+            return (f"{where} runs in real time (period {format_us(w.get('period', 0.0))}) but mode = "
+                    f"'{mode}': set the plant's mode = \"realtime\" and run with --realtime (or start the "
+                    f"hardware with --lockstep)")
+        if code == REFUSED_STEP:
+            return (f"{where} refused the step: it runs in real time with a period of "
+                    f"{format_us(w.get('period', 0.0))}; set the system's step to {w.get('period', 0.0):g} s "
+                    f"(or start the hardware with --period equal to the system's step)")
+        if code == REFUSED_BUSY:
+            return (f"{where} is busy with another host's session (still after link_timeout = "
+                    f"{self.params.link_timeout:g} s): stop that run (or wait for the robot's "
+                    f"session_timeout of {w.get('session_timeout', math.nan):g} s) and start again")
+        if code == REFUSED_AUTH_REQUIRED:
+            return f"{where} requires an authenticated link: give the plant the robot's key (key_file)"
+        if code == REFUSED_AUTH_UNSUPPORTED:
+            return (f"{where} has no key but the plant has one: give the robot the same key (--key-file) "
+                    f"or remove the plant's key_file")
+        return f"{where} refused the session (code {code}: {REFUSALS.get(code, 'unknown code')})"
+
+    def _refused(self, m: Message) -> None:
+        """The robot refused this session's latest command: fail with why (it zeroed its torques)."""
+        w = self.welcome
+        why = {REFUSED_TORQUE: f"a torque beyond its limit of {w.get('tau_max', math.nan):g} N m per wheel; "
+                               f"limit the controller's torque (tau_max) or raise the hardware's limit",
+               REFUSED_H: f"the step h outside (0, {w.get('max_step', math.nan):g}] s",
+               REFUSED_STEP: f"the step: it runs in real time with a period of {w.get('period', 0.0):g} s; set the "
+                             f"system's step to that (or start the hardware with --period equal to the step)",
+               REFUSED_TIME_JUMP: f"the command's time, more than {w.get('max_time_jump', math.nan):g} s ahead "
+                                  f"of its clock ({m.time:.9g} s)",
+               REFUSED_TIME_BACKWARDS: f"the command's time, before its clock ({m.time:.9g} s)"}
+        text = why.get(m.code, f"code {m.code}: {REFUSALS.get(m.code, 'unknown code')}")
+        self._fail(f"{self.where} refused the command at t = {self.t_sent:.9g} s (seq {m.ack}): {text}; it "
+                   f"commands zero torque")
 
     def _warn(self, t: float | None, text: str) -> None:
         """Queue a warning; after the first 10, one summary per ``warn_every`` of simulation time."""

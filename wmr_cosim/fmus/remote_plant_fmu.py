@@ -34,7 +34,7 @@ class RemotePlant(ComponentSlave):
     """The WMR plant on real (or emulated) hardware behind the wmr-cosim UDP protocol."""
 
     description = ("Wheeled mobile robot on hardware in the loop: torque commands out and measured "
-                   "outputs back over UDP (wmr-cosim protocol v1; interface of WmrPlant)")
+                   "outputs back over UDP (wmr-cosim protocol v2; interface of WmrPlant)")
     params_class = hil.HilParams
     input_names = plant.PLANT_INPUTS
     input_units = {n: "N.m" for n in plant.PLANT_INPUTS}

@@ -1,24 +1,18 @@
 """A hardware emulator: the WMR plant behind the ``RemotePlant`` UDP protocol, with link faults.
 
-``wmr-cosim emulate-hardware --port P [--lockstep]`` runs :class:`HardwareEmulator`. It speaks
-protocol v1 of :mod:`wmr_cosim.components.hil` (``docs/hil.md``) exactly as a robot would:
+``wmr-cosim emulate-hardware --port P [--lockstep]`` runs :class:`HardwareEmulator`: the
+protocol-v2 robot side of :mod:`.robot` (sessions bound to one peer, limits, refusals; see
+``docs/hil.md``) with ``WmrPlant`` as its plant, a UDP socket, its own clock and fault injection:
 
-* **lockstep** (``--lockstep``): each new COMMAND (seq newer than the last) steps the plant
-  once over [time, time + h] with its torques and is answered by one MEASUREMENT (ack = the
-  command's seq). A resent command (same seq) is answered again from the cached reply without
-  stepping, so the host's retries never step twice. If a command starts later than the
-  plant's clock (commands were lost), the plant first catches up with the last torques held.
-* **real time** (default): the plant steps every ``period`` seconds of the wall clock with
-  the newest torques received and streams a MEASUREMENT to the host after every step.
-
-QUERY answers with the current measurement (with the RESET flag the plant restarts from its
-parameters at the query's time, and the emulator forgets the last command). STOP zeroes the
-torques and, in real time, stops streaming until the next message.
+* **lockstep** (``--lockstep``): each new COMMAND of the session steps the plant once over
+  [time, time + h] and is answered by one MEASUREMENT; a resent command is answered again from
+  the cached reply without stepping.
+* **real time** (default): while a session is open the plant steps every ``period`` seconds
+  of the wall clock with the newest torques and streams a MEASUREMENT to the peer after each.
 
 Fault injection: ``loss`` (percent of datagrams dropped, each direction independently, seeded),
 ``delay`` + uniform ``jitter`` on every reply, and ``disconnect_at`` (emulator time from which
 it neither receives nor sends: a cable pulled). Binds to 127.0.0.1 unless another host is given.
-Malformed, wrong-version and out-of-order datagrams are counted and dropped.
 """
 from __future__ import annotations
 
@@ -36,6 +30,8 @@ from wmr_cosim.components import hil
 from wmr_cosim.components.hil import LatencyHistogram, format_us
 from wmr_cosim.components.plant import WmrParams, WmrPlant
 
+from .robot import SESSION, Robot, RobotConfig, RobotStats
+
 #: Lockstep: commands closer together than this come back to back (an unpaced host); they are
 #: spun for only when the emulator may use more than one CPU (on one CPU, a spinning emulator at
 #: real-time priority would keep the host from sending the command it waits for) [s].
@@ -47,25 +43,15 @@ GC_EVERY = 1000
 
 
 @dataclass
-class EmulatorStats:
-    """The emulator's counters, and its timing: ``turnaround`` (lockstep: a new COMMAND read ->
-    its MEASUREMENT sent), ``tick_lateness`` (real time: how late each tick of the plant's clock
-    ran), ``caught_spinning`` (messages read while polling, not after a blocking wait)."""
+class EmulatorStats(RobotStats):
+    """The emulator's counters: the robot side's (:class:`~.robot.RobotStats`), its faults, and
+    its timing: ``turnaround`` (lockstep: a new COMMAND read -> its MEASUREMENT sent),
+    ``tick_lateness`` (real time: how late each tick of the plant's clock ran),
+    ``caught_spinning`` (messages read while polling, not after a blocking wait)."""
 
-    received: int = 0
-    commands: int = 0
-    resent: int = 0            # replies re-sent for a repeated command
-    queries: int = 0
-    stops: int = 0
-    steps: int = 0
-    catch_up_steps: int = 0
     sent: int = 0
     dropped_in: int = 0        # injected loss, host -> emulator
     dropped_out: int = 0       # injected loss, emulator -> host
-    malformed: int = 0
-    bad_version: int = 0
-    out_of_order: int = 0
-    unexpected: int = 0        # valid messages of a kind the host should not send (MEASUREMENT)
     caught_spinning: int = 0   # messages read while polling (before a tick or an expected command)
     gc_collections: int = 0    # young-generation collections run in idle time (collector frozen)
     disconnected: bool = False
@@ -119,12 +105,16 @@ class HardwareEmulator:
     freeze_gc : bool
         Freeze and disable the garbage collector while serving (a collection of the young
         generation runs in idle time); for a process of its own (``emulate-hardware``).
+    **robot
+        The robot side's limits and options (:class:`~.robot.RobotConfig`: ``tau_max``,
+        ``max_step``, ``max_time_jump``, ``watchdog``, ``session_timeout``, ``key``).
     """
 
     def __init__(self, params: WmrParams | None = None, *, host: str = "127.0.0.1", port: int = 0,
                  lockstep: bool = False, period: float = 1e-3, loss: float = 0.0, delay: float = 0.0,
                  jitter: float = 0.0, disconnect_at: float | None = None, seed: int = 0,
-                 priority: int = 0, cpu: int | None = None, spin: float = 0.0, freeze_gc: bool = False):
+                 priority: int = 0, cpu: int | None = None, spin: float = 0.0, freeze_gc: bool = False,
+                 **robot):
         if not 0.0 <= loss <= 100.0:
             raise ValueError(f"loss must be a percentage in [0, 100], got {loss!r}")
         if not (period > 0.0 and math.isfinite(period)):
@@ -150,13 +140,11 @@ class HardwareEmulator:
         self.disconnect_at = disconnect_at
         self.rng = random.Random(seed)
         self.stats = EmulatorStats()
-        self.plant = WmrPlant(self.params)
-        self.torques = (0.0, 0.0, 0.0, 0.0)
-        self.last_cmd: int | None = None
-        self.last_reply: bytes | None = None
-        self.meas_seq = 0
-        self.peer = None
-        self.streaming = False
+        try:
+            config = RobotConfig(lockstep=lockstep, period=period, **robot)
+        except TypeError as e:
+            raise ValueError(str(e)) from None
+        self.robot = Robot(self._make_plant, config, self.stats)
         self._queue: list = []     # (due, n, data, addr) for delayed replies
         self._n = 0
         self._stop = threading.Event()
@@ -260,12 +248,13 @@ class HardwareEmulator:
             now = perf()
             if now >= end:
                 break
+            self.robot.expire(now)
             if not self.lockstep and self.streaming:
                 if next_tick is None:
                     next_tick = now + self.period
                 if now >= next_tick:
                     tick_late(now - next_tick)
-                    self._tick()
+                    self._tick(now)
                     next_tick += self.period
                     if now - next_tick > 0.1:  # fell far behind (suspended): do not burst
                         next_tick = now + self.period
@@ -324,107 +313,55 @@ class HardwareEmulator:
             except OSError:
                 continue
             self._t_read = time.perf_counter()
-            self.stats.received += 1
             if spinning:
                 self.stats.caught_spinning += 1
             if self.dead:
+                self.stats.received += 1
                 continue
             if self.loss and self.rng.random() < self.loss:
+                self.stats.received += 1
                 self.stats.dropped_in += 1
                 continue
-            try:
-                m = hil.unpack(data)
-            except hil.PacketError as e:
-                if e.reason == "version":
-                    self.stats.bad_version += 1
-                else:
-                    self.stats.malformed += 1
-                continue
-            self._handle(m, addr)
+            self._handle(data, addr)
         return n + 1
 
-    def _handle(self, m: hil.Message, addr) -> None:
-        st = self.stats
-        if m.kind == hil.QUERY:
-            st.queries += 1
-            if m.flags & hil.FLAG_RESET:
-                self._reset(m.time)
-            self.peer = addr
-            self.streaming = True
-            self._reply(addr)
-        elif m.kind == hil.COMMAND:
-            st.commands += 1
-            if self.last_cmd is not None and m.seq == self.last_cmd:
-                st.resent += 1
-                if self.lockstep and self.last_reply is not None:
-                    self._send(self.last_reply, addr)
-                return
-            if self.last_cmd is not None and not hil.seq_newer(m.seq, self.last_cmd):
-                st.out_of_order += 1
-                return
-            self.last_cmd = m.seq
-            self.peer = addr
-            self.streaming = True
-            h, *torques = m.values
-            self.torques = tuple(torques)
-            if self.lockstep:
-                t_read = self._t_read
-                if self._last_cmd_at is not None:
-                    gap = min(t_read - self._last_cmd_at, 0.1)
-                    iv = self._cmd_interval
-                    self._cmd_interval = gap if iv is None else iv + 0.125 * (gap - iv)
-                self._last_cmd_at = t_read
-                if self._lockstep(m.time, h):
-                    st.turnaround.add(time.perf_counter() - t_read)
-        elif m.kind == hil.STOP:
-            st.stops += 1
-            self.torques = (0.0, 0.0, 0.0, 0.0)
-            self.streaming = False
-        else:
-            st.unexpected += 1
+    def _handle(self, data: bytes, addr) -> None:
+        robot = self.robot
+        replies = robot.receive(data, addr, self._t_read)
+        for reply, to in replies:
+            self._send(reply, to)
+        if robot.new_command and self.lockstep:
+            t_read = self._t_read
+            if self._last_cmd_at is not None:
+                gap = min(t_read - self._last_cmd_at, 0.1)
+                iv = self._cmd_interval
+                self._cmd_interval = gap if iv is None else iv + 0.125 * (gap - iv)
+            self._last_cmd_at = t_read
+            if replies and not self.dead:
+                self.stats.turnaround.add(time.perf_counter() - t_read)
 
-    def _reset(self, t0: float) -> None:
-        self.plant = WmrPlant(self.params)
-        s = self.plant.get_state()
-        s["t"] = t0
-        self.plant.set_state(s)
-        self.torques = (0.0, 0.0, 0.0, 0.0)
-        self.last_cmd = None
-        self.last_reply = None
+    def _make_plant(self, t0: float) -> WmrPlant:
+        plant = WmrPlant(self.params)
+        if t0:
+            s = plant.get_state()
+            s["t"] = t0
+            plant.set_state(s)
+        return plant
 
-    def _lockstep(self, t: float, h: float) -> bool:
-        """Step once over [t, t + h] (after catching up) and reply; False if nothing was sent."""
-        if not (h > 0.0):
-            self.stats.malformed += 1
-            return False
-        plant = self.plant
-        # Commands were lost: catch up to the command's time with the last torques held.
-        held = plant.inputs
-        for _ in range(100000):
-            if t - plant.t <= 0.5 * h:
-                break
-            plant.step(plant.t, h, *held)
-            self.stats.catch_up_steps += 1
-        plant.step(t, h, *self.torques)
-        self.stats.steps += 1
-        if not self.dead:
-            self._reply(self.peer)
-            return True
-        return False
+    @property
+    def plant(self) -> WmrPlant:
+        return self.robot.plant
 
-    def _tick(self) -> None:
+    @property
+    def streaming(self) -> bool:
+        """Real time: a session is open, so the clock ticks and measurements flow."""
+        return self.robot.state == SESSION
+
+    def _tick(self, now: float) -> None:
         if self.dead:
             return
-        plant = self.plant
-        plant.step(plant.t, self.period, *self.torques)
-        self.stats.steps += 1
-        self._reply(self.peer)
-
-    def _reply(self, addr) -> None:
-        self.meas_seq = (self.meas_seq + 1) % hil.SEQ_MOD or 1
-        data = hil.pack_measurement(self.meas_seq, self.last_cmd or 0, self.plant.t, self.plant.outputs())
-        self.last_reply = data
-        self._send(data, addr)
+        for reply, to in self.robot.tick(now):
+            self._send(reply, to)
 
     def _send(self, data: bytes, addr) -> None:
         if addr is None or self.dead:
@@ -480,7 +417,11 @@ class HardwareEmulator:
                   f"disconnect at t = {self.disconnect_at:g} s" if self.disconnect_at is not None else ""]
         faults = ", ".join(f for f in faults if f) or "none"
         mode = "lockstep" if self.lockstep else f"real time, period {1e3 * self.period:g} ms"
-        return (f"emulated WMR on udp://{self.address[0]}:{self.address[1]} ({mode}; faults: {faults}; "
+        c = self.robot.config
+        limits = (f"tau_max {c.tau_max:g} N m, max_step {c.max_step:g} s, "
+                  + (f"max_time_jump {c.max_time_jump:g} s" if c.lockstep else f"watchdog {c.watchdog:g} s")
+                  + f", session_timeout {c.session_timeout:g} s, " + ("key" if c.key else "no key"))
+        return (f"emulated WMR on udp://{self.address[0]}:{self.address[1]} ({mode}; {limits}; faults: {faults}; "
                 f"protocol v{hil.VERSION})")
 
 
