@@ -53,6 +53,7 @@ def record(folder: Path, n_rows: int, n_cols: int, mapped: bool) -> tuple[float,
     loop = time.perf_counter() - t0
     after = rss_kib()
     rec.close()
+    rec.commit()
     r = rec.structured()
     assert len(r) == n_rows and r["time"][-1] == (n_rows - 1) * 1e-3
     return loop, before, after

@@ -8,7 +8,7 @@ own, and checks:
 - the exit status (2 for a user error, 130 for an interrupt);
 - no traceback, and exactly one line with ``error:``, which names the culprit (file, instance,
   variable or argument: the case's regular expression);
-- results kept: a run that fails mid-way has its completed rows in the CSV;
+- results kept: a run that fails mid-way has its completed rows in NAME.partial.csv beside its CSV;
 - nothing left in TMPDIR; and a time limit.
 """
 from __future__ import annotations
@@ -435,7 +435,7 @@ def _silent_link(world, here):
     return ["run", write_system(world, "silent", doc), "--stop-time", "2", "--quiet", "--out", here / "r.csv"]
 
 
-case("hil-silent-link", _silent_link, r"instance 'plant'", keeps=lambda w, h: h / "r.csv")
+case("hil-silent-link", _silent_link, r"instance 'plant'", keeps=lambda w, h: h / "r.partial.csv")
 
 
 # ---------------------------------------------------------------------------------------
@@ -445,14 +445,14 @@ def _mid_run(id, sets, culprit, stop="0.3"):
     def argv(world, here):
         return ["run", sys_path(world), "--stop-time", stop, "--quiet", "--out", here / "r.csv",
                 *[a for s in sets for a in ("--set", s)]]
-    case(f"midrun-{id}", argv, culprit, keeps=lambda w, h: h / "r.csv")
+    case(f"midrun-{id}", argv, culprit, keeps=lambda w, h: h / "r.partial.csv")
 
 
 _mid_run("huge-disturbance", ["disturbance.constant_r=1e308"], r"instance 'plant': fmi2DoStep returned discard")
 _mid_run("huge-harmonic", ["disturbance.harmonic_amplitude=1e308"], r"instance 'plant'")
 case("midrun-interrupt", lambda w, h: ["run", sys_path(w), "--stop-time", "20", "--out", h / "r.csv", "--quiet",
                                        "--realtime", "1"],
-     r"interrupted; results up to t = .* are in", expect=130, keeps=lambda w, h: h / "r.csv", min_rows=10,
+     r"interrupted; results up to t = .* are in", expect=130, keeps=lambda w, h: h / "r.partial.csv", min_rows=10,
      interrupt_after=2.5)
 case("setup-interrupt", lambda w, h: ["paper", "--out", h / "p"], r"interrupted", expect=130, interrupt_after=1.0)
 

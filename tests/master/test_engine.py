@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from wmr_cosim.master import SimulationError, UserError, load_system, read_results
+from wmr_cosim.master.results import partial_path
 
 M, C, X0 = 2.0, 8.0, 0.5      # kg, N/m, m
 W = np.sqrt(C / M)            # rad/s
@@ -208,8 +209,9 @@ def test_failing_fmu_stops_with_results_on_disk(make_system, tmp_path, mode, fra
         load_system(p).run(out=out)
     e = info.value
     assert str(p) in str(e) and "results up to t = 0.9 s are in" in str(e)
-    assert e.instance == "f" and e.results_path == out
-    r = read_results(out)
+    assert e.instance == "f" and e.results_path == partial_path(out)
+    assert not out.exists()   # a failed run never writes the CSV itself, only NAME.partial.csv
+    r = read_results(partial_path(out))
     np.testing.assert_allclose(r["time"], np.arange(10) * 0.1, atol=1e-15)
     np.testing.assert_allclose(r["f.y"], np.arange(10) * 0.1, atol=1e-15)
 
@@ -235,7 +237,7 @@ def test_ctrl_c_keeps_results(mass_spring, tmp_path):
         timer.cancel()
     st = s.stats
     assert st.stopped_by == "interrupt" and 0 < st.steps < 200_000
-    r = read_results(out)
+    r = read_results(partial_path(out))
     assert len(r) == st.steps + 1
     x, _ = mass_spring_recurrence(st.steps, 0.001)
     np.testing.assert_allclose(r["mass.x"], x, atol=1e-12)
@@ -326,7 +328,7 @@ def test_nan_output_is_named_whether_or_not_it_is_recorded(make_system, tmp_path
     with pytest.raises(SimulationError, match=r"instance 'f', variable 'y': output is nan at t = 1 s"
                                               r".*results up to t = 0\.9 s"):
         load_system(p).run(out=out)
-    r = read_results(out)
+    r = read_results(partial_path(out))
     np.testing.assert_allclose(r["time"], np.arange(10) * 0.1, atol=1e-15)
     assert np.isfinite(r["d.y"]).all()
 
@@ -341,4 +343,4 @@ def test_fmu_breaking_pythonfmus_contract_is_named(make_system, tmp_path):
                                               r"with TypeError.*results up to t = 0\.9 s") as info:
         load_system(p).run(out=out)
     assert info.value.instance == "f"
-    assert len(read_results(out)) == 10
+    assert len(read_results(partial_path(out))) == 10

@@ -33,6 +33,7 @@ def test_recorder_inline_and_background_write_the_same(tmp_path, background):
         if i % 97 == 0:
             rec.flush()
     rec.close()
+    rec.commit()
     back = read_results(tmp_path / "x.csv")
     assert np.array_equal(np.column_stack([back[n] for n in back.dtype.names]), data)
 
@@ -102,8 +103,9 @@ def test_cli_failing_fmu_exit_2(make_system, capsys, tmp_path):
                     'parameters = { mode = 1, t_fail = 1.0 }\n')
     out = tmp_path / "f.csv"
     assert main(["run", str(p), "--out", str(out)]) == 2
-    assert "variable 'y': output is nan at t = 1 s" in capsys.readouterr().err
-    assert len(read_results(out)) == 10
+    err = capsys.readouterr().err
+    assert "variable 'y': output is nan at t = 1 s" in err and f"are in {tmp_path / 'f.partial.csv'}" in err
+    assert len(read_results(tmp_path / "f.partial.csv")) == 10 and not out.exists()
 
 
 def test_cli_debug_shows_traceback(mass_spring):
@@ -144,6 +146,7 @@ def _closed_loop_csv(path, n=2001):
     rec.data[:] = np.column_stack([v for v, _ in cols.values()])
     rec.rows = n
     rec.close()
+    rec.commit()
 
 
 def test_cli_plot_writes_png_and_pdf(tmp_path, capsys):
@@ -232,6 +235,7 @@ def test_plot_odd_but_valid_results(tmp_path, case):
     rec.data[:] = np.column_stack([np.asarray(v, dtype=float) for v in cols.values()])
     rec.rows = n
     rec.close()
+    rec.commit()
     files = plot_results(tmp_path / "r.csv")
     assert files and all(f.stat().st_size > 1000 for f in files)
 

@@ -1,4 +1,18 @@
-"""``wmr-cosim run``, ``validate`` and ``plot``: simulate a system file, check one, plot a result."""
+"""``wmr-cosim run``, ``validate`` and ``plot``: simulate a system file, check one, plot a result.
+
+Where ``run`` writes, a rule a user can predict:
+
+* the CSV is ``--out FILE``, else the system file's ``[system] output`` (relative to the system
+  file), else ``results/NAME.csv`` in the current folder;
+* the rows go to ``NAME.partial.csv`` beside it while the run lasts, renamed to ``NAME.csv``
+  when it finishes: a finished run replaces the CSV; a failed or interrupted one leaves the
+  CSV as it was and keeps every simulated step in ``NAME.partial.csv``, and says so
+  (:mod:`wmr_cosim.master.results`);
+* before the run, a ``note:`` line on stderr says where the results go when the system file's
+  ``output`` (not ``--out``) is outside the current folder, or replaces an existing CSV named
+  after another system file (a copied file that kept its ``output``). ``--quiet`` drops the
+  notes; the last line of a finished run names the CSV.
+"""
 from __future__ import annotations
 
 import sys
@@ -60,6 +74,9 @@ def _cmd_run(args) -> int:
     if args.sampling is not None:
         system = system.with_timing(sampling=args.sampling)
     progress = False if args.quiet else None
+    if not args.quiet:
+        for line in output_notes(args.system, system.output if args.out is None else None):
+            print(line, file=sys.stderr)
     try:
         system.run(stop_time=args.stop_time, step=args.step, out=args.out, mat=args.mat,
                    realtime=args.realtime, progress=progress, debug=args.debug)
@@ -84,6 +101,23 @@ def _cmd_run(args) -> int:
         if args.summary:
             print(f"summary: {args.summary}", file=sys.stderr)
     return 0
+
+
+def output_notes(system_file: Path, output: Path | None, cwd: Path | None = None) -> list[str]:
+    """The ``note:`` lines before a run whose CSV is the system file's ``output`` (None: given by
+    ``--out``, no note): outside the current folder, or replacing the CSV of another system."""
+    if output is None:
+        return []
+    cwd = (cwd or Path.cwd()).resolve()
+    where = output.resolve()
+    notes = []
+    if not where.is_relative_to(cwd):
+        notes.append(f"note: {system_file}: the results go to {where}, outside the current folder "
+                     f"([system] output); pass --out FILE to write elsewhere")
+    if where.exists() and where.stem != Path(system_file).stem:
+        notes.append(f"note: {system_file}: [system] output {output} is there and named after another "
+                     f"system; this run replaces it when it finishes (pass --out FILE to keep it)")
+    return notes
 
 
 def _write_summary(args, system, error: str | None = None) -> None:

@@ -45,7 +45,10 @@ Failures
 An FMU returning discard, error or fatal, raising in its slave code, or producing a NaN
 or infinite output stops the run with a :class:`wmr_cosim.master.errors.SimulationError` naming
 the instance, the time and (for NaN/inf) the variable.  Ctrl-C stops the run too and
-re-raises :class:`KeyboardInterrupt`.  In both cases the CSV holds every completed step.
+re-raises :class:`KeyboardInterrupt`.  In both cases every completed step is on disk, in
+``NAME.partial.csv`` beside the CSV, and the CSV itself (the last finished run's) is left as it
+was: a run writes its rows to ``NAME.partial.csv`` and renames it to ``NAME.csv`` only when it
+has finished (:mod:`wmr_cosim.master.results`, "Where a run's rows go").
 When every real value is recorded, NaN/inf is looked for in the recorded rows a block
 (up to 512 steps) at a time, before the block is written: the report and the rows on disk
 are those of a per-step test, but a block that accepts a NaN input silently may have
@@ -126,6 +129,8 @@ def run(system, *, stop_time: float | None = None, step: float | None = None,
         ex = Execution(system_run, stats, out_path, realtime, progress,
                        session.debug if session is not None else debug, session, pacing=pacing)
         results = ex.run()
+        if out_path is not None:   # finished: NAME.partial.csv becomes NAME.csv (results.py)
+            stats.results_path = ex.recorder.commit()
     finally:
         system_run.stats = stats
     if mat:

@@ -16,6 +16,18 @@ after a space in square brackets.  Integer and Boolean variables are written as 
 (``1``/``0`` for Booleans).  The file is written in chunks and flushed after every
 chunk, so after a failed or interrupted run it holds every completed step; a process
 killed mid-write leaves at most one partial last line, which :func:`read_results` skips.
+
+Where a run's rows go
+---------------------
+A run writes ``NAME.partial.csv`` beside its CSV ``NAME.csv`` (:func:`partial_path`) and
+renames it to ``NAME.csv`` when it has finished (:meth:`CsvRecorder.commit`, an atomic
+``os.replace``). So:
+
+* a run that finishes replaces ``NAME.csv``, at its end and never half-way;
+* a run that fails or is interrupted leaves ``NAME.csv`` (the last good results) untouched
+  and keeps every step it simulated in ``NAME.partial.csv``; its message names that file.
+  The next run of the same output replaces the ``.partial.csv``, and removes it when it
+  finishes.
 """
 from __future__ import annotations
 
@@ -130,8 +142,20 @@ def parse_header(cell: str) -> tuple[str, str | None]:
     return (m.group(1), m.group(2)) if m else (cell, None)
 
 
+PARTIAL = ".partial"
+
+
+def partial_path(path: str | Path) -> Path:
+    """Where a run writes its rows until it finishes: ``results/x.csv`` -> ``results/x.partial.csv``."""
+    path = Path(path)
+    return path.with_name(f"{path.stem}{PARTIAL}{path.suffix}")
+
+
 class CsvRecorder:
     """Keeps every recorded row in a preallocated array and appends new rows to a CSV.
+
+    The rows go to :func:`partial_path` of ``path`` (:attr:`path` while the run lasts);
+    :meth:`commit`, after :meth:`close` of a finished run, renames that file to ``path``.
 
     The engine writes row ``i`` directly into ``data[i]`` (no per-step allocation) and
     calls :meth:`flush` every few steps; :meth:`flush` formats only the rows not yet
@@ -151,7 +175,8 @@ class CsvRecorder:
 
     def __init__(self, path: Path, names: Sequence[str], units: Sequence[str | None], n_rows: int,
                  background: bool | None = None):
-        self.path = Path(path)
+        self.final_path = Path(path)
+        self.path = partial_path(self.final_path)
         self.names = list(names)
         self.units = list(units)
         self.data = row_store(n_rows, len(self.names), self.path.parent)
@@ -216,6 +241,13 @@ class CsvRecorder:
     def structured(self) -> np.ndarray:
         """The rows recorded so far as a structured array (a view, no copy)."""
         return structured_view(self.data[:self.rows], self.names)
+
+    def commit(self) -> Path:
+        """The run has finished and its rows are written (:meth:`close`): rename the
+        ``.partial.csv`` to the CSV, replacing an older one; returns the CSV's path."""
+        os.replace(self.path, self.final_path)
+        self.path = self.final_path
+        return self.path
 
 
 def _widen_pipe(stream) -> None:
