@@ -41,8 +41,32 @@ _FMI2_CALL = {"Real": "Real", "Integer": "Integer", "Enumeration": "Integer", "B
 
 
 class StopRun(Exception):
-    """An FMU asked to end the run (terminateSimulation) or did what the master cannot follow;
-    the message says which and when."""
+    """An FMU asked to end the run (terminateSimulation: ``terminated``, the run then ends with
+    its rows kept and no error) or did what the master cannot follow; the message says which
+    and when."""
+
+    def __init__(self, message: str, terminated: bool = False, time: float = float("nan")):
+        super().__init__(message)
+        self.terminated, self.time = terminated, time
+
+
+def _deferred(step):
+    """``step`` (a do-step function) with a termination at the very end of its step held back to
+    the next call: the outputs at that time are valid and make the last row, as in fmpy and fmusim."""
+    pending: list = []
+
+    def do_step(comp, t, h, flag) -> int:
+        if pending:
+            raise pending[0]
+        try:
+            return step(comp, t, h, flag)
+        except StopRun as e:
+            if e.terminated and e.time >= t + h - 1e-12 * max(1.0, abs(t + h)):
+                pending.append(e)
+                return 0
+            raise
+
+    return do_step
 
 
 def adapter_class(inst):
@@ -193,9 +217,9 @@ class GenericAdapter(InstanceAdapter):
     def exit_initialization(self) -> None:
         self.slave.exitInitializationMode()
 
-    def stop(self, what: str, t: float) -> StopRun:
+    def stop(self, what: str, t: float, terminated: bool = False) -> StopRun:
         self.current[1] = what
-        return StopRun(f"{what} at t = {t:.9g} s")
+        return StopRun(f"{what} at t = {t:.9g} s", terminated, t)
 
 
 class CoSimulation3Adapter(GenericAdapter):
@@ -211,12 +235,12 @@ class CoSimulation3Adapter(GenericAdapter):
         def step(comp, t, h, flag) -> int:
             _, terminate, early, last = do_step(t, h)
             if terminate:
-                raise self.stop("the FMU asked to terminate the simulation (fmi3DoStep)", last)
+                raise self.stop("the FMU asked to terminate the simulation (fmi3DoStep)", last, terminated=True)
             if early:
                 raise self.stop("fmi3DoStep returned early, which was not allowed", last)
             return 0
 
-        return step
+        return _deferred(step)
 
 
 class ModelExchangeAdapter(GenericAdapter):
@@ -271,7 +295,7 @@ class ModelExchangeAdapter(GenericAdapter):
         for _ in range(self.settings.max_event_iterations):
             needed, terminate, _, _, defined, next_time = update()
             if terminate:
-                raise self.stop("the FMU asked to terminate the simulation (event iteration)", t)
+                raise self.stop("the FMU asked to terminate the simulation (event iteration)", t, terminated=True)
             if not needed:
                 break
         else:
@@ -285,7 +309,7 @@ class ModelExchangeAdapter(GenericAdapter):
             self.integrator.reset(t)
 
     def do_step_function(self):
-        return self._do_step
+        return _deferred(self._do_step)
 
     def _do_step(self, comp, t: float, h: float, flag) -> int:
         t_end = t + h
@@ -314,7 +338,7 @@ class ModelExchangeAdapter(GenericAdapter):
                 step_event, terminate = slave.completedIntegratorStep()
                 if terminate:
                     raise self.stop("the FMU asked to terminate the simulation "
-                                    "(completedIntegratorStep)", t_reached)
+                                    "(completedIntegratorStep)", t_reached, terminated=True)
             if state_event or time_event or step_event:
                 self._event_iteration(t_reached)
             t = t_reached

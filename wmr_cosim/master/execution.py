@@ -95,9 +95,14 @@ class Execution:
             with np.errstate(over="ignore"):
                 self._loop(step)
         except FMICallException as e:
-            self._failed(e.status, self.current[1], None)
+            if not self._terminated_by_fmu(e.status):
+                self._failed(e.status, self.current[1], None)
         except FmuCallRaised as e:
-            self._failed(None, e.call, e.error)
+            if not self._terminated_by_fmu(None, e.error):
+                self._failed(None, e.call, e.error)
+        except StopRun as e:   # from an instance's set-up or initialization (event iteration)
+            if not self._terminated_by_fmu(None, e):
+                self._failed(None, self.current[1], e)
         except KeyboardInterrupt:
             stats.stopped_by = "interrupt"
             self.finiteness.explain_failure(self._t(), interrupted=True)   # a NaN first is the better report
@@ -207,6 +212,31 @@ class Execution:
         finally:
             self.k = k
             stats.record_time = t_rec
+
+    def _terminated_by_fmu(self, status: int | None, error: Exception | None = None) -> bool:
+        """True (and the run ends as "terminated", its rows kept) if the instance in progress
+        asked to end the simulation: terminateSimulation (:class:`~.adapters.StopRun`), or an
+        FMI 2.0 co-simulation doStep that returned discard with fmi2Terminated set."""
+        name = self.current[0]
+        adapter = self.adapters.get(name)
+        if isinstance(error, StopRun):
+            if not error.terminated:
+                return False
+            what = str(error)
+        elif status == 2 and adapter is not None and self.current[1] == "fmi2DoStep":
+            from fmpy.fmi2 import fmi2Terminated
+
+            try:
+                if not adapter.slave.getBooleanStatus(fmi2Terminated):
+                    return False
+            except Exception:  # an FMU without fmi2GetBooleanStatus: a plain discard
+                return False
+            what = f"the FMU asked to terminate the simulation (fmi2DoStep, fmi2Terminated) at t = {self._t():.9g} s"
+        else:
+            return False
+        self.stats.stopped_by = "terminated"
+        self.stats.terminated = f"instance '{name}': {what}"
+        return True
 
     def _failed(self, status: int | None, call: str, error: Exception | None) -> None:
         """Report a failed FMI call (``status``) or a Python error out of one (``error``);

@@ -37,7 +37,8 @@ class RunStats:
     gc_time: float = 0.0           # s of garbage collection the pacer ran in the slack
     pacing: dict | None = None     # the pacer's figures (observers.pacing), None unless paced
     links: dict[str, dict] = field(default_factory=dict)   # hardware links by instance (observers.links)
-    stopped_by: str | None = None  # None, "error" or "interrupt"
+    stopped_by: str | None = None  # None, "error", "interrupt" or "terminated" (an FMU asked to stop)
+    terminated: str | None = None  # which instance asked to end the run, and when
     results_path: Path | None = None
 
     @property
@@ -62,6 +63,8 @@ class RunStats:
         """"completed", "error", "interrupted" or "incomplete" (stopped early, no error known)."""
         if self.stopped_by == "interrupt":
             return "interrupted"
+        if self.stopped_by == "terminated":
+            return "terminated"
         if self.stopped_by == "error" or error is not None:
             return "error"
         return "completed" if self.steps == self.n_steps else "incomplete"
@@ -80,6 +83,8 @@ class RunStats:
             f"block work (rows to the CSV writer, NaN check, progress) "
             f"{1e6 * self.record_time / max(self.steps, 1):.1f} us/step",
         ]
+        if self.terminated:
+            lines.append(f"ended early: {self.terminated}")
         if self.realtime_factor is not None:
             lines += _pacing_lines(self)
         for name, link in self.links.items():
