@@ -6,6 +6,7 @@ Slow (a venv and the project's dependencies, about 30 s with pip's cache), so ma
 from __future__ import annotations
 
 import csv
+import json
 import os
 import subprocess
 import sys
@@ -159,3 +160,29 @@ def test_an_editable_install_in_compat_mode_imports_every_module(tmp_path):
     assert n_modules > 40
     assert (n_systems, n_studies) == (len(list((ROOT / "systems").glob("*.toml"))), 1)
     assert Path(origin).resolve() == ROOT / "wmr_cosim" / "__init__.py"
+
+
+def _readme_blocks(section: str) -> list[str]:
+    """The ```bash blocks of one README section, as written."""
+    text = (ROOT / "README.md").read_text()
+    body = text.split(f"\n## {section}\n", 1)[1].split("\n## ", 1)[0]
+    return [b.split("\n", 1)[1].rsplit("```", 1)[0] for b in body.split("```bash")[1:]]
+
+
+def test_the_readme_tour_works_as_written_from_the_wheel(venv, tmp_path):
+    """Every command of the README's tour, exactly as written, in one bash script from an empty
+    folder with the wheel's venv on PATH (a changed README cannot drift from what works)."""
+    blocks = _readme_blocks("What you can do with it")
+    assert len(blocks) == 3 and "examples my_study" in blocks[0]
+    script = "set -euo pipefail\n" + "\n".join(blocks)
+    env = {**_clean_env(), "PATH": f"{venv / 'bin'}{os.pathsep}{os.environ['PATH']}"}
+    work = tmp_path / "empty"
+    work.mkdir()
+    proc = subprocess.run(["bash", "-c", script], cwd=work, capture_output=True, text=True,
+                          timeout=600, env=env)
+    assert proc.returncode == 0, f"exit {proc.returncode}:\n{proc.stdout[-2000:]}\n{proc.stderr[-3000:]}"
+    study = work / "my_study"
+    assert (study / "results" / "run.csv").stat().st_size > 1_000_000    # 20 s at 1 kHz
+    assert any(study.glob("results/*.png"))
+    summary = json.loads((study / "results" / "hil.json").read_text())
+    assert summary["ended"] == "completed", summary
