@@ -1,0 +1,140 @@
+"""Model Exchange and FMI 3.0 instances in system files: a plant swapped by its fmu line only,
+mixed with co-simulation blocks, terminateSimulation, the solver table and the refusals."""
+from __future__ import annotations
+
+import re
+import subprocess
+import sys
+import warnings
+import zipfile
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from wmr_cosim.master import SystemWarning, UserError, load_system
+
+from .peers import experiment, grid, run_fmpy
+
+pytestmark = pytest.mark.slow   # they need the Reference FMUs built (tests/peers/conftest.py)
+
+
+def only_interface(fmu: Path, keep: str, out: Path) -> Path:
+    """A copy of ``fmu`` with only the ``keep`` interface element in its modelDescription.xml."""
+    drop = "CoSimulation" if keep == "ModelExchange" else "ModelExchange"
+    with zipfile.ZipFile(fmu) as zin, zipfile.ZipFile(out, "w") as zout:
+        for item in zin.infolist():
+            data = zin.read(item.filename)
+            if item.filename == "modelDescription.xml":
+                text = re.sub(rf"<{drop}\b[^>]*?(/>|>.*?</{drop}>)", "", data.decode(), flags=re.S)
+                assert f"<{drop}" not in text and f"<{keep}" in text
+                data = text.encode()
+            zout.writestr(item, data)
+    return out
+
+
+SYSTEM = """\
+# VanDerPol's x0 feeds a Feedthrough block; swap the oscillator's `fmu` line only.
+connections = ["oscillator.x0 -> probe.Float64_continuous_input"]
+
+[system]
+name = "swap"
+stop = 20.0
+step = 0.01
+
+[instances.oscillator]
+fmu = "{oscillator}"
+
+[instances.probe]
+fmu = "{probe}"
+record = ["Float64_continuous_output"]
+"""
+
+
+def _run(path: Path):
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", SystemWarning)   # the probe's other inputs: start values
+        system = load_system(path)
+    return system, system.run(out=False)
+
+
+def test_a_model_exchange_plant_replaces_a_co_simulation_block_by_its_fmu_line(reference, tmp_path):
+    cs = only_interface(reference.fmu(2, "VanDerPol"), "CoSimulation", tmp_path / "VdpCs.fmu")
+    me = only_interface(reference.fmu(3, "VanDerPol"), "ModelExchange", tmp_path / "VdpMe.fmu")
+    probe = reference.fmu(3, "Feedthrough")
+    text = SYSTEM.format(oscillator=cs, probe=probe)
+    (tmp_path / "cs.toml").write_text(text)
+    (tmp_path / "me.toml").write_text(text.replace(str(cs), str(me)))
+    assert sum(a != b for a, b in zip(text.splitlines(), (tmp_path / "me.toml").read_text().splitlines())) == 1
+    cs_sys, cs_rows = _run(tmp_path / "cs.toml")
+    me_sys, me_rows = _run(tmp_path / "me.toml")
+    assert cs_sys.instances["oscillator"].kind.label == "FMI 2.0 co-simulation"
+    assert me_sys.instances["oscillator"].kind.label == "FMI 3.0 Model Exchange"
+    assert me_rows.dtype.names == cs_rows.dtype.names
+    # The Model Exchange oscillator equals fmpy's integration of the same FMU.
+    e = experiment(me)
+    ref = run_fmpy(me, "ModelExchange", e, ["x0", "x1"])
+    assert len(me_rows) == len(grid(e))
+    assert np.max(np.abs(me_rows["oscillator.x0"] - ref["x0"])) <= 1e-9
+    assert np.max(np.abs(me_rows["oscillator.x1"] - ref["x1"])) <= 1e-9
+    # ... and its co-simulation twin (the FMU's own explicit Euler at the 10 ms step, which drifts
+    # in phase: 0.35 at 20 s, 0.01 over the first 2 s) follows the same orbit.
+    assert np.max(np.abs(me_rows["oscillator.x0"] - cs_rows["oscillator.x0"])) <= 0.5
+    assert np.max(np.abs(me_rows["oscillator.x0"][:201] - cs_rows["oscillator.x0"][:201])) <= 0.02
+    # The FMI 3.0 co-simulation probe passes x0 through, one step late (sampled inputs).
+    np.testing.assert_array_equal(me_rows["probe.Float64_continuous_output"][1:],
+                                  me_rows["oscillator.x0"][:-1])
+
+
+def test_a_model_that_asks_to_terminate_ends_the_run_with_its_rows(reference, tmp_path):
+    for version, interface in ((3, "CoSimulation"), (2, "ModelExchange"), (3, "ModelExchange")):
+        path = tmp_path / f"stair{version}{interface}.toml"
+        path.write_text(f'[system]\nstop = 10.0\nstep = 0.2\noutput = "stair.csv"\n[instances.m]\n'
+                        f'fmu = "{reference.fmu(version, "Stair")}"\ninterface = "{interface}"\n')
+        r = subprocess.run([sys.executable, "-m", "wmr_cosim.cli", "run", str(path)],
+                           capture_output=True, text=True, timeout=120)
+        assert r.returncode == 0, r.stderr
+        assert "ended early: instance 'm': the FMU asked to terminate the simulation" in r.stderr
+        assert "at t = 9 s" in r.stderr
+        rows = (tmp_path / "stair.csv").read_text().splitlines()
+        t, counter = (float(v) for v in rows[-1].split(","))
+        assert t == 9.0 and counter == 10.0   # the row of the step that ended the run is kept
+
+
+@pytest.mark.parametrize("model, fragment", [
+    ("Clocks", "Clocks.fmu has only the Scheduled Execution interface, which is not supported"),
+    ("StateSpace", "StateSpace.fmu cannot run here: variable 'A' is an array; FMI 3.0 array "
+                   "variables are not supported (use scalar variables)"),
+])
+def test_what_the_master_does_not_run_is_refused_in_one_line(reference, tmp_path, model, fragment):
+    path = tmp_path / "s.toml"
+    path.write_text(f'[system]\nstop = 1.0\nstep = 0.1\n[instances.m]\nfmu = "{reference.fmu(3, model)}"\n')
+    r = subprocess.run([sys.executable, "-m", "wmr_cosim.cli", "run", str(path)],
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode == 2
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and f"{path}: instance 'm': " in lines[0] and fragment in lines[0]
+
+
+@pytest.mark.parametrize("extra, fragment", [
+    ('interface = "Both"', "interface = 'Both' is unknown; use 'CoSimulation' or 'ModelExchange'"),
+    ('[instances.m.solver]\nmethod = "rk4"',
+     "a solver is given but VanDerPol.fmu runs as FMI 3.0 co-simulation; remove [instances.m.solver] "
+     "or add interface = \"ModelExchange\""),
+    ('interface = "ModelExchange"\n[instances.m.solver]\nmethod = "rk5"',
+     "solver method = 'rk5' is unknown; use 'cvode', 'euler', 'rk4'"),
+    ('interface = "ModelExchange"\n[instances.m.solver]\nrtol = 1e-6', "solver key 'rtol' is unknown"),
+    ('interface = "ModelExchange"\n[instances.m.solver]\nrelative_tolerance = 0',
+     "solver relative_tolerance = 0 must be a number in (0, 1)"),
+    ('interface = "ModelExchange"\n[instances.m.solver]\nstep = -1', "solver step = -1 must be a number in [0, inf)"),
+    ('interface = "ModelExchange"\n[instances.m.solver]\nmax_event_iterations = 0',
+     "solver max_event_iterations = 0 must be an integer >= 1"),
+])
+def test_bad_interface_and_solver_settings_name_file_instance_and_key(reference, tmp_path, extra, fragment):
+    path = tmp_path / "s.toml"
+    path.write_text(f'[system]\nstop = 1.0\nstep = 0.1\n[instances.m]\n'
+                    f'fmu = "{reference.fmu(3, "VanDerPol")}"\n{extra}\n')
+    with pytest.raises(UserError) as e:
+        load_system(path)
+    assert str(e.value).startswith(f"{path}: instance 'm': ") and fragment in str(e.value)
+    assert "\n" not in str(e.value)
