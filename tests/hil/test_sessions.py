@@ -349,3 +349,49 @@ def test_a_flood_from_a_second_sender_cannot_affect_a_realtime_run(hil_fmus, tmp
     # before: 2.2 m off (a COMMAND with seq + 50) and 82.7 % stale (the STOP flood)
     assert path.max() < 0.05 and err.max() < 0.05
     assert link["stale_fraction"] < 0.1 and link["counters"]["other_session"] == 0
+
+
+# -- the shared key -------------------------------------------------------------------------------
+KEY = b"0123456789abcdef0123456789abcdef"
+
+
+def test_a_keyed_link_equals_the_component_and_a_wrong_key_is_named(emulator, tmp_path):
+    emu = emulator(lockstep=True, key=KEY)
+    key_file = tmp_path / "key"
+    key_file.write_bytes(KEY + b"\n")
+    link = link_to(emu.address[1], key_file=str(key_file))
+    link.connect(0.0)
+    ref = WmrPlant()
+    for k in range(50):
+        out = link.step(k * H, H, (1.0, 0.5, 0.0, 0.0))
+        ref.step(k * H, H, 1.0, 0.5, 0.0, 0.0)
+        assert out == tuple(ref.outputs())
+    link.close()
+    # no key at all: refused in words; another key: the robot drops it, the host names the key
+    with pytest.raises(hil.HardwareLinkLost, match="requires an authenticated link: give the plant the robot's key"):
+        link_to(emu.address[1]).connect(0.0)
+    other = tmp_path / "other"
+    other.write_bytes(b"x" * 32)
+    with pytest.raises(hil.HardwareLinkLost, match="no reply .* speaking protocol 2, with the same key"):
+        link_to(emu.address[1], key_file=str(other), link_timeout=0.2).connect(0.0)
+    assert emu.stats.bad_auth >= 2 and emu.stats.sessions == 1
+
+
+def test_a_host_with_a_key_and_a_robot_without_is_refused(emulator, tmp_path):
+    emu = emulator(lockstep=True)
+    key_file = tmp_path / "key"
+    key_file.write_bytes(KEY)
+    with pytest.raises(hil.HardwareLinkLost, match="no reply .* with the same key"):
+        # the robot's untagged refusal cannot be told from a forgery by a host with a key
+        link_to(emu.address[1], key_file=str(key_file), link_timeout=0.2).connect(0.0)
+    assert emu.stats.refused >= 1 and emu.stats.sessions == 0
+
+
+@pytest.mark.parametrize("kw, words", [
+    (dict(host="192.0.2.1"), r"HilParams.host: 192.0.2.1 .* is beyond loopback: give the plant a key_file"),
+    (dict(key_file="/nonexistent/key"), r"HilParams.key_file: cannot read the key file /nonexistent/key"),
+])
+def test_key_rules_on_the_host(kw, words):
+    with pytest.raises(ValueError, match=words):
+        hil.HilLink(hil.HilParams(**kw), INIT)
+    hil.HilLink(hil.HilParams(host="192.0.2.1", allow_unauthenticated=True), INIT).close()   # said explicitly

@@ -38,8 +38,40 @@ def register(sub) -> None:
                          "[s] (default 0.00025; 0: always sleep)")
     eh.add_argument("--summary", type=Path, metavar="FILE.json", help="write the emulator's counters and "
                     "timing as JSON when it stops")
+    add_robot_options(eh)
     add_debug(eh)
     eh.set_defaults(handler=_cmd_emulate_hardware)
+
+
+def add_robot_options(p) -> None:
+    """The robot side's limits and key (docs/hil.md, protocol version 2)."""
+    from wmr_cosim.hil.robot import RobotConfig
+
+    d = RobotConfig()
+    for name, unit, what in (("tau_max", "N m", "largest |torque| per wheel taken"),
+                             ("max_step", "s", "largest step h taken"),
+                             ("max_time_jump", "s", "lockstep: largest catch-up ahead of the robot's clock"),
+                             ("watchdog", "s", "real time: no COMMAND for this long -> zero torque"),
+                             ("session_timeout", "s", "nothing from the host for this long ends its session")):
+        p.add_argument("--" + name.replace("_", "-"), type=float, default=getattr(d, name), metavar="X",
+                       help=f"{what} [{unit}] (default {getattr(d, name):g})")
+    p.add_argument("--key-file", type=Path, default=None, metavar="FILE",
+                   help="a key shared with the host (at least 16 bytes): every datagram authenticated")
+    p.add_argument("--allow-unauthenticated", action="store_true",
+                   help="allow binding beyond loopback without a key")
+
+
+def robot_options(args) -> dict:
+    """The keyword arguments of HardwareEmulator for add_robot_options' options."""
+    from wmr_cosim.components.hil import read_key
+
+    try:
+        key = read_key(str(args.key_file), "--key-file") if args.key_file is not None else None
+    except ValueError as e:
+        raise UserError(str(e)) from None
+    return {"tau_max": args.tau_max, "max_step": args.max_step, "max_time_jump": args.max_time_jump,
+            "watchdog": args.watchdog, "session_timeout": args.session_timeout, "key": key,
+            "allow_unauthenticated": args.allow_unauthenticated}
 
 
 def _port(text: str) -> int:
@@ -68,7 +100,7 @@ def _cmd_emulate_hardware(args) -> int:
         emu = HardwareEmulator(make_params(values), host=args.host, port=args.port, lockstep=args.lockstep,
                                period=args.period, loss=args.loss, delay=args.delay, jitter=args.jitter,
                                disconnect_at=args.disconnect_at, seed=args.seed, priority=args.priority,
-                               cpu=args.cpu, spin=args.spin, freeze_gc=True)
+                               cpu=args.cpu, spin=args.spin, freeze_gc=True, **robot_options(args))
     except OSError as e:
         raise UserError(f"emulate-hardware: cannot bind udp://{args.host}:{args.port} ({e.strerror or e})") from None
     except ValueError as e:

@@ -145,6 +145,10 @@ class HilParams(Params):
                                 "is commanded and the step fails", gt=0.0)
     warn_every: float = param(1.0, "s", "after the first 10 warnings, at most one summary warning per this "
                               "much simulation time", gt=0.0)
+    key_file: str = param("", "", "file holding the key shared with the robot (at least 16 bytes): every "
+                          "datagram authenticated (HMAC-SHA256); empty: no key")
+    allow_unauthenticated: bool = param(False, "", "allow a hardware endpoint beyond loopback without a key "
+                                        "(anyone on the network could then see and disturb the link)")
 
     def _validate(self) -> None:
         if self.mode not in MODES:
@@ -183,6 +187,22 @@ REPLY_SPIN = 5e-4
 _DROP_COUNTERS = ("out_of_order", "foreign", "other_session", "malformed", "bad_version", "bad_auth")
 
 
+def read_key(path: str, what: str) -> bytes | None:
+    """The shared key in file ``path`` (surrounding whitespace stripped; None for ""), with a
+    one-line ValueError naming ``what``."""
+    if not path:
+        return None
+    try:
+        with open(path, "rb") as f:
+            key = f.read().strip()
+    except OSError as e:
+        raise ValueError(f"{what}: cannot read the key file {path} ({e.strerror or e})") from None
+    if len(key) < 16:
+        raise ValueError(f"{what}: the key in {path} has {len(key)} bytes; give at least 16 (e.g. "
+                         f"`head -c 32 /dev/urandom | base64 > {path}`)")
+    return key
+
+
 def new_session_id() -> int:
     """A random session id, never 0."""
     return secrets.randbits(32) or 1
@@ -199,7 +219,7 @@ class HilLink:
 
     def __init__(self, params: HilParams, initial: tuple[float, ...], *, key: bytes | None = None):
         self.params = params
-        self.key = key
+        self.key = key if key is not None else read_key(params.key_file, "HilParams.key_file")
         self.lockstep = params.mode == "lockstep"
         self.measurement = tuple(float(v) for v in initial)
         self.hw_time = 0.0       # hardware time of the held measurement (0 before the first)
@@ -233,6 +253,9 @@ class HilLink:
         except OSError as e:
             raise ValueError(f"HilParams.host: cannot resolve {params.host!r} ({e})") from None
         self.peer = infos[0][4]
+        if not is_loopback(self.peer[0]) and self.key is None and not params.allow_unauthenticated:
+            raise ValueError(f"HilParams.host: {params.host} ({self.peer[0]}) is beyond loopback: give the plant "
+                             f"a key_file (and the robot the same key), or set allow_unauthenticated = true")
         sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         try:
             sock.bind(("127.0.0.1" if is_loopback(self.peer[0]) else "0.0.0.0", params.local_port))

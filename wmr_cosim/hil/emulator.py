@@ -114,7 +114,7 @@ class HardwareEmulator:
                  lockstep: bool = False, period: float = 1e-3, loss: float = 0.0, delay: float = 0.0,
                  jitter: float = 0.0, disconnect_at: float | None = None, seed: int = 0,
                  priority: int = 0, cpu: int | None = None, spin: float = 0.0, freeze_gc: bool = False,
-                 **robot):
+                 allow_unauthenticated: bool = False, **robot):
         if not 0.0 <= loss <= 100.0:
             raise ValueError(f"loss must be a percentage in [0, 100], got {loss!r}")
         if not (period > 0.0 and math.isfinite(period)):
@@ -144,6 +144,9 @@ class HardwareEmulator:
             config = RobotConfig(lockstep=lockstep, period=period, **robot)
         except TypeError as e:
             raise ValueError(str(e)) from None
+        if not hil.is_loopback(host) and config.key is None and not allow_unauthenticated:
+            raise ValueError(f"{host} is beyond loopback: give a shared key (--key-file) or say "
+                             f"--allow-unauthenticated")
         self.robot = Robot(self._make_plant, config, self.stats)
         self._queue: list = []     # (due, n, data, addr) for delayed replies
         self._n = 0
