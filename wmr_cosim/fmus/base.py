@@ -52,7 +52,7 @@ from pathlib import Path
 from typing import Any, ClassVar, Sequence
 from xml.etree.ElementTree import Element, SubElement
 
-from pythonfmu import Fmi2Causality, Fmi2Initial, Fmi2Slave, Fmi2Variability
+from pythonfmu import DefaultExperiment, Fmi2Causality, Fmi2Initial, Fmi2Slave, Fmi2Variability
 from pythonfmu.enums import Fmi2Status
 from pythonfmu.variables import Boolean, Integer, Real, String
 
@@ -322,6 +322,10 @@ class ComponentSlave(Fmi2Slave):
     #: the modules (keys of ``REQUIREMENTS``) this block may import at run time, with any
     #: parameters; checked at every instantiation, written to resources/requirements.txt
     requires: ClassVar[tuple[str, ...]] = ("numpy",)
+    #: The modelDescription's DefaultExperiment: the design step h = 1 ms and the paper's 20 s,
+    #: so that a plain FMI tool (``fmpy simulate X.fmu``) runs the FMU as the shipped systems do.
+    default_experiment: ClassVar[DefaultExperiment] = DefaultExperiment(start_time=0.0, stop_time=20.0,
+                                                                        step_size=0.001)
     author = "wmr-cosim"
     license = "MIT"
 

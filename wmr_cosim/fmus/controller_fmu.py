@@ -16,6 +16,7 @@ order within one macro step, so a user can replace only the IN estimator.
 """
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 from .base import BUNDLED, ComponentSlave, component_module
@@ -75,6 +76,37 @@ class _DiscreteBlock(ComponentSlave):
     def compute(self, h, inputs):
         raise NotImplementedError
 
+    def initial_outputs(self, inputs) -> list[float]:
+        """The outputs after initialization, from the inputs at the start time: no command yet
+        (torques, acceleration commands, estimates 0), the diagnostics a block can give then
+        (tracking errors, IN). Default: all 0."""
+        return [0.0] * len(self.output_names)
+
+    def exit_initialization_mode(self):
+        # Until the first step the outputs follow the inputs (the host sets them after this
+        # call too): set_real and do_step are swapped for instance attributes that do so, and
+        # the first step removes them, so the per-step path is the class's, untouched.
+        super().exit_initialization_mode()
+        self._set_initial_outputs()
+        self.set_real = self._set_real_before_first_step
+        self.do_step = self._first_do_step
+
+    def _set_initial_outputs(self) -> None:
+        if self._failed is None and math.isfinite(sum(self._in)):
+            try:
+                self._last = self._out = [float(v) for v in self.initial_outputs(self._in)]
+            except Exception as e:  # noqa: BLE001 - never raise into pythonfmu
+                self._fail(f"bad input at the start time: {type(e).__name__}: {e}")
+
+    def _set_real_before_first_step(self, vrs, values):
+        type(self).set_real(self, vrs, values)
+        self._set_initial_outputs()
+
+    def _first_do_step(self, current_time, step_size):
+        self.__dict__.pop("set_real", None)
+        self.__dict__.pop("do_step", None)
+        return type(self).do_step(self, current_time, step_size)
+
     def step_outputs(self, t, h, inputs):
         # The held outputs and the FMU's output list are one list; neither is mutated.
         self._last = out = list(self.compute(h, inputs))
@@ -98,6 +130,14 @@ class _ControllerSlave(_DiscreteBlock):
     output_names = controllers.CONTROL_OUTPUTS
     output_units = controllers.CONTROL_UNITS
     variable_descriptions = CONTROLLER_DESCRIPTIONS
+
+    def initial_outputs(self, inputs):
+        ref, meas = _new(_Reference, inputs[:_REF_N]), _new(_PlantOutputs, inputs[_REF_N:])
+        c = self.component
+        IN = (c.inertia(ref, meas) if hasattr(c, "inertia") else
+              (c.Jn, c.Jn) if hasattr(c, "Jn") else (0.0, 0.0))
+        ex, ey, ephi = controllers.tracking_errors(ref, meas)
+        return [0.0, 0.0, IN[0], IN[1], 0.0, 0.0, ex, ey, ephi, 0.0, 0.0]
 
     def compute(self, h, inputs):
         # tuple.__new__ skips the named tuples' argument parsing (the lengths are fixed by
@@ -152,6 +192,10 @@ class Rac(_DiscreteBlock):
 
     block_class = controllers.RacBlock
 
+    def initial_outputs(self, inputs):
+        ref, meas = _new(_Reference, inputs[:_REF_N]), _new(_PlantOutputs, inputs[_REF_N:])
+        return [0.0, 0.0, *controllers.tracking_errors(ref, meas)]
+
     def compute(self, h, inputs):
         return self.component.step(_new(_Reference, inputs[:_REF_N]), _new(_PlantOutputs, inputs[_REF_N:]))
 
@@ -169,6 +213,9 @@ class InertiaEstimator(_DiscreteBlock):
 
     block_class = controllers.InertiaEstimatorBlock
     requires = FUZZY_REQUIRES
+
+    def initial_outputs(self, inputs):
+        return list(self.component.step(inputs[0]))   # IN from e_phi at the start (no memory)
 
     def compute(self, h, inputs):
         return self.component.step(inputs[0])
