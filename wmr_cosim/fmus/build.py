@@ -36,6 +36,12 @@ stops the FMU at instantiation with the command to run instead of NaN outputs la
 ``tests/fmus/fmpy_only_check.py FMU_DIR`` checks exactly that in a fresh venv holding only fmpy and
 pythonfmu, and that every FMU there gives the project's results to 1e-12.
 
+The build is reproducible: the same sources (and pythonfmu, Python and options) give the same
+bytes (:func:`_make_reproducible`: the GUID a UUID 5 of the FMU name and the source digest, no
+``generationDateAndTime``, every member in name order with the time stamp 1980-01-01 00:00 and
+fixed permissions), so a study's run ids, which hash the FMUs' bytes, survive a rebuild
+(``wmr-cosim examples``, a fresh checkout, another build folder).
+
 The build is idempotent: beside each ``<Name>.fmu`` a ``<Name>.fmu.stamp`` records the source
 digest and the FMU's own digest; an FMU whose stamp matches is not rebuilt. A freshly built FMU is
 read back through the project's FMU reader (:func:`wmr_cosim.fmi.read_fmu`) and checked against what
@@ -255,6 +261,7 @@ def _build_one(name: str, out_dir: Path, stage: Path, digest: str) -> Path:
             sys.path.remove(str(script.parent))
         _forget_modules(package)
     _add_bytecode(tmp_dest)
+    _make_reproducible(tmp_dest, name, digest)
     try:
         _check_built(tmp_dest, name)
     except BaseException:
@@ -306,11 +313,48 @@ def _add_bytecode(fmu: Path) -> None:
                 source.parent.mkdir(parents=True, exist_ok=True)
                 source.write_bytes(z.read(member))
                 cached = Path(importlib.util.cache_from_source(str(source)))
-                py_compile.compile(str(source), cfile=str(cached), doraise=True,
+                # dfile: the member's name, not the temporary folder's, is in the bytecode (the
+                # import fixes co_filename to the real path anyway): same sources, same bytes.
+                py_compile.compile(str(source), cfile=str(cached), dfile=member, doraise=True,
                                    invalidation_mode=py_compile.PycInvalidationMode.CHECKED_HASH)
                 arcname = cached.relative_to(tmp).as_posix()
                 if arcname not in names:
                     z.write(cached, arcname)
+
+
+#: The time stamp of every member of a built FMU (the zip format's earliest).
+ZIP_DATE_TIME = (1980, 1, 1, 0, 0, 0)
+
+
+def fmu_guid(name: str, digest: str) -> str:
+    """The GUID of FMU ``name`` built from sources of ``digest``: the same sources give the same
+    GUID (a UUID 5), other sources another."""
+    import uuid
+
+    return str(uuid.uuid5(uuid.NAMESPACE_URL, f"https://wmr-cosim/fmus/{name}/{digest}"))
+
+
+def _make_reproducible(fmu: Path, name: str, digest: str) -> None:
+    """Rewrite ``fmu`` so that the same sources give the same bytes: the GUID from the source
+    digest (:func:`fmu_guid`), no generationDateAndTime, members in name order with a fixed time
+    stamp (:data:`ZIP_DATE_TIME`), permissions and compression."""
+    import re
+    import zipfile
+
+    with zipfile.ZipFile(fmu) as z:
+        members = {i.filename: z.read(i.filename) for i in z.infolist() if not i.is_dir()}
+    xml = members["modelDescription.xml"].decode("utf-8")
+    xml = re.sub(r'\bguid="[^"]*"', f'guid="{fmu_guid(name, digest)}"', xml, count=1)
+    members["modelDescription.xml"] = re.sub(r'\s+generationDateAndTime="[^"]*"', "", xml, count=1).encode("utf-8")
+    tmp = fmu.with_name(fmu.name + ".zip")
+    with zipfile.ZipFile(tmp, "w") as z:
+        for member in sorted(members):
+            info = zipfile.ZipInfo(member, ZIP_DATE_TIME)
+            info.compress_type = zipfile.ZIP_DEFLATED
+            info.create_system = 3                       # Unix, whatever the building OS
+            info.external_attr = (0o755 if member.startswith("binaries/") else 0o644) << 16
+            z.writestr(info, members[member], compresslevel=6)
+    os.replace(tmp, fmu)
 
 
 def _forget_modules(package: str) -> None:
