@@ -77,16 +77,16 @@ def test_other_kinds_are_refused_in_one_line_naming_the_file(xml, problem, messa
     ('<Clock name="c" valueReference="1"/>', "it has clocks (variable 'c'); FMI 3.0 clocks and "
                                              "Scheduled Execution are not supported"),
     ('<Float64 name="y" valueReference="1" clocks="5"/>', "it has clocks (variable 'y')"),
-    ('<Float64 name="A" valueReference="1"><Dimension start="2"/></Float64>',
-     "variable 'A' is an array; FMI 3.0 array variables are not supported (use scalar variables)"),
 ])
 def test_fmi3_features_the_master_does_not_run_are_named(variables, fragment):
     root = _root(f'<fmiModelDescription fmiVersion="3.0"><CoSimulation/><ModelVariables>'
                  f'<Float64 name="ok" valueReference="0"/>{variables}</ModelVariables>'
                  f'</fmiModelDescription>')
     assert fmi.refused_feature(root) == fragment or fragment in fmi.refused_feature(root)
+    # Arrays are run (flattened by the reader, tests/peers: StateSpace), not refused.
     plain = _root('<fmiModelDescription fmiVersion="3.0"><CoSimulation/><ModelVariables>'
-                  '<Float64 name="ok" valueReference="0"/></ModelVariables></fmiModelDescription>')
+                  '<Float64 name="ok" valueReference="0"/><Float64 name="A" valueReference="1">'
+                  '<Dimension start="2"/></Float64></ModelVariables></fmiModelDescription>')
     assert fmi.refused_feature(plain) is None
 
 

@@ -51,6 +51,18 @@ def on_grid(times: np.ndarray, columns: dict[str, np.ndarray], points: np.ndarra
     return out
 
 
+def _column(data, name: str):
+    """``data[name]``, or for an array element ``y[2]`` (flattened by our master) the column of
+    the array ``y`` (fmpy: one column of shape (rows, n); fmusim: its values in one cell)."""
+    keys = data.dtype.names if hasattr(data, "dtype") else data.keys()
+    if name in keys:
+        return data[name]
+    base, _, index = name.partition("[")
+    if not index or base not in keys:
+        return None
+    return np.asarray(data[base])[:, int(index.rstrip("]")) - 1]
+
+
 def run_master(fmu: Path, interface: str, e: Experiment, tmp: Path, solver: str = "") -> dict:
     from wmr_cosim.master import SystemWarning, load_system
 
@@ -70,8 +82,9 @@ def run_fmpy(fmu: Path, interface: str, e: Experiment, names: list[str], **optio
     import fmpy
 
     r = fmpy.simulate_fmu(str(fmu), fmi_type=interface, start_time=e.start, stop_time=e.stop,
-                          output_interval=e.step, output=names, **options)
-    return on_grid(r["time"], {n: r[n] for n in names}, grid(e))
+                          output_interval=e.step,
+                          output=list(dict.fromkeys(n.partition("[")[0] for n in names)), **options)
+    return on_grid(r["time"], {n: _column(r, n) for n in names}, grid(e))
 
 
 def run_fmusim(exe: Path, fmu: Path, interface: str, e: Experiment, names: list[str],
@@ -82,14 +95,18 @@ def run_fmusim(exe: Path, fmu: Path, interface: str, e: Experiment, names: list[
            repr(e.step), "--output-file", str(out)]
     if interface == "ModelExchange":
         cmd += ["--solver", "cvode"]
-    for n in names:
+    for n in dict.fromkeys(n.partition("[")[0] for n in names):
         cmd += ["--output-variable", n]
     r = subprocess.run(cmd + [str(fmu)], capture_output=True, text=True, timeout=120)
     assert r.returncode == 0, f"fmusim failed: {r.stderr.strip()[-500:]}"
     with out.open() as f:
         rows = list(csv.reader(f))
     head = [h.strip('"') for h in rows[0]]
-    conv = lambda s: 1.0 if s == "true" else 0.0 if s == "false" else float(s)  # noqa: E731
+    def conv(cell: str):
+        values = [1.0 if v == "true" else 0.0 if v == "false" else float(v) for v in cell.split()]
+        return values[0] if len(values) == 1 else values   # an array: its values in one cell
+
     data = {h: np.array([conv(r[i]) for r in rows[1:]]) for i, h in enumerate(head)}
+    columns = {n: _column(data, n) for n in names}
     # fmusim writes no column for an FMI 3.0 Alias (BouncingBall's h_ft): compared by the others
-    return on_grid(data["time"], {n: data[n] for n in names if n in data}, grid(e))
+    return on_grid(data["time"], {n: c for n, c in columns.items() if c is not None}, grid(e))

@@ -103,8 +103,6 @@ def test_a_model_that_asks_to_terminate_ends_the_run_with_its_rows(reference, tm
 
 @pytest.mark.parametrize("model, fragment", [
     ("Clocks", "Clocks.fmu has only the Scheduled Execution interface, which is not supported"),
-    ("StateSpace", "StateSpace.fmu cannot run here: variable 'A' is an array; FMI 3.0 array "
-                   "variables are not supported (use scalar variables)"),
 ])
 def test_what_the_master_does_not_run_is_refused_in_one_line(reference, tmp_path, model, fragment):
     path = tmp_path / "s.toml"

@@ -1,7 +1,8 @@
 """Every Reference FMU model, FMI 2.0 and 3.0, co-simulation and Model Exchange, through our master,
 through fmpy.simulate_fmu and through fmusim (the reference simulator), on each model's
 DefaultExperiment (tests/peers/peers.py: the output grid), every recorded output compared at every
-grid point with a tolerance per model and interface (TOLERANCES, absolute, in the outputs' units).
+grid point with a tolerance per model and interface (TOLERANCES: absolute in the outputs' units
+for values up to 1, relative above).
 
 Co-simulation: the three drive the same FMU with the same steps, so they agree to rounding.
 Model Exchange: we and fmpy integrate with fmpy's CVode (relative tolerance 1e-5), fmusim with
@@ -27,6 +28,7 @@ TOLERANCES = {
     ("BouncingBall", "ModelExchange"): (1e-3, None),   # vs fmusim: bounce times and t <= 2 s only
     ("Dahlquist", "ModelExchange"): (1e-4, 1e-3),
     ("VanDerPol", "ModelExchange"): (1e-9, 2e-2),
+    ("StateSpace", "ModelExchange"): (1e-4, 3e-3),
 }
 #: BouncingBall against fmusim (Model Exchange) up to this time; later the bounces are small and
 #: each integrator's error in the bounce times grows (about 1 mm at 2.38 s).
@@ -34,13 +36,16 @@ BOUNCE_COMPARE_UNTIL = 2.0
 
 
 def _cases():
-    return [(v, m, i) for v in (2, 3) for m in MODELS for i in INTERFACES]
+    # StateSpace has array variables (flattened by our master to y[1], y[2], ...): FMI 3.0 only.
+    return [(v, m, i) for v in (2, 3) for m in MODELS + (("StateSpace",) if v == 3 else ())
+            for i in INTERFACES]
 
 
 def _max_difference(a: dict, b: dict, names, n: int) -> tuple[float, str]:
-    worst = max(((float(np.max(np.abs(a[k][:n] - b[k][:n]), initial=0.0)), k) for k in names),
-                default=(0.0, ""))
-    return worst
+    """The largest difference over ``names`` and the first ``n`` points, absolute for values up
+    to 1 and relative above (StateSpace's outputs grow as e^t, to 6.6e4 at 10 s)."""
+    return max(((float(np.max(np.abs(a[k][:n] - b[k][:n]) / np.maximum(1.0, np.abs(b[k][:n])),
+                               initial=0.0)), k) for k in names), default=(0.0, ""))
 
 
 @pytest.mark.parametrize("version, model, interface", _cases())

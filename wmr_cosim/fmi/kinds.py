@@ -6,7 +6,8 @@ modelDescription.xml root is (co-simulation first when an FMU has both, unless t
 for an interface), or raises :class:`UnsupportedFmu`, a one-line
 :class:`~wmr_cosim.errors.UserError` naming the file and saying what is supported;
 :func:`kind_of` does the same for an fmpy ``ModelDescription``. :func:`refused_feature` names
-what of FMI 3.0 the master does not run (clocks, Scheduled Execution only, array variables).
+what of FMI 3.0 the master does not run (clocks, Scheduled Execution only); arrays are
+flattened to one variable per element (:func:`.variables.flatten_arrays`).
 
 Each kind says which fmpy class drives it and which adapter of the master runs it
 (:attr:`Kind.adapter`: ``"fmi2-cs"``, the master's fast FMI 2.0 transfer calls, or
@@ -171,8 +172,9 @@ def kind_of(md, fmu="the FMU", interface: str | None = None) -> Kind:
 
 def refused_feature(root: ElementTree.Element) -> str | None:
     """What of this FMU the master does not run, in words for a one-line message, or None:
-    clocks (FMI 3.0 ``Clock`` variables), array variables (``Dimension``), or an FMU whose only
-    interface is Scheduled Execution (then :func:`identify` refuses it already)."""
+    clocks (FMI 3.0 ``Clock`` variables or clocked variables; an FMU whose only interface is
+    Scheduled Execution is refused by :func:`identify` already). FMI 3.0 arrays are run,
+    flattened (:func:`.variables.flatten_arrays`)."""
     variables = root.find("ModelVariables")
     if variables is None:
         return None
@@ -180,7 +182,4 @@ def refused_feature(root: ElementTree.Element) -> str | None:
         if v.tag == "Clock" or v.get("clocks"):
             return (f"it has clocks (variable '{v.get('name')}'); FMI 3.0 clocks and Scheduled "
                     f"Execution are not supported")
-        if v.find("Dimension") is not None:
-            return (f"variable '{v.get('name')}' is an array; FMI 3.0 array variables are not "
-                    f"supported (use scalar variables)")
     return None

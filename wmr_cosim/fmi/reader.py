@@ -24,7 +24,7 @@ from xml.etree import ElementTree
 
 from .archive import Contents, FmuError, check_platform_binary, read_contents
 from .kinds import Kind, UnsupportedFeature, UnsupportedFmu, identify, refused_feature
-from .variables import Interface, interface
+from .variables import Interface, flatten_arrays, interface
 
 
 class Fmu:
@@ -48,6 +48,8 @@ class Fmu:
         self.kind, self.unsupported = kind, unsupported
         self._model_description: Any = None
         self._interface: Interface | None = None
+        #: FMI 3.0 array variables flattened into elements by :func:`read_fmu`, by name.
+        self.arrays: list[str] = []
 
     @property
     def fmi_version(self) -> str | None:
@@ -103,6 +105,8 @@ def read_fmu(fmu: Path, where: str, interface: str | None = None) -> Fmu:
                           root.find(kind.interface).get("modelIdentifier"), where, kind.platform)
     result = Fmu(fmu, root, contents, kind, None)
     result._model_description = _fmpy_description(fmu, where)
+    if kind.fmi3:   # arrays become one variable per element, named A[i,j]
+        result.arrays = flatten_arrays(result._model_description)
     return result
 
 

@@ -125,3 +125,68 @@ def base_unit(bu: ElementTree.Element | None) -> tuple:
         return ((0,) * 8, 1.0, 0.0)
     exps = tuple(int(bu.get(k, 0)) for k in BASE_UNIT_EXPONENTS)
     return (exps, float(bu.get("factor", 1.0)), float(bu.get("offset", 0.0)))
+
+
+# -- FMI 3.0 arrays, flattened ---------------------------------------------------------------
+
+class ArrayElement:
+    """One element of an FMI 3.0 array variable, as a scalar variable of its own: named
+    ``A[i]`` or ``A[i,j]`` (1-based, row-major, FMI 3.0's structured names), with the array's
+    value reference, type, causality and unit, its own start value, and ``index``/``size``
+    (its position in the array's values and their number)."""
+
+    def __init__(self, array, indices: tuple[int, ...], index: int, size: int, start):
+        self.array, self.index, self.size, self.start = array, index, size, start
+        self.name = f"{array.name}[{','.join(str(i) for i in indices)}]"
+
+    def __getattr__(self, attribute):
+        return getattr(self.array, attribute)
+
+
+def _array_shape(sv, by_vr: dict) -> tuple[int, ...]:
+    shape = []
+    for d in sv.dimensions:
+        if d.start is not None:
+            shape.append(int(d.start))
+        else:
+            shape.append(int(by_vr[d.valueReference].start))
+    return tuple(shape)
+
+
+def flatten_arrays(md) -> list[str]:
+    """Replace each FMI 3.0 array variable of fmpy's ``md`` by its elements (:class:`ArrayElement`)
+    in ``md.modelVariables`` and ``md.outputs`` (dependencies on an array: on each of its
+    elements); the sizes are the structural parameters' start values. Returns the arrays' names."""
+    import copy
+    import itertools
+
+    by_vr = {v.valueReference: v for v in md.modelVariables}
+    elements: dict[int, list] = {}
+    variables = []
+    for v in md.modelVariables:
+        if not getattr(v, "dimensions", None):
+            variables.append(v)
+            continue
+        shape = _array_shape(v, by_vr)
+        size = 1
+        for s in shape:
+            size *= s
+        starts = str(v.start).split() if v.start is not None else [None] * size
+        if len(starts) == 1 and size > 1:
+            starts = starts * size
+        elements[id(v)] = [ArrayElement(v, tuple(i + 1 for i in idx), k, size, starts[k])
+                           for k, idx in enumerate(itertools.product(*(range(s) for s in shape)))]
+        variables.extend(elements[id(v)])
+    if not elements:
+        return []
+    md.modelVariables[:] = variables
+    outputs = []
+    for u in md.outputs:
+        deps = None if u.dependencies is None else [
+            e for d in u.dependencies for e in elements.get(id(d), [d])]
+        for e in elements.get(id(u.variable), [u.variable]):
+            w = copy.copy(u)
+            w.variable, w.dependencies = e, deps
+            outputs.append(w)
+    md.outputs[:] = outputs
+    return [v.name for v in by_vr.values() if id(v) in elements]

@@ -88,6 +88,38 @@ def _python_value(sv, value):
     return float(value)
 
 
+def _array_starts(sv) -> list:
+    """The start values of the whole variable ``sv`` is (an element of), as Python values."""
+    array = getattr(sv, "array", None)
+    if array is None:
+        return [_python_value(sv, sv.start if sv.start is not None else 0)]
+    starts = str(array.start).split() if array.start is not None else ["0"] * sv.size
+    if len(starts) == 1:
+        starts = starts * sv.size
+    return [_python_value(sv, _bool_text(v)) for v in starts]
+
+
+def _bool_text(v: str):
+    return {"true": 1, "false": 0}.get(v.lower(), v) if isinstance(v, str) else v
+
+
+def _gather(svs) -> tuple[list[int], int, np.ndarray | None]:
+    """For variables ``svs`` (scalars or FMI 3.0 array elements): the value references to pass
+    (each array once), the number of values they hold, and where each of ``svs`` is among them
+    (None when that is simply in order, one value each)."""
+    offsets: dict[int, int] = {}
+    n = 0
+    for sv in svs:
+        if sv.valueReference not in offsets:
+            offsets[sv.valueReference] = n
+            n += getattr(sv, "size", 1)
+    picks = np.array([offsets[sv.valueReference] + getattr(sv, "index", 0) for sv in svs],
+                     dtype=np.intp)
+    if n == len(svs) == len(offsets) and np.array_equal(picks, np.arange(n)):
+        return list(offsets), n, None
+    return list(offsets), n, picks
+
+
 class GenericAdapter(InstanceAdapter):
     """The part common to the adapters over fmpy's methods (module docstring)."""
 
@@ -156,14 +188,18 @@ class GenericAdapter(InstanceAdapter):
         return getattr(self.slave, prefix + table[sv.type])
 
     def set_variables(self, pairs) -> None:
+        """Set (variable, value) pairs, batched per call; an element of an FMI 3.0 array sets
+        the whole array (its other elements at their start values)."""
         groups: dict = {}
         for sv, value in pairs:
             fn = self._method(sv, "set")
-            vrs, vals = groups.setdefault(fn, ([], []))
-            vrs.append(sv.valueReference)
-            vals.append(_python_value(sv, value))
-        for fn, (vrs, vals) in groups.items():
-            fn(vrs, vals)
+            arrays = groups.setdefault(fn, {})
+            full = arrays.get(sv.valueReference)
+            if full is None:
+                full = arrays[sv.valueReference] = _array_starts(sv)
+            full[getattr(sv, "index", 0)] = _python_value(sv, value)
+        for fn, arrays in groups.items():
+            fn(list(arrays), [v for full in arrays.values() for v in full])
 
     def bind(self, inst, inputs, layout) -> None:
         """The transfer plan over ``layout`` (see :meth:`InstanceAdapter.bind`)."""
@@ -172,14 +208,15 @@ class GenericAdapter(InstanceAdapter):
         for var in layout.read_order(inst, self.name):
             sv = inst.variables[var]
             kind, j = layout.position[(self.name, var)]
-            vrs, js = groups.setdefault((self._method(sv, "get"), kind), ([], []))
-            vrs.append(sv.valueReference)
-            js.append(j)
+            groups.setdefault((self._method(sv, "get"), kind), []).append((sv, j))
             if kind == "r":
                 lo, hi = self.real_slice
                 self.real_slice = (j, j + 1) if hi == lo else (min(lo, j), max(hi, j + 1))
-        self._getters = [(fn, vrs, values[kind], np.array(js, dtype=np.intp))
-                         for (fn, kind), (vrs, js) in groups.items()]
+        self._getters = []
+        for (fn, kind), entries in groups.items():
+            vrs, n, picks = _gather([sv for sv, _ in entries])
+            self._getters.append((fn, vrs, n, picks, values[kind],
+                                  np.array([j for _, j in entries], dtype=np.intp)))
         a, b = self.real_slice
         self.real_names = [layout.per_kind["r"][j][1].name for j in range(a, b)]
         into: dict = {}
@@ -187,24 +224,36 @@ class GenericAdapter(InstanceAdapter):
             sv = inst.variables[c.dst_variable]
             kind, j = layout.source(c)
             discrete = sv.variability != "continuous" or transfer_type(sv) != "Real"
-            vrs, js = into.setdefault((self._method(sv, "set"), kind, discrete), ([], []))
-            vrs.append(sv.valueReference)
-            js.append(j)
-        self._setters = [(fn, vrs, layout.buffer[kind], np.array(js, dtype=np.intp), discrete, [None])
-                         for (fn, kind, discrete), (vrs, js) in into.items()]
+            into.setdefault((self._method(sv, "set"), kind, discrete), []).append((sv, j))
+        self._setters = []
+        for (fn, kind, discrete), entries in into.items():
+            vrs, _, picks = _gather([sv for sv, _ in entries])
+            full = [v for vr in vrs for v in _array_starts(next(sv for sv, _ in entries
+                                                                 if sv.valueReference == vr))]
+            self._setters.append((fn, vrs, layout.buffer[kind],
+                                  np.array([j for _, j in entries], dtype=np.intp), discrete,
+                                  [None], picks, full))
         self.getters = [(self._get_outputs, ())]
         self.setters = [(None, None, None, self._set_inputs, ())] if self._setters else []
 
     def _get_outputs(self) -> int:
-        for fn, vrs, array, js in self._getters:
-            array[js] = fn(vrs)
+        for fn, vrs, n, picks, array, js in self._getters:
+            if picks is None:
+                array[js] = fn(vrs)
+            else:
+                array[js] = np.asarray(fn(vrs, n))[picks]
         return 0
 
     def _set_inputs(self) -> int:
-        for fn, vrs, buffer, js, discrete, last in self._setters:
+        for fn, vrs, buffer, js, discrete, last, picks, full in self._setters:
             vals = buffer.take(js).tolist()
             if vals != last[0]:
-                fn(vrs, vals)
+                if picks is None:
+                    fn(vrs, vals)
+                else:   # whole arrays: the connected elements over the others' start values
+                    for p, v in zip(picks, vals):
+                        full[p] = v
+                    fn(vrs, full)
                 last[0] = vals
         return 0
 
@@ -260,7 +309,7 @@ class ModelExchangeAdapter(GenericAdapter):
 
     def _apply_inputs(self, t: float) -> None:
         changed_discrete = changed = False
-        for fn, vrs, buffer, js, discrete, last in self._setters:
+        for fn, vrs, buffer, js, discrete, last, *_ in self._setters:
             vals = buffer.take(js).tolist()
             if vals != last[0]:
                 changed = True
