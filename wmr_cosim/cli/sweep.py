@@ -1,8 +1,18 @@
-"""``wmr-cosim sweep``: run a study on Dask (:mod:`wmr_cosim.sweep`, imported when it runs)."""
+"""``wmr-cosim sweep``: run a study on Dask (:mod:`wmr_cosim.sweep`, imported when it runs).
+
+Ctrl-C (SIGINT) and SIGTERM (``kill``, a batch system's time limit) stop a study the same way,
+once the run in progress has finished (a run in this process at once, between two steps; a
+second signal stops at once): the finished runs stay in the table, one line says ``interrupted; finished runs are in TABLE
+(rerun to resume)``. The exit status is 130 after SIGINT and 143 after SIGTERM (128 + the
+signal's number, the shell's convention), so a script or batch system can tell a user's Ctrl-C
+from its own stop.
+"""
 from __future__ import annotations
 
 import argparse
+import signal
 import sys
+import threading
 from pathlib import Path
 
 from wmr_cosim import __version__
@@ -25,6 +35,46 @@ def register(sub) -> None:
     sw.set_defaults(handler=_cmd_sweep)
 
 
+class _Stop:
+    """SIGINT and SIGTERM during a study: the first one is noted and stops the study when the
+    run in progress has finished and is in the table (:meth:`after_run`, run_study's
+    ``on_result``), since an interrupt raised inside an FMU's Python code (a reset between two
+    runs, say) would fail that run instead; a run stepping in this process is told at once
+    through its own SIGINT handler and ends between two steps. A second signal interrupts at
+    once."""
+
+    def __init__(self):
+        self.signum: int | None = None
+        self.old: dict[int, object] = {}
+
+    def install(self) -> "_Stop":
+        if threading.current_thread() is threading.main_thread():
+            for signum in (signal.SIGINT, signal.SIGTERM):
+                self.old[signum] = signal.signal(signum, self._on_signal)
+        return self
+
+    def restore(self) -> None:
+        for signum, handler in self.old.items():
+            signal.signal(signum, handler)
+
+    def _on_signal(self, signum, frame):
+        if self.signum is not None:
+            raise KeyboardInterrupt
+        self.signum = signum
+        on_int = signal.getsignal(signal.SIGINT)
+        if signum == signal.SIGTERM and callable(on_int) and on_int != self._on_signal:
+            on_int(signal.SIGINT, frame)   # a run's handler: it stops between two steps
+
+    def after_run(self, row, n_done, client) -> None:
+        if self.signum is not None:
+            raise KeyboardInterrupt
+
+    @property
+    def status(self) -> int:
+        """130 after SIGINT, 143 after SIGTERM (128 + the signal's number)."""
+        return 128 + int(self.signum if self.signum is not None else signal.SIGINT)
+
+
 def _count(text: str) -> int:
     """A number of workers for argparse: >= 0."""
     try:
@@ -40,13 +90,16 @@ def _cmd_sweep(args) -> int:
     from wmr_cosim.sweep import load_study, run_study
 
     study = load_study(args.study, fmu_dirs=args.fmus)
+    stop = _Stop().install()
     try:
         res = run_study(study, workers=args.workers, scheduler=args.scheduler,
-                        progress=False if args.quiet else None)
+                        progress=False if args.quiet else None, on_result=stop.after_run)
     except KeyboardInterrupt:
         print(f"wmr-cosim: interrupted; finished runs are in {study.output} (rerun to resume)",
               file=sys.stderr)
-        return 130
+        return stop.status
+    finally:
+        stop.restore()
     failed = sum(r.get("status") != "ok" for r in res.rows)   # this time and before
     if not args.quiet:
         print(f"{len(res.rows)} runs ({res.executed} now, {res.skipped} from before, "
