@@ -27,6 +27,7 @@ def register(sub) -> None:
     """Add ``run``, ``validate`` and ``plot`` to the subparsers ``sub``."""
     r = sub.add_parser("run", help="simulate a system file")
     r.add_argument("system", type=Path, metavar="SYSTEM.toml")
+    r.add_argument("--start-time", type=float, metavar="T", help="start time [s] (default: the system file's start)")
     r.add_argument("--stop-time", type=float, metavar="T", help="stop time [s]")
     r.add_argument("--step", type=float, metavar="H", help="base communication step [s]")
     r.add_argument("--sampling", choices=("sampled", "newest"), default=None,
@@ -35,6 +36,11 @@ def register(sub) -> None:
     r.add_argument("--set", action="append", default=[], metavar="INST.VAR=VALUE",
                    help="set a parameter or unconnected input (repeatable)")
     r.add_argument("--out", type=Path, metavar="FILE", help="results CSV (default from the system file)")
+    r.add_argument("--output-interval", type=float, metavar="DT",
+                   help="write a row every DT seconds only, a whole multiple of the step (default: every step)")
+    r.add_argument("--output-variables", metavar="INST.VAR,...",
+                   help="record only these variables (comma-separated, e.g. plant.x,plant.y,controller.tau_r); "
+                        "default: what the system file records")
     r.add_argument("--mat", action="store_true", help="also write a .mat file next to the CSV")
     r.add_argument("--realtime", type=float, nargs="?", const=1.0, default=None, metavar="F",
                    help="pace to the wall clock, F simulated seconds per second (default 1)")
@@ -73,13 +79,22 @@ def _cmd_run(args) -> int:
     system = load(args.system, _parse_sets(args.set), args.fmus)
     if args.sampling is not None:
         system = system.with_timing(sampling=args.sampling)
+    if args.output_variables is not None:
+        system = with_output_variables(system, args.output_variables)
+    if args.start_time is not None:
+        system = system.with_times(start=args.start_time)
+    if args.output_interval is not None:
+        from wmr_cosim.master.engine import output_every
+
+        output_every(system.with_times(stop=args.stop_time, step=args.step), args.output_interval)
     progress = False if args.quiet else None
     if not args.quiet:
         for line in output_notes(args.system, system.output if args.out is None else None):
             print(line, file=sys.stderr)
     try:
         system.run(stop_time=args.stop_time, step=args.step, out=args.out, mat=args.mat,
-                   realtime=args.realtime, progress=progress, debug=args.debug)
+                   realtime=args.realtime, progress=progress, debug=args.debug,
+                   output_interval=args.output_interval)
     except KeyboardInterrupt:
         st = system.stats
         _write_summary(args, system)
@@ -101,6 +116,49 @@ def _cmd_run(args) -> int:
         if args.summary:
             print(f"summary: {args.summary}", file=sys.stderr)
     return 0
+
+
+def with_output_variables(system, text: str):
+    """A copy of ``system`` recording only the ``INST.VAR`` names of ``text`` (comma-separated),
+    each checked: an unknown instance or variable is a one-line error with the near names."""
+    import copy
+
+    from wmr_cosim.fmi import transfer_type
+    from wmr_cosim.master.near_names import did_you_mean, near_names
+    from wmr_cosim.master.system import TRANSFER_TYPES
+
+    wanted: dict[str, list[str]] = {name: [] for name in system.instances}
+    for item in (x.strip() for x in text.split(",")):
+        inst_name, dot, var = item.partition(".")
+        where = f"{system.path}: --output-variables {item!r}"
+        if not item or not dot or not var:
+            raise UserError(f"{where}: expected INSTANCE.VARIABLE names separated by commas, e.g. plant.x,plant.y")
+        if inst_name not in system.instances:
+            near = near_names(inst_name, [_Named(n) for n in system.instances])
+            raise UserError(f"{where}: unknown instance '{inst_name}'; "
+                            + (did_you_mean(near) + " " if near else "") + f"the instances are {', '.join(system.instances)}")
+        inst = system.instances[inst_name]
+        sv = inst.variables.get(var)
+        if sv is None or transfer_type(sv) not in TRANSFER_TYPES:
+            near = near_names(var, inst.variables)
+            hint = did_you_mean(near) if near else f"its outputs are {', '.join(inst.outputs) or 'none'}"
+            raise UserError(f"{where}: {inst.fmu.name} (instance '{inst_name}') has no variable '{var}' "
+                            f"to record; {hint}")
+        if var not in wanted[inst_name]:
+            wanted[inst_name].append(var)
+    new = copy.copy(system)
+    new.instances = {n: copy.copy(i) for n, i in system.instances.items()}
+    for name, inst in new.instances.items():
+        inst.record = wanted[name]
+    new.stats = None
+    return new
+
+
+class _Named:
+    """A name with the attributes :func:`near_names` reads (instance names have no causality)."""
+
+    def __init__(self, name: str):
+        self.name, self.causality = name, None
 
 
 def output_notes(system_file: Path, output: Path | None, cwd: Path | None = None) -> list[str]:

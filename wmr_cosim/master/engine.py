@@ -77,7 +77,8 @@ def run(system, *, stop_time: float | None = None, step: float | None = None,
         start_time: float | None = None, values: dict[str, Any] | None = None,
         out: str | Path | None = None, mat: bool | str | Path = False,
         realtime: float | None = None, pacing=None, progress: bool | None = None,
-        debug: bool = False, session: Session | None = None) -> np.ndarray:
+        debug: bool = False, session: Session | None = None,
+        output_interval: float | None = None) -> np.ndarray:
     """Simulate ``system`` and return the recorded results as a structured array.
 
     Parameters
@@ -109,6 +110,10 @@ def run(system, *, stop_time: float | None = None, step: float | None = None,
         re-initialized instead of instantiated) and keep them for the next run; see
         :class:`Session`.  Without it every instance is instantiated and freed here.
 
+    output_interval : float, optional
+        The CSV gets the rows at t0 + j * output_interval only (a multiple of the step,
+        :func:`output_every`); the returned results keep every step.
+
     Statistics of the run (:class:`RunStats`) are left in ``system.stats``.
     """
     if start_time is not None or stop_time is not None or step is not None:
@@ -126,8 +131,10 @@ def run(system, *, stop_time: float | None = None, step: float | None = None,
             out_path = None
         else:
             out_path = Path(out) if out is not None else system_run.output
+        every = 1 if output_interval is None else output_every(system_run, output_interval)
         ex = Execution(system_run, stats, out_path, realtime, progress,
                        session.debug if session is not None else debug, session, pacing=pacing)
+        ex.recorder.every = every
         results = ex.run()
         if out_path is not None:   # finished: NAME.partial.csv becomes NAME.csv (results.py)
             stats.results_path = ex.recorder.commit()
@@ -139,3 +146,14 @@ def run(system, *, stop_time: float | None = None, step: float | None = None,
     return results
 
 
+def output_every(system, interval: float) -> int:
+    """The number of steps in ``interval`` [s], a whole multiple of the system's step, else a
+    one-line :class:`UserError`."""
+    h = system.step
+    ratio = float(interval) / h if math.isfinite(float(interval)) else math.nan
+    n = round(ratio) if math.isfinite(ratio) else 0
+    if n < 1 or abs(ratio - n) > 1e-9 * n:
+        low = max(1, math.floor(ratio)) if math.isfinite(ratio) else 1
+        raise UserError(f"{system.path}: --output-interval {interval:g} s is not a whole multiple of the "
+                        f"step {h:g} s; give k times the step, e.g. {low * h:g} or {(low + 1) * h:g}")
+    return n

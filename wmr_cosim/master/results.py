@@ -181,7 +181,10 @@ class CsvRecorder:
         self.units = list(units)
         self.data = row_store(n_rows, len(self.names), self.path.parent)
         self.rows = 0          # rows filled by the engine
-        self._written = 0      # rows already in the file
+        self._written = 0      # rows already handed to the file
+        #: the CSV gets row 0 and every ``every``-th row after it (``--output-interval``);
+        #: :attr:`data` and :meth:`structured` keep every row
+        self.every = 1
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self._file = self.path.open("w", newline="")
         buf = io.StringIO()
@@ -214,6 +217,8 @@ class CsvRecorder:
         """Append the rows filled since the last flush and flush the file (or the pipe)."""
         if self.rows > self._written:
             block = self.data[self._written:self.rows]
+            if self.every > 1:
+                block = block[(-self._written) % self.every::self.every]
             if self._child is not None:
                 self._child.stdin.write(block.tobytes())
             else:
