@@ -121,7 +121,8 @@ def test_a_worker_without_wmr_cosim_fails_the_study_in_seconds(
     err = capsys.readouterr().err.strip()
     assert rc == 2 and err.count("\n") == 0, err
     assert f"Dask worker {names['nopkg']} " in err and "No module named 'wmr_cosim'" in err, err
-    assert names["good"] not in err and f"wmr-cosim=={__version__}" in err, err
+    assert names["good"] not in err and f"install this client's wmr-cosim {__version__}" in err, err
+    assert "pip install" in err and "==" not in err, err    # no index has wmr-cosim: the wheel
     assert elapsed < 15, elapsed
     assert not (tmp_path / "bare.csv").exists()          # no run started
     time.sleep(0.5)

@@ -267,10 +267,43 @@ def worker_problem(address: str, info: dict, version: str) -> str | None:
     where = (f"Dask worker {address} (host {info.get('host')}, pid {info.get('pid')}, "
              f"Python {info.get('python')})")
     if info.get("missing"):
-        return (f"{where} cannot import {info['module']} ({info['error']}); install "
-                f"wmr-cosim=={version} in the worker's environment "
-                f"(pip install wmr-cosim=={version}; README: Running on a cluster)")
+        return (f"{where} cannot import {info['module']} ({info['error']}); install this client's "
+                f"wmr-cosim {version} in the worker's environment: {install_advice(version)} "
+                f"(README: Running on a cluster)")
     if info.get("version") != version:
         return (f"{where} runs wmr-cosim {info.get('version')} but this client runs "
-                f"wmr-cosim {version}; install wmr-cosim=={version} on every worker")
+                f"wmr-cosim {version}; install the client's on every worker: {install_advice(version)}")
     return None
+
+
+def wheel_name(version: str) -> str:
+    """The file name of wmr-cosim's wheel (pure Python: one wheel for every platform)."""
+    return f"wmr_cosim-{version}-py3-none-any.whl"
+
+
+def install_advice(version: str, direct_url: str | None = None) -> str:
+    """How to put this client's wmr-cosim on a worker, in words that work: no package index has
+    wmr-cosim, so from the wheel this client was installed from (its ``direct_url.json``, PEP
+    610), else one built from the checkout it was installed from (``pip wheel``). ``direct_url``:
+    that file's text (default: read from this installation)."""
+    import json
+    from urllib.parse import unquote, urlparse
+
+    if direct_url is None:
+        from importlib.metadata import distributions
+
+        # the first record there is (a checkout's wmr_cosim.egg-info on sys.path has none)
+        direct_url = next((text for d in distributions(name="wmr-cosim")
+                           if (text := d.read_text("direct_url.json"))), None)
+    wheel = wheel_name(version)
+    try:
+        url = json.loads(direct_url or "{}").get("url", "")
+    except ValueError:
+        url = ""
+    where = unquote(urlparse(url).path) if url.startswith("file://") else ""
+    if where.endswith(".whl"):
+        return f"copy {where} to the worker and run `pip install {Path(where).name}` there"
+    if where:
+        return (f"build the wheel with `pip wheel --no-deps {where} -w dist`, copy "
+                f"dist/{wheel} to the worker and run `pip install {wheel}` there")
+    return f"copy the wheel this client was installed from ({wheel}) to the worker and run `pip install {wheel}` there"

@@ -2,8 +2,10 @@
 scheduler (``--scheduler tcp://HOST:PORT``).
 
 Each worker keeps one :class:`wmr_cosim.master.engine.Session` across its runs
-(:func:`wmr_cosim.sweep.execute_run`).  What a worker gets (nothing by hand but ``pip
-install wmr-cosim==<this version>``; see the README, "Running on a cluster"): the study's
+(:func:`wmr_cosim.sweep.execute_run`).  What a worker gets (nothing by hand but this
+client's wheel, ``pip install wmr_cosim-<version>-py3-none-any.whl``: no package index has
+wmr-cosim, and the message for a worker without it names the wheel file or the ``pip wheel``
+command, :func:`wmr_cosim.sweep.worker.install_advice`; see the README, "Running on a cluster"): the study's
 system files as text and its FMUs as bytes, read once on the client and keyed by their
 SHA-256; a worker plugin (:func:`wmr_cosim.sweep.worker._files_plugin`, also run on workers
 that join later) writes them under the worker's ``local_directory``
