@@ -530,7 +530,7 @@ REFUSALS = [
      r"Component 'm'.*type 'application/x-modelica' is not supported"),
     ("model exchange",
      system("root", block("a", "u", attrs=' implementation="ModelExchange"')),
-     r"Component 'a'.*implementation='ModelExchange'"),
+     r"Component 'a'.*implementation='ModelExchange' but resources/\S+ has no ModelExchange interface"),
     ("no source",
      system("root", '<ssd:Component name="a"/>'), r"Component 'a'.*no source"),
     ("absolute source",
@@ -659,11 +659,15 @@ def test_ssv_that_is_not_a_parameter_set(archive, tmp_path):
         import_ssp(path, tmp_path / "o")
 
 
-def test_fmu_without_co_simulation(archive, tmp_path, block_fmu):
+def test_fmu_with_model_exchange_only_is_imported(archive, tmp_path, block_fmu):
+    """Model Exchange FMUs run in the master (docs/fmi_kinds.md): imported like any other."""
     me = _with_model_description_edit(block_fmu, tmp_path / "Me.fmu", b"<CoSimulation", b"<ModelExchange")
     path = write_ssp(tmp_path / "me.ssp", ssd(system("root", block("a", "u")), experiment=osp_step(H)), me)
-    with pytest.raises(SspError, match=r"Component 'a'.*no co-simulation interface"):
-        import_ssp(path, tmp_path / "o")
+    spec = import_ssp(path, tmp_path / "o")
+    assert "interface" not in spec["instances"]["a"]   # implementation "any": the FMU's own
+    as_me = write_ssp(tmp_path / "me2.ssp", ssd(system("root", block(
+        "a", "u", attrs=' implementation="ModelExchange"')), experiment=osp_step(H)), me)
+    assert import_ssp(as_me, tmp_path / "o2")["instances"]["a"]["interface"] == "ModelExchange"
 
 
 # --------------------------------------------------------------------------- validate: platform binaries

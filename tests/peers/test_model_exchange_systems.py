@@ -136,3 +136,29 @@ def test_bad_interface_and_solver_settings_name_file_instance_and_key(reference,
         load_system(path)
     assert str(e.value).startswith(f"{path}: instance 'm': ") and fragment in str(e.value)
     assert "\n" not in str(e.value)
+
+
+def test_a_model_exchange_component_goes_through_ssp_export_and_import(reference, tmp_path):
+    """export-ssp writes implementation="ModelExchange" for a Model Exchange instance, import-ssp
+    reads it back as interface = "ModelExchange", and the imported system runs to the same rows."""
+    from wmr_cosim.master.ssp import export_ssp, import_ssp
+    from wmr_cosim.master.system import system_to_dict, write_system_toml
+
+    path = tmp_path / "me.toml"
+    path.write_text(SYSTEM.format(oscillator=reference.fmu(2, "VanDerPol"),
+                                  probe=reference.fmu(2, "Feedthrough")).replace(
+        "[instances.probe]", 'interface = "ModelExchange"\n\n[instances.probe]'))
+    system, rows = _run(path)
+    assert system.instances["oscillator"].kind.label == "FMI 2.0 Model Exchange"
+    ssp = export_ssp(system_to_dict(system), tmp_path / "me.ssp", name="swap")
+    with zipfile.ZipFile(ssp) as z:
+        ssd = z.read("SystemStructure.ssd").decode()
+    assert ssd.count('implementation="ModelExchange"') == 1
+    spec = import_ssp(ssp, tmp_path / "imported")
+    assert spec["instances"]["oscillator"]["interface"] == "ModelExchange"
+    assert "interface" not in spec["instances"]["probe"]
+    back = write_system_toml(spec, tmp_path / "imported" / "system.toml")
+    again, rows_again = _run(back)
+    assert again.instances["oscillator"].kind.label == "FMI 2.0 Model Exchange"
+    for name in ("oscillator.x0", "oscillator.x1", "probe.Float64_continuous_output"):
+        np.testing.assert_array_equal(rows_again[name], rows[name])

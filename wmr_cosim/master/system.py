@@ -908,7 +908,9 @@ def system_to_dict(system: System) -> dict:
     return {
         "instances": {
             n: {"fmu": str(i.fmu), "parameters": dict(i.parameters),
-                **({"decimation": i.decimation} if i.decimation != 1 else {})}
+                **({"decimation": i.decimation} if i.decimation != 1 else {}),
+                **({"interface": i.kind.interface} if i.kind is not None and i.kind.model_exchange
+                   else {})}
             for n, i in system.instances.items()
         },
         "connections": [(f"{c.src_instance}.{c.src_variable}", f"{c.dst_instance}.{c.dst_variable}")
@@ -947,6 +949,10 @@ def write_system_toml(spec: dict, path: str | Path, *, name: str | None = None,
         entry: dict[str, Any] = {"fmu": Path(rel).as_posix() if not rel.startswith("..") else str(fmu)}
         if ispec.get("decimation", 1) != 1:
             entry["decimation"] = int(ispec["decimation"])
+        if ispec.get("interface"):
+            entry["interface"] = ispec["interface"]
+        if ispec.get("solver"):
+            entry["solver"] = dict(ispec["solver"])
         if ispec.get("parameters"):
             entry["parameters"] = dict(ispec["parameters"])
         instances[inst] = entry

@@ -92,8 +92,10 @@ def export_ssp(system: dict, out_path: str | os.PathLike, *, name: str = "system
     for inst, spec in instances.items():
         if inst in folded:
             continue
-        comp = ET.SubElement(elements, q("ssd", "Component"), {
-            "name": names[inst], "source": sources[inst], "type": FMU_TYPE})
+        attrs = {"name": names[inst], "source": sources[inst], "type": FMU_TYPE}
+        if spec.get("interface"):   # CoSimulation or ModelExchange, as the system file says
+            attrs["implementation"] = spec["interface"]
+        comp = ET.SubElement(elements, q("ssd", "Component"), attrs)
         _connectors(out_path, comp, inst, fmus, enum_connected, enumerations)
         _parameters(out_path, comp, inst, spec, fmus.variables[inst])
         _step_size_hint(out_path, comp, inst, spec, step)

@@ -180,6 +180,8 @@ def flat_system(state: ImportState, flow: Flow, out_dir: Path, start: float, sto
         spec: dict[str, Any] = {"fmu": str(comp.fmu), "parameters": flow.params[comp.path]}
         if comp.decimation != 1:
             spec["decimation"] = comp.decimation
+        if comp.implementation != "any":   # the system file's interface = "..."
+            spec["interface"] = comp.implementation
         instances_of[comp.path] = spec
     before: dict[tuple, list] = {}   # the transformation instances declared before a component
     flat: list[tuple[str, str]] = []

@@ -61,6 +61,9 @@ def read_component_fmus(state) -> None:
         comp.interface = file.interface
         if file.unsupported is not None:
             raise state.refuse(comp.where, file.unsupported.brief(comp.member))
+        if comp.implementation != "any" and file.root.find(comp.implementation) is None:
+            raise state.refuse(comp.where, f"implementation={comp.implementation!r} but "
+                                           f"{comp.member} has no {comp.implementation} interface")
         _check_connectors(state, comp)
 
 

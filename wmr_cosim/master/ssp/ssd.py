@@ -4,8 +4,7 @@ Reads what other tools write (OMSimulator, libcosim, our own export) into the hi
 :mod:`.model`. Nested systems (``ssd:System`` elements and components of type
 ``application/x-ssp-definition``, an SSD of their own) are read in place. Refused, each with
 its own message: SSD versions other than 1.x/2.x (drafts); component types other than FMUs and
-SSDs (``application/x-ssp-package``, anything else); ``implementation="ModelExchange"``;
-components without ``source``; signal dictionaries; array connectors and
+SSDs (``application/x-ssp-package``, anything else); components without ``source``; signal dictionaries; array connectors and
 ``startIndices``/``endIndices``; clocks; binary connectors; connector kinds other than input,
 output, parameter and calculatedParameter; transformations other than
 ``ssc:LinearTransformation`` on connections; inputs fed twice; OMSimulator's TLM systems and
@@ -175,9 +174,9 @@ def component(state: ImportState, el: ET.Element, path: tuple, member: str, swhe
         raise state.refuse(where, f"component type {ctype!r} is not supported (only FMUs, "
                                   f"{FMU_TYPE}, and SSDs, {SSD_TYPE})")
     implementation = el.get("implementation", "any")
-    if implementation not in ("any", "CoSimulation"):
+    if implementation not in ("any", "CoSimulation", "ModelExchange"):
         raise state.refuse(where, f"implementation={implementation!r} is not supported; "
-                                  "wmr-cosim runs FMUs as co-simulation FMUs")
+                                  "use any, CoSimulation or ModelExchange")
     err = state.err(where)
     comp = Component(name=name, path=path, where=where,
                      member=state.archive.member(source, member, err),
