@@ -226,6 +226,12 @@ class Execution:
         elif status == 2 and adapter is not None and self.current[1] == "fmi2DoStep":
             from fmpy.fmi2 import fmi2Terminated
 
+            from .instance import in_this_interpreter
+
+            # pythonfmu 0.7.0 sets fmi2Terminated after every discard (a NaN input, a lost
+            # hardware link): there a discard is a failure, never a request to end the run.
+            if in_this_interpreter(self.system.instances[name].model_description):
+                return False
             try:
                 if not adapter.slave.getBooleanStatus(fmi2Terminated):
                     return False
