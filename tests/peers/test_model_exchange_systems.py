@@ -162,3 +162,37 @@ def test_a_model_exchange_component_goes_through_ssp_export_and_import(reference
     assert again.instances["oscillator"].kind.label == "FMI 2.0 Model Exchange"
     for name in ("oscillator.x0", "oscillator.x1", "probe.Float64_continuous_output"):
         np.testing.assert_array_equal(rows_again[name], rows[name])
+
+
+def test_the_shipped_mixed_example_runs_a_reference_fmu_beside_ours(reference, tmp_path):
+    """examples/reference_fmus/iafc_circle_filtered.toml: the IAFC loop is untouched by the
+    StateSpace filter beside it (bit for bit), and the filter (Model Exchange, CVODE at relative
+    and absolute tolerance 1e-8, restarted at each of the 1000 input changes) is the exact
+    first-order lag of its sampled input to 5e-6 (measured: 1.9e-6)."""
+    from wmr_cosim.fmus.build import build_all
+
+    root = Path(__file__).resolve().parents[2]
+    fmus = tmp_path / "fmus"
+    build_all(fmus, names=["Trajectory", "WmrPlant", "Disturbance", "IafcController"])
+    text = (root / "examples" / "reference_fmus" / "iafc_circle_filtered.toml").read_text()
+    text = text.replace("../../build/fmus", fmus.as_posix()).replace(
+        "../../build/reference_fmus", reference.folder.as_posix())
+    (tmp_path / "mixed.toml").write_text(text)
+    plain = (root / "systems" / "iafc_circle.toml").read_text().replace("../build/fmus", fmus.as_posix())
+    (tmp_path / "plain.toml").write_text(plain)
+    mixed = load_system(tmp_path / "mixed.toml")
+    assert mixed.instances["filter"].kind.label == "FMI 3.0 Model Exchange"
+    rows = mixed.run(stop_time=1.0, out=False, progress=False)
+    ref = load_system(tmp_path / "plain.toml").run(stop_time=1.0, out=False, progress=False)
+    for name in ref.dtype.names:
+        np.testing.assert_array_equal(rows[name], ref[name])
+    h, decay = 1e-3, np.exp(-10 * 1e-3)
+    for i, var in enumerate(("x", "y", "phi"), start=1):
+        u, y = rows[f"plant.{var}"], rows[f"filter.y[{i}]"]
+        # y' = 10 (u_k - y) over [t_k, t_k + h], u held at its value at t_k (sampled inputs)
+        exact = np.empty_like(y)
+        exact[0] = 0.0
+        for k in range(len(y) - 1):
+            exact[k + 1] = u[k] + (exact[k] - u[k]) * decay
+        assert np.max(np.abs(y - exact)) <= 5e-6, var
+    assert h == mixed.step
