@@ -54,7 +54,7 @@ def main() -> None:
                 e = Experiment(d.start, d.start + (d.stop - d.start) * args.stop_factor, d.step)
                 n = len(grid(e)) - 1
                 cmd = [str(exe), "--interface-type", "me", "--solver", "cvode", "--output-interval",
-                       repr(e.step), "--output-file", str(tmp / "o.csv"), str(fmu)]
+                       repr(e.step), "--output-file", str(tmp / "o.csv")]
                 times: dict[str, list[float]] = {"master": [], "fmpy": [], "fmusim": [], "fmusim-0": []}
                 for _ in range(args.repeat):
                     t = time.perf_counter()
@@ -65,10 +65,12 @@ def main() -> None:
                                       stop_time=e.stop, output_interval=e.step)
                     times["fmpy"].append(time.perf_counter() - t)
                     t = time.perf_counter()
-                    subprocess.run(cmd + ["--stop-time", repr(e.stop)], check=True, capture_output=True)
+                    subprocess.run(cmd + ["--stop-time", repr(e.stop), str(fmu)], check=True,
+                                   capture_output=True)
                     times["fmusim"].append(time.perf_counter() - t)
                     t = time.perf_counter()
-                    subprocess.run(cmd + ["--stop-time", repr(e.start)], check=True, capture_output=True)
+                    subprocess.run(cmd + ["--stop-time", repr(e.start), str(fmu)], check=True,
+                                   capture_output=True)
                     times["fmusim-0"].append(time.perf_counter() - t)
                 med = {k: statistics.median(v) for k, v in times.items()}
                 sim = max(med["fmusim"] - med["fmusim-0"], 0.0)
