@@ -36,6 +36,37 @@ _REGISTER = (run.register, fmus.register, ssp.register_export, paper.register, s
              sweep.register, hil.register, info.register)
 
 
+#: ``--help`` examples of the commands whose module gives none (argparse epilogs).
+EXAMPLES = {
+    None: """examples:
+  wmr-cosim examples my_study && wmr-cosim run my_study/systems/iafc_circle.toml
+  wmr-cosim build && wmr-cosim run systems/iafc_circle.toml && wmr-cosim plot results/iafc_circle.csv
+  wmr-cosim info build/fmus/WmrPlant.fmu
+  wmr-cosim COMMAND --help""",
+    "validate": "example:\n  wmr-cosim validate systems/iafc_circle.toml --fmus build/fmus",
+    "build": "examples:\n  wmr-cosim build\n  wmr-cosim build --out my_fmus",
+    "examples": "example:\n  wmr-cosim examples my_study     # then: wmr-cosim run my_study/systems/iafc_circle.toml",
+    "host-env": ("example:\n  wmr-cosim host-env > fmu_host.env && . ./fmu_host.env   "
+                 "# then start the C/C++ FMI host in this shell"),
+    "export-ssp": "example:\n  wmr-cosim export-ssp systems/iafc_circle.toml iafc.ssp",
+    "import-ssp": ("examples:\n  wmr-cosim import-ssp model.ssp imported/model.toml\n"
+                   "  wmr-cosim import-ssp model.ssp imported/model.toml --step 1e-3 --stop-time 10"),
+    "paper": "examples:\n  wmr-cosim paper --out my_paper\n  wmr-cosim paper --quick --out /tmp/paper",
+    "sweep": ("examples:\n  wmr-cosim sweep studies/disturbance_sweep.toml\n"
+              "  wmr-cosim sweep STUDY.toml --workers 2\n  wmr-cosim sweep STUDY.toml --scheduler tcp://HOST:8786"),
+    "emulate-hardware": ("example:\n  wmr-cosim emulate-hardware --port 47600 --lockstep --params-from "
+                         "systems/iafc_circle.toml &\n  wmr-cosim run systems/iafc_circle_hil.toml"),
+}
+
+
+def _add_examples(parser: argparse.ArgumentParser, sub) -> None:
+    """Give every parser without an epilog its :data:`EXAMPLES` (kept as written)."""
+    for name, p in [(None, parser), *sub.choices.items()]:
+        if not p.epilog and EXAMPLES.get(name):
+            p.epilog = EXAMPLES[name]
+            p.formatter_class = argparse.RawDescriptionHelpFormatter
+
+
 def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="wmr-cosim",
                                 description="FMI 2.0 co-simulation of a wheeled mobile robot")
@@ -44,6 +75,7 @@ def _parser() -> argparse.ArgumentParser:
     sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
     for register in _REGISTER:
         register(sub)
+    _add_examples(p, sub)
     return p
 
 

@@ -16,7 +16,8 @@ FMUS_HELP = ("folder of FMUs, used by file name before the system file's paths (
 def add_debug(parser: argparse.ArgumentParser, help: str | None = None) -> None:
     """``--debug`` after the subcommand too; SUPPRESS leaves the top-level default (False) alone
     when it is not given there."""
-    parser.add_argument("--debug", action="store_true", default=argparse.SUPPRESS, help=help)
+    parser.add_argument("--debug", action="store_true", default=argparse.SUPPRESS,
+                        help=help or "show tracebacks instead of one-line errors")
 
 
 def add_fmus(parser: argparse.ArgumentParser) -> None:

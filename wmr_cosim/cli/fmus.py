@@ -18,7 +18,7 @@ def register(sub) -> None:
 
     ex = sub.add_parser("examples", help="copy the shipped systems and studies into a folder and "
                         "build their FMUs there")
-    ex.add_argument("dir", type=Path, metavar="DIR")
+    ex.add_argument("dir", type=Path, metavar="DIR", help="the folder to copy systems/, studies/ and build/fmus/ into")
     ex.add_argument("--no-build", action="store_true", help="copy only; build later with "
                     "`wmr-cosim build --out DIR/build/fmus`")
     ex.add_argument("--force", action="store_true", help="overwrite files that exist")

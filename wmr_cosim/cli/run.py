@@ -15,6 +15,7 @@ Where ``run`` writes, a rule a user can predict:
 """
 from __future__ import annotations
 
+import argparse
 import sys
 from pathlib import Path
 
@@ -23,10 +24,27 @@ from wmr_cosim.master.errors import UserError
 from .common import add_debug, add_fmus, load
 
 
+RUN_EPILOG = """examples:
+  wmr-cosim run systems/iafc_circle.toml
+  wmr-cosim run systems/iafc_circle.toml --set disturbance.constant_r=0 --out results/run.csv
+  wmr-cosim run systems/iafc_circle.toml --stop-time 5 --output-interval 0.01 --output-variables plant.x,plant.y
+  wmr-cosim run systems/iafc_circle_hil.toml --realtime --summary results/hil.json
+
+The rows go to NAME.partial.csv while the run lasts and become NAME.csv when it finishes; a failed or
+interrupted run keeps the last good NAME.csv and every simulated step in NAME.partial.csv.
+"""
+PLOT_EPILOG = """examples:
+  wmr-cosim plot results/iafc_circle.csv                         # trajectory, errors, torques, IN
+  wmr-cosim plot results/iafc_circle.csv results/afc_circle.csv  # overlaid, one legend entry per file
+  wmr-cosim plot results/run.csv --variables plant.x,controller.tau_r
+"""
+
+
 def register(sub) -> None:
     """Add ``run``, ``validate`` and ``plot`` to the subparsers ``sub``."""
-    r = sub.add_parser("run", help="simulate a system file")
-    r.add_argument("system", type=Path, metavar="SYSTEM.toml")
+    r = sub.add_parser("run", help="simulate a system file", epilog=RUN_EPILOG,
+                       formatter_class=argparse.RawDescriptionHelpFormatter)
+    r.add_argument("system", type=Path, metavar="SYSTEM.toml", help="the system file to simulate")
     r.add_argument("--start-time", type=float, metavar="T", help="start time [s] (default: the system file's start)")
     r.add_argument("--stop-time", type=float, metavar="T", help="stop time [s]")
     r.add_argument("--step", type=float, metavar="H", help="base communication step [s]")
@@ -53,15 +71,21 @@ def register(sub) -> None:
     r.set_defaults(handler=_cmd_run)
 
     v = sub.add_parser("validate", help="check a system file without running it")
-    v.add_argument("system", type=Path, metavar="SYSTEM.toml")
+    v.add_argument("system", type=Path, metavar="SYSTEM.toml", help="the system file to check")
     add_fmus(v)
     add_debug(v)
     v.set_defaults(handler=_cmd_validate)
 
-    pl = sub.add_parser("plot", help="plot a results CSV (PNG and PDF)")
-    pl.add_argument("results", type=Path, metavar="RESULT.csv")
+    pl = sub.add_parser("plot", help="plot a results CSV (PNG and PDF)", epilog=PLOT_EPILOG,
+                        formatter_class=argparse.RawDescriptionHelpFormatter)
+    pl.add_argument("results", type=Path, metavar="RESULT.csv", nargs="+",
+                    help="one CSV (the paper-style figures), or several drawn over each other (one "
+                         "legend entry per file)")
     pl.add_argument("--out", type=Path, metavar="DIR", help="folder for the figures (default: the CSV's)")
-    add_debug(pl)
+    pl.add_argument("--variables", metavar="INST.VAR,...",
+                    help="draw these columns against time, one panel each (comma-separated, e.g. "
+                         "plant.x,controller.tau_r) instead of the paper-style figures")
+    add_debug(pl, help="show tracebacks")
     pl.set_defaults(handler=_cmd_plot)
 
 
@@ -198,8 +222,15 @@ def _cmd_validate(args) -> int:
 
 
 def _cmd_plot(args) -> int:
-    from wmr_cosim.figures.plot import plot_results
+    from wmr_cosim.figures.plot import plot_overlay, plot_results
 
-    for p in plot_results(args.results, args.out):
+    if len(args.results) == 1 and args.variables is None:
+        written = plot_results(args.results[0], args.out)
+    else:
+        names = None if args.variables is None else [v.strip() for v in args.variables.split(",") if v.strip()]
+        if names is not None and not names:
+            raise UserError(f"--variables {args.variables!r}: give column names, e.g. plant.x,plant.y")
+        written = plot_overlay(args.results, names, args.out)
+    for p in written:
         print(p)
     return 0

@@ -14,8 +14,8 @@ from .common import add_debug, add_fmus, load
 def register_export(sub) -> None:
     """Add ``export-ssp`` to the subparsers ``sub``."""
     e = sub.add_parser("export-ssp", help="write a system file as an SSP 1.0 archive")
-    e.add_argument("system", type=Path, metavar="SYSTEM.toml")
-    e.add_argument("ssp", type=Path, metavar="OUT.ssp")
+    e.add_argument("system", type=Path, metavar="SYSTEM.toml", help="the system file to export")
+    e.add_argument("ssp", type=Path, metavar="OUT.ssp", help="the SSP archive to write (the FMUs inside)")
     add_fmus(e)
     add_debug(e)
     e.set_defaults(handler=_cmd_export_ssp)
@@ -24,8 +24,8 @@ def register_export(sub) -> None:
 def register_import(sub) -> None:
     """Add ``import-ssp`` to the subparsers ``sub``."""
     i = sub.add_parser("import-ssp", help="turn an SSP 1.0/2.0 archive into a system file")
-    i.add_argument("ssp", type=Path, metavar="IN.ssp")
-    i.add_argument("toml", type=Path, metavar="OUT.toml")
+    i.add_argument("ssp", type=Path, metavar="IN.ssp", help="the SSP archive to read")
+    i.add_argument("toml", type=Path, metavar="OUT.toml", help="the system file to write (the FMUs extracted beside it)")
     i.add_argument("--step", type=float, metavar="H",
                    help="base communication step [s] (default: the archive's libcosim or "
                         "OMSimulator annotation)")

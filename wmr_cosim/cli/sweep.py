@@ -23,7 +23,7 @@ from .common import add_debug, add_fmus
 def register(sub) -> None:
     """Add ``sweep`` to the subparsers ``sub``."""
     sw = sub.add_parser("sweep", help="run a study (parameter sweep / Monte Carlo) on Dask")
-    sw.add_argument("study", type=Path, metavar="STUDY.toml")
+    sw.add_argument("study", type=Path, metavar="STUDY.toml", help="the study file (what to vary, which systems, metrics)")
     sw.add_argument("--workers", type=_count, default=None, metavar="N",
                     help="LocalCluster worker processes (default: CPU count; 0: in this process)")
     sw.add_argument("--scheduler", metavar="tcp://HOST:PORT",

@@ -78,20 +78,8 @@ def plot_results(csv_path: str | Path, out_dir: str | Path | None = None) -> lis
     import matplotlib.pyplot as plt
 
     csv_path = Path(csv_path)
-    if not csv_path.is_file():
-        raise UserError(f"{csv_path}: results file not found; run a system first (wmr-cosim run)")
-    try:
-        r = read_results(csv_path)
-        units = read_units(csv_path)
-    except ValueError as e:   # UnicodeDecodeError included
-        raise UserError(f"{csv_path}: not a results CSV ({' '.join(str(e).split())[:200]}); plot a "
-                        f"CSV written by wmr-cosim run") from None
+    r, units = read_csv(csv_path)
     cols = set(r.dtype.names)
-    if "time" not in cols:
-        raise UserError(f"{csv_path}: not a results CSV (no 'time [s]' column; its columns are "
-                        f"{', '.join(sorted(cols)[:8])}); plot a CSV written by wmr-cosim run")
-    if len(r) == 0:
-        raise UserError(f"{csv_path}: the results hold no rows; run the system (longer) first")
     out_dir = Path(out_dir) if out_dir is not None else csv_path.parent
     out_dir.mkdir(parents=True, exist_ok=True)
     stem = csv_path.stem
@@ -108,6 +96,79 @@ def plot_results(csv_path: str | Path, out_dir: str | Path | None = None) -> lis
         raise UserError(f"{csv_path}: nothing to plot; the CSV has none of plant.x/plant.y, "
                         f"controller.e_x/e_y/e_phi, controller.tau_r/tau_l or controller.IN_r/IN_l")
     return written
+
+
+def read_csv(csv_path: Path):
+    """``(results, units)`` of a results CSV with at least one row, else a one-line UserError."""
+    if not csv_path.is_file():
+        raise UserError(f"{csv_path}: results file not found; run a system first (wmr-cosim run)")
+    try:
+        r = read_results(csv_path)
+        units = read_units(csv_path)
+    except ValueError as e:   # UnicodeDecodeError included
+        raise UserError(f"{csv_path}: not a results CSV ({' '.join(str(e).split())[:200]}); plot a "
+                        f"CSV written by wmr-cosim run") from None
+    cols = set(r.dtype.names)
+    if "time" not in cols:
+        raise UserError(f"{csv_path}: not a results CSV (no 'time [s]' column; its columns are "
+                        f"{', '.join(sorted(cols)[:8])}); plot a CSV written by wmr-cosim run")
+    if len(r) == 0:
+        raise UserError(f"{csv_path}: the results hold no rows; run the system (longer) first")
+    return r, units
+
+
+#: What an overlay of several CSVs draws without ``--variables``: those of these all files have.
+OVERLAY_DEFAULT = ("plant.x", "plant.y", "plant.phi", "controller.e_x", "controller.e_y", "controller.e_phi",
+                   "controller.tau_r", "controller.tau_l", "controller.IN_r", "controller.IN_l")
+
+
+def plot_overlay(csv_paths, variables=None, out_dir: str | Path | None = None) -> list[Path]:
+    """One figure of ``variables`` (column names) against time, one panel per variable and one
+    line per CSV (its legend entry the file's name), as ``<first CSV's name>_overlay`` PNG and PDF
+    in ``out_dir`` (default: the first CSV's folder). Without ``variables``: those of
+    :data:`OVERLAY_DEFAULT` every file has. A variable a file lacks is a one-line UserError
+    naming both, with the near names."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from wmr_cosim.master.near_names import did_you_mean, near_names
+
+    paths = [Path(p) for p in csv_paths]
+    data = [(p, *read_csv(p)) for p in paths]
+    if variables is None:
+        variables = [v for v in OVERLAY_DEFAULT if all(v in r.dtype.names for _, r, _ in data)]
+        if not variables:
+            raise UserError(f"{paths[0]}: the CSVs share none of {', '.join(OVERLAY_DEFAULT)}; "
+                            f"name the columns to draw with --variables INST.VAR,...")
+    for p, r, _ in data:
+        for v in variables:
+            if v not in r.dtype.names:
+                near = near_names(v, [_Column(c) for c in r.dtype.names if c != "time"])
+                raise UserError(f"{p}: --variables: no column '{v}'; "
+                                + (did_you_mean(near) if near else
+                                   f"its columns are {', '.join(c for c in r.dtype.names if c != 'time')[:300]}"))
+    labels = [p.name for p in paths] if len({p.name for p in paths}) == len(paths) else [str(p) for p in paths]
+    out_dir = Path(out_dir) if out_dir is not None else paths[0].parent
+    out_dir.mkdir(parents=True, exist_ok=True)
+    with figure_style():
+        fig, axes = plt.subplots(len(variables), 1, sharex=True, squeeze=False,
+                                 figsize=(7.0, 1.2 + 1.6 * len(variables)))
+        for ax, v in zip(axes[:, 0], variables):
+            for (p, r, units), label in zip(data, labels):
+                ax.plot(r["time"], r[v], lw=1.2, label=label)
+            unit = next((u.get(v) for _, _, u in data if u.get(v)), None)
+            ax.set_ylabel(axis_label(v, unit))
+        axes[-1, 0].set_xlabel(axis_label("time", "s"))
+        axes[0, 0].legend(loc="best", fontsize="small")
+        return save(fig, out_dir / f"{paths[0].stem}_overlay")
+
+
+class _Column:
+    """A column name with the attributes :func:`near_names` reads."""
+
+    def __init__(self, name: str):
+        self.name, self.causality = name, None
 
 
 def _unit(units, col, fallback):
