@@ -10,6 +10,7 @@ the parser and binds their handlers (``set_defaults(handler=...)``):
 * :mod:`.sweep`: ``sweep`` (:mod:`wmr_cosim.sweep`);
 * :mod:`.hil`: ``emulate-hardware`` (:mod:`wmr_cosim.hil`);
 * :mod:`.info`: ``info``, an FMU's or a system file's variables;
+* :mod:`.check`: ``check-hardware``, a robot side's conformance to protocol v2 (:mod:`wmr_cosim.hil.check`);
 * :mod:`.common`: what they share (``--fmus``, ``--debug``, loading a system file);
 * ``__main__``: ``python -m wmr_cosim.cli``.
 
@@ -28,12 +29,12 @@ from wmr_cosim import __version__
 
 from wmr_cosim.master.errors import UserError, os_error
 
-from . import fmus, hil, info, paper, run, ssp, sweep
+from . import check, fmus, hil, info, paper, run, ssp, sweep
 
 #: The subcommands' registration, in the order ``wmr-cosim --help`` lists them (and the
 #: invalid-choice error names them): that of the single parser this replaced.
 _REGISTER = (run.register, fmus.register, ssp.register_export, paper.register, ssp.register_import,
-             sweep.register, hil.register, info.register)
+             sweep.register, hil.register, info.register, check.register)
 
 
 #: ``--help`` examples of the commands whose module gives none (argparse epilogs).
