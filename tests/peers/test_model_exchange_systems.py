@@ -196,3 +196,18 @@ def test_the_shipped_mixed_example_runs_a_reference_fmu_beside_ours(reference, t
             exact[k + 1] = u[k] + (exact[k] - u[k]) * decay
         assert np.max(np.abs(y - exact)) <= 5e-6, var
     assert h == mixed.step
+
+
+def test_a_discrete_input_of_a_model_exchange_instance_is_set_in_event_mode(reference, tmp_path):
+    """Stair's counter (FMI 3.0 co-simulation) into Feedthrough's Int32 input, Feedthrough as
+    Model Exchange: each change of the discrete input is set in event mode at the step's start
+    (then the event iteration), so the output at t_k+1 is the counter at t_k."""
+    path = tmp_path / "discrete.toml"
+    path.write_text(f'connections = ["stair.counter -> probe.Int32_input"]\n[system]\nstop = 5.0\n'
+                    f'step = 0.2\n[instances.stair]\nfmu = "{reference.fmu(3, "Stair")}"\n'
+                    f'[instances.probe]\nfmu = "{reference.fmu(3, "Feedthrough")}"\n'
+                    f'interface = "ModelExchange"\nrecord = ["Int32_output"]\n')
+    system, rows = _run(path)
+    counter, out = rows["stair.counter"], rows["probe.Int32_output"]
+    assert list(counter[::5]) == [1, 2, 3, 4, 5, 6]      # one count per second
+    np.testing.assert_array_equal(out[1:], counter[:-1])
