@@ -61,3 +61,13 @@ def test_cli_run_prints_the_note_before_the_run(make_system, tmp_path, capsys, m
     assert err[0].startswith(f"note: {p}: the results go to {out}, outside the current folder"), err
     assert err[-1] == f"results: {out}"
     assert sorted(x.name for x in Path(out.parent).iterdir()) == ["f.csv"]
+
+
+def test_an_output_that_is_a_folder_fails_before_the_run(make_system, tmp_path, capsys):
+    folder = tmp_path / "out"
+    folder.mkdir()
+    p = make_system(FAULTY.replace("{out}", folder.as_posix()))
+    assert main(["run", str(p), "--quiet"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err == f"wmr-cosim: error: {folder}: is a folder where a file is needed; give a file path"
+    assert sorted(x.name for x in tmp_path.iterdir()) == ["out", "system.toml"]

@@ -176,6 +176,8 @@ class CsvRecorder:
     def __init__(self, path: Path, names: Sequence[str], units: Sequence[str | None], n_rows: int,
                  background: bool | None = None):
         self.final_path = Path(path)
+        if self.final_path.is_dir():   # found now, not when the finished run is renamed to it
+            raise IsADirectoryError(errno.EISDIR, os.strerror(errno.EISDIR), str(self.final_path))
         self.path = partial_path(self.final_path)
         self.names = list(names)
         self.units = list(units)
