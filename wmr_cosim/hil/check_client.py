@@ -308,4 +308,6 @@ class Checker:
         self.limits = dict(zip(w.WELCOME_VALUES, m.values))
         self.period = self.limits["period"] if not self.lockstep else 1e-3
         self.h = 1e-3 if self.lockstep else self.period
+        # every wait for "no reply" well inside the session timeout (silence ends the session)
+        self.reply_timeout = min(self.reply_timeout, self.limits["session_timeout"] / 4)
         time.sleep(0.002)

@@ -80,9 +80,10 @@ def unaffected(chk, s: Session, ack: int, torques=T1, clock=None) -> str:
 def silent(chk, s: Session, what: str) -> None:
     """Lockstep: nothing came back to ``s``'s peer (real time: no message of another kind or
     with another session id than the stream's)."""
-    if chk.lockstep:
-        m = s.peer.recv(chk.reply_timeout)
-        need(m is None, f"{what}: answered with {describe(m)}")
+    if chk.lockstep:     # (a late WELCOME of this session's HELLO resent is no answer)
+        got = [m for m in s.peer.collect(chk.reply_timeout) if not (m.kind == w.WELCOME and m.session == s.id)]
+        if got:
+            raise Observed(f"{what}: answered with {describe(got[0])}")
 
 
 def other_id(s: Session) -> int:
@@ -169,7 +170,7 @@ def older(chk) -> None:
         s.peer.drain()
         for seq in (1, 0):
             s.send_command(T2, seq=seq, t=s.t)
-            silent(chk, s, f"COMMAND seq {seq}")
+        silent(chk, s, "COMMAND seq 1 or 0")
         return "dropped; " + unaffected(chk, s, 2)
     chk.row("older COMMAND", "seq older than the last taken, or 0: dropped (no reply, not applied)", fn)
 
@@ -260,7 +261,7 @@ def nonfinite(chk) -> None:
                           ((s.h, *T2), NAN)):
             seq = w.seq_next(seq)
             s.peer.send(s.pack(w.COMMAND, seq, t, values))
-            silent(chk, s, "a non-finite COMMAND")
+        silent(chk, s, "a non-finite COMMAND")
         return "dropped; " + unaffected(chk, s, 1)
     chk.row("non-finite values", "COMMAND with a NaN torque, h = inf, or time NaN: dropped (no reply, not "
             "taken)", fn)
