@@ -211,3 +211,23 @@ def test_a_discrete_input_of_a_model_exchange_instance_is_set_in_event_mode(refe
     counter, out = rows["stair.counter"], rows["probe.Int32_output"]
     assert list(counter[::5]) == [1, 2, 3, 4, 5, 6]      # one count per second
     np.testing.assert_array_equal(out[1:], counter[:-1])
+
+
+def test_fmi3_components_go_through_ssp_export_and_import(reference, tmp_path):
+    """An FMI 3.0 Model Exchange VanDerPol and an FMI 3.0 co-simulation Feedthrough: exported as
+    SSP, imported back, run to the same rows."""
+    from wmr_cosim.master.ssp import export_ssp, import_ssp
+    from wmr_cosim.master.system import system_to_dict, write_system_toml
+
+    path = tmp_path / "fmi3.toml"
+    path.write_text(SYSTEM.format(oscillator=reference.fmu(3, "VanDerPol"),
+                                  probe=reference.fmu(3, "Feedthrough")).replace(
+        "[instances.probe]", 'interface = "ModelExchange"\n\n[instances.probe]'))
+    system, rows = _run(path)
+    ssp = export_ssp(system_to_dict(system), tmp_path / "fmi3.ssp", name="fmi3")
+    spec = import_ssp(ssp, tmp_path / "imported")
+    assert spec["instances"]["oscillator"]["interface"] == "ModelExchange"
+    again, rows_again = _run(write_system_toml(spec, tmp_path / "imported" / "system.toml"))
+    assert again.instances["probe"].kind.label == "FMI 3.0 co-simulation"
+    for name in ("oscillator.x0", "oscillator.x1", "probe.Float64_continuous_output"):
+        np.testing.assert_array_equal(rows_again[name], rows[name])

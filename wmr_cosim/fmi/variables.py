@@ -88,7 +88,9 @@ class Interface:
 
 
 def interface(root: ElementTree.Element) -> Interface:
-    """The :class:`Interface` of the modelDescription.xml root ``root``."""
+    """The :class:`Interface` of the modelDescription.xml root ``root`` (FMI 2.0 or 3.0)."""
+    if (root.get("fmiVersion") or "").startswith("3."):
+        return _interface3(root)
     type_units: dict[str, str | None] = {}
     enums: dict[str, dict[str, int]] = {}
     for st in root.iter("SimpleType"):
@@ -113,6 +115,37 @@ def interface(root: ElementTree.Element) -> Interface:
             "variability": sv.get("variability", "continuous"),
             "type": typ.tag if typ is not None else "Real",
             "start": typ.get("start") if typ is not None else None,
+            "unit": unit,
+            "declaredType": declared,
+        }
+    return Interface(variables, units, enums)
+
+
+def _interface3(root: ElementTree.Element) -> Interface:
+    """:func:`interface` of an FMI 3.0 model description: each variable's type as its transfer
+    type (Float64 -> Real, ..., Int64 -> Integer for SSP connectors); array variables, clocks
+    and Binary variables are left out (SSP connectors cannot carry them here)."""
+    type_units: dict[str, str | None] = {}
+    enums: dict[str, dict[str, int]] = {}
+    for t in root.iter():
+        if t.tag in ("Float64Type", "Float32Type"):
+            type_units[t.get("name")] = t.get("unit")
+        elif t.tag == "EnumerationType":
+            enums[t.get("name")] = {it.get("name"): int(it.get("value")) for it in t.iter("Item")}
+    units = {u.get("name"): base_unit(u.find("BaseUnit")) for u in root.iter("Unit")}
+    variables: dict[str, dict[str, str | None]] = {}
+    mv = root.find("ModelVariables")
+    for v in (mv if mv is not None else []):
+        kind = FMI3_TRANSFER_TYPES.get(v.tag)
+        if kind in (None, "Binary", "Clock") or v.find("Dimension") is not None:
+            continue
+        declared = v.get("declaredType")
+        unit = v.get("unit") or (type_units.get(declared) if declared else None)
+        variables[v.get("name")] = {
+            "causality": v.get("causality", "local"),
+            "variability": v.get("variability", "continuous" if kind == "Real" else "discrete"),
+            "type": "Integer" if kind == "Integer64" else kind,
+            "start": v.get("start"),
             "unit": unit,
             "declaredType": declared,
         }
