@@ -42,9 +42,19 @@ class Case:
     keeps: Callable[[Path, Path], Path] | None = None   # the CSV that must hold rows
     min_rows: int = 1
     interrupt_after: float | None = None    # send SIGINT after this many seconds
+    #: or once this holds (world, case folder): a condition, not a delay that a busy machine outlasts
+    interrupt_when: Callable[[Path, Path], bool] | None = None
 
 
 CASES: list[Case] = []
+
+
+def _rows_written(csv: Path) -> int:
+    """Data rows in a CSV being written (0 before it exists): the run is in its loop."""
+    try:
+        return max(0, csv.read_bytes().count(b"\n") - 1)
+    except FileNotFoundError:
+        return 0
 
 
 def case(id, argv, culprit, **kw):
@@ -453,7 +463,7 @@ _mid_run("huge-harmonic", ["disturbance.harmonic_amplitude=1e308"], r"instance '
 case("midrun-interrupt", lambda w, h: ["run", sys_path(w), "--stop-time", "20", "--out", h / "r.csv", "--quiet",
                                        "--realtime", "1"],
      r"interrupted; results up to t = .* are in", expect=130, keeps=lambda w, h: h / "r.partial.csv", min_rows=10,
-     interrupt_after=2.5)
+     interrupt_when=lambda w, h: _rows_written(h / "r.partial.csv") > 10)
 case("setup-interrupt", lambda w, h: ["paper", "--out", h / "p"], r"interrupted", expect=130, interrupt_after=1.0)
 
 
@@ -470,6 +480,11 @@ def test_bad_input(c: Case, world, tmp_path):
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     if c.interrupt_after is not None:
         time.sleep(c.interrupt_after)
+        proc.send_signal(signal.SIGINT)
+    elif c.interrupt_when is not None:
+        deadline = time.perf_counter() + TIME_LIMIT / 2
+        while not c.interrupt_when(world, here) and proc.poll() is None and time.perf_counter() < deadline:
+            time.sleep(0.05)
         proc.send_signal(signal.SIGINT)
     try:
         out, err = proc.communicate(timeout=TIME_LIMIT)

@@ -7,7 +7,8 @@ import argparse
 import numpy as np
 import pytest
 
-from wmr_cosim.cli import _parser, main
+from wmr_cosim.cli import main
+from wmr_cosim.cli.app import _parser
 from wmr_cosim.master.results import CsvRecorder
 
 

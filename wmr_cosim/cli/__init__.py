@@ -12,9 +12,10 @@ the parser and binds their handlers (``set_defaults(handler=...)``):
 * :mod:`.info`: ``info``, an FMU's or a system file's variables;
 * :mod:`.check`: ``check-hardware``, a robot side's conformance to protocol v2 (:mod:`wmr_cosim.hil.check`);
 * :mod:`.common`: what they share (``--fmus``, ``--debug``, loading a system file);
-* ``__main__``: ``python -m wmr_cosim.cli``.
+* ``__main__``: ``python -m wmr_cosim.cli``;
+* :mod:`.app`: the parser assembled from the modules above, ``--version`` and the error handling.
 
-This module assembles the parser and keeps :func:`main`, ``--version`` and the error handling.
+This module holds only :func:`main`, which imports :mod:`.app` inside its Ctrl-C guard.
 Exit status 0 on success, 2 on a user error (one line on stderr, no traceback unless
 ``--debug``), 130 when interrupted by Ctrl-C (results kept).
 The modules behind ``build``, ``host-env`` and the SSP commands are imported only when
@@ -22,107 +23,18 @@ those commands run, so the rest works without them.
 """
 from __future__ import annotations
 
-import argparse
 import sys
-
-from wmr_cosim import __version__
-
-from wmr_cosim.master.errors import UserError, os_error
-
-from . import check, fmus, hil, info, paper, run, ssp, sweep
-
-#: The subcommands' registration, in the order ``wmr-cosim --help`` lists them (and the
-#: invalid-choice error names them): that of the single parser this replaced.
-_REGISTER = (run.register, fmus.register, ssp.register_export, paper.register, ssp.register_import,
-             sweep.register, hil.register, info.register, check.register)
-
-
-#: ``--help`` examples of the commands whose module gives none (argparse epilogs).
-EXAMPLES = {
-    None: """examples:
-  wmr-cosim examples my_study && wmr-cosim run my_study/systems/iafc_circle.toml
-  wmr-cosim build && wmr-cosim run systems/iafc_circle.toml && wmr-cosim plot results/iafc_circle.csv
-  wmr-cosim info build/fmus/WmrPlant.fmu
-  wmr-cosim COMMAND --help""",
-    "validate": "example:\n  wmr-cosim validate systems/iafc_circle.toml --fmus build/fmus",
-    "build": "examples:\n  wmr-cosim build\n  wmr-cosim build --out my_fmus",
-    "examples": "example:\n  wmr-cosim examples my_study     # then: wmr-cosim run my_study/systems/iafc_circle.toml",
-    "host-env": ("example:\n  wmr-cosim host-env > fmu_host.env && . ./fmu_host.env   "
-                 "# then start the C/C++ FMI host in this shell"),
-    "export-ssp": "example:\n  wmr-cosim export-ssp systems/iafc_circle.toml iafc.ssp",
-    "import-ssp": ("examples:\n  wmr-cosim import-ssp model.ssp imported/model.toml\n"
-                   "  wmr-cosim import-ssp model.ssp imported/model.toml --step 1e-3 --stop-time 10"),
-    "paper": "examples:\n  wmr-cosim paper --out my_paper\n  wmr-cosim paper --quick --out /tmp/paper",
-    "sweep": ("examples:\n  wmr-cosim sweep studies/disturbance_sweep.toml\n"
-              "  wmr-cosim sweep STUDY.toml --workers 2\n  wmr-cosim sweep STUDY.toml --scheduler tcp://HOST:8786"),
-    "emulate-hardware": ("example:\n  wmr-cosim emulate-hardware --port 47600 --lockstep --params-from "
-                         "systems/iafc_circle.toml &\n  wmr-cosim run systems/iafc_circle_hil.toml"),
-}
-
-
-def _add_examples(parser: argparse.ArgumentParser, sub) -> None:
-    """Give every parser without an epilog its :data:`EXAMPLES` (kept as written)."""
-    for name, p in [(None, parser), *sub.choices.items()]:
-        if not p.epilog and EXAMPLES.get(name):
-            p.epilog = EXAMPLES[name]
-            p.formatter_class = argparse.RawDescriptionHelpFormatter
-
-
-def _parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="wmr-cosim",
-                                description="FMI 2.0 co-simulation of a wheeled mobile robot")
-    p.add_argument("--debug", action="store_true", help="show tracebacks and FMU log messages")
-    p.add_argument("--version", action="version", version=f"wmr-cosim {__version__}")
-    sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
-    for register in _REGISTER:
-        register(sub)
-    _add_examples(p, sub)
-    return p
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Entry point of ``wmr-cosim``; returns the exit status.
-
-    As the program itself (the ``wmr-cosim`` script or ``python -m``: no ``argv``, and this
-    function is ``__main__.main``) it does not return: it leaves with ``os._exit`` after the
-    atexit handlers and a flush of stdout/stderr, so pythonfmu's C++ exit code, which can
-    abort a finished run (docs/interop.md), never runs (:mod:`wmr_cosim.master.exit`)."""
-    if argv is None and getattr(sys.modules.get("__main__"), "main", None) is main:
-        from wmr_cosim.master.exit import run_then_exit
-
-        run_then_exit(lambda: main(sys.argv[1:]))
-    args = _parser().parse_args(argv)
+    """Entry point of ``wmr-cosim``; returns the exit status (as the program itself it does not
+    return: :func:`wmr_cosim.cli.app.main`)."""
+    as_program = argv is None and getattr(sys.modules.get("__main__"), "main", None) is main
     try:
-        return args.handler(args)
-    except UserError as e:
-        if args.debug:
-            raise
-        print(f"wmr-cosim: error: {e}", file=sys.stderr)
-        return 2
-    except KeyboardInterrupt:   # before or after a run's loop (the loop reports its own)
-        if args.debug:
-            raise
+        # numpy, fmpy and the master load here: a Ctrl-C this early is still "interrupted", 130
+        from . import app
+    except KeyboardInterrupt:
         print("wmr-cosim: interrupted", file=sys.stderr)
         return 130
-    except OSError as e:
-        if args.debug or e.filename is None:
-            raise
-        print(f"wmr-cosim: error: {os_error(e)}", file=sys.stderr)
-        return 2
-    except Exception as e:
-        # Errors of the optional modules (build, SSP, host-env) that describe a user
-        # problem are ValueError/RuntimeError subclasses with one-line messages.
-        if args.debug or not _is_user_problem(e):
-            raise
-        print(f"wmr-cosim: error: {' '.join(str(e).split())}", file=sys.stderr)
-        return 2
+    return app.main(argv, as_program=as_program)
 
-
-def _is_user_problem(e: Exception) -> bool:
-    names = {c.__name__ for c in type(e).__mro__}
-    return bool(names & {"SspError", "HostEnvError"}) or (
-        type(e) is ValueError and type(e).__module__ == "builtins")
-
-
-if __name__ == "__main__":
-    sys.exit(main())
