@@ -131,3 +131,24 @@ def test_a_robot_that_does_not_answer_is_a_one_line_user_error(capsys):
     err = capsys.readouterr().err
     assert status == 2 and len(err.strip().splitlines()) == 1
     assert "no reply from the robot at udp://127.0.0.1:" in err and "protocol 2" in err
+
+
+@pytest.mark.parametrize("args, words", [
+    (["--port", "0"], r"--port 0 names no robot"),
+    (["--port", "1", "--reply-timeout", "0"], r"--reply-timeout must be in \(0, 10\] s"),
+    (["--port", "1", "--key-file", "MISSING"], r"--key-file: cannot read the key file .*MISSING"),
+    (["--port", "1", "--key-file", "SHORT"], r"--key-file: the key in .*SHORT has 5 bytes; give at least 16"),
+])
+def test_user_errors_are_one_line_exit_2(capsys, tmp_path, args, words):
+    (tmp_path / "SHORT").write_text("short")
+    args = [str(tmp_path / a) if a in ("MISSING", "SHORT") else a for a in args]
+    status = main(["check-hardware", *args])
+    err = capsys.readouterr().err
+    assert status == 2 and len(err.strip().splitlines()) == 1 and re.search(words, err), err
+
+
+def test_a_robot_with_a_key_tells_a_checker_without_one(capsys, emulator):
+    emu = emulator(lockstep=True, key=b"k" * 32)
+    status = main(["check-hardware", "--port", str(emu.address[1])])
+    err = capsys.readouterr().err
+    assert status == 2 and "requires a key: give --key-file" in err and len(err.strip().splitlines()) == 1
