@@ -28,8 +28,9 @@ def world(tmp_path_factory) -> Path:
     offset = info.header_offset + 30 + len(info.filename) + len(info.extra) + info.compress_size // 2
     data[offset] ^= 0xFF
     (broken / "WmrPlant_crc.fmu").write_bytes(bytes(data))
-    _rewrite(plant, broken / "WmrPlant_fmi3.fmu",
-             lambda n, d: d.replace(b'fmiVersion="2.0"', b'fmiVersion="3.0"') if n == "modelDescription.xml" else d)
+    # FMI 1.0 is the version the master refuses (FMI 2.0 and 3.0 run: docs/fmi_kinds.md)
+    _rewrite(plant, broken / "WmrPlant_fmi1.fmu",
+             lambda n, d: d.replace(b'fmiVersion="2.0"', b'fmiVersion="1.0"') if n == "modelDescription.xml" else d)
     _rewrite(plant, broken / "WmrPlant_nomd.fmu", lambda n, d: None if n == "modelDescription.xml" else d)
     _rewrite(plant, broken / "WmrPlant_nobinary.fmu", lambda n, d: None if n.startswith("binaries/linux") else d)
     (broken / "WmrPlant_text.fmu").write_text("not an FMU\n")

@@ -176,7 +176,7 @@ doc_case("fmu-crc-run", _set(["instances", "plant", "fmu"], "../broken/WmrPlant_
          r"WmrPlant_crc\.fmu", command="run")
 doc_case("fmu-no-description", _set(["instances", "plant", "fmu"], "../broken/WmrPlant_nomd.fmu"),
          r"no modelDescription\.xml inside")
-doc_case("fmu-fmi3", _set(["instances", "plant", "fmu"], "../broken/WmrPlant_fmi3.fmu"), r"is an FMI 3\.0 FMU")
+doc_case("fmu-fmi1", _set(["instances", "plant", "fmu"], "../broken/WmrPlant_fmi1.fmu"), r"is an FMI 1\.0 FMU")
 doc_case("fmu-is-system", _set(["instances", "plant", "fmu"], "iafc_circle.toml"), r"not an FMU")
 doc_case("decimation-zero", _set(["instances", "plant", "decimation"], 0), r"decimation = 0 must be an integer >= 1")
 doc_case("decimation-float", _set(["instances", "plant", "decimation"], 1.5), r"decimation = 1\.5")
