@@ -299,15 +299,18 @@ class Checker:
         if m.code == w.REFUSED_AUTH_REQUIRED:
             raise UserError(f"the robot at {where} requires a key: give --key-file")
         if m.code == w.REFUSED_AUTH_UNSUPPORTED:
-            raise UserError(f"the robot at {where} has no key: drop --key-file")
+            raise UserError(f"the robot at {where} cannot check this key (code 5): it has none (drop "
+                            f"--key-file) or another one")
         if m.code == w.REFUSED_BUSY:
             raise UserError(f"the robot at {where} is busy with another host's session: stop that host first")
         if m.code == w.OK:
             s.stop()
         self.lockstep = bool(m.flags & w.FLAG_LOCKSTEP)
         self.limits = dict(zip(w.WELCOME_VALUES, m.values))
-        self.period = self.limits["period"] if not self.lockstep else 1e-3
+        # (a real-time robot without a period fails the handshake row; the others use 1 ms)
+        self.period = self.limits["period"] if not self.lockstep and self.limits["period"] > 0.0 else 1e-3
         self.h = 1e-3 if self.lockstep else self.period
         # every wait for "no reply" well inside the session timeout (silence ends the session)
-        self.reply_timeout = min(self.reply_timeout, self.limits["session_timeout"] / 4)
+        if self.limits["session_timeout"] > 0.0:
+            self.reply_timeout = min(self.reply_timeout, self.limits["session_timeout"] / 4)
         time.sleep(0.002)

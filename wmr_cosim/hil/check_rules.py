@@ -26,11 +26,11 @@ def take(chk, s: Session, torques=T1, **kw):
     """A COMMAND the robot must take: lockstep, its reply (ack = seq, code 0, time + h); real
     time, the stream acknowledges it and reports its torques. Returns that measurement."""
     if chk.lockstep:
-        t = s.t
+        t, seq = s.t, kw.get("seq", w.seq_next(s.seq))
         m = s.step(torques, **kw)
-        need(m is not None, f"no reply to COMMAND seq {w.seq_next(s.seq) if 'seq' not in kw else kw['seq']}")
-        need(m.code == w.OK and m.ack == s.seq and abs(m.time - (t + s.h)) <= 1e-9,
-             f"reply {describe(m)} (expected ack {s.seq if 'seq' not in kw else kw['seq']}, code 0, t {t + s.h:.6g})")
+        need(m is not None, f"no reply to COMMAND seq {seq}")
+        need(m.code == w.OK and m.ack == seq and abs(m.time - (t + s.h)) <= 1e-9,
+             f"reply {describe(m)} (expected ack {seq}, code 0, t {t + s.h:.6g})")
         return m
     seq = s.send_command(torques, **kw)
     s.taken_at = time.perf_counter()
