@@ -2,7 +2,7 @@
 started from virtual environments made for the test session (never from the test's own).
 
 - ``wheel``: a venv with only the wmr-cosim wheel built from this checkout (and its
-  dependencies), as a user's worker machine has after ``pip install wmr-cosim==VERSION``;
+  dependencies), as a user's worker machine has after ``pip install wmr_cosim-VERSION-py3-none-any.whl``;
 - ``bare``: a venv with only dask, distributed and numpy (no wmr-cosim).
 
 Both pin dask and distributed to the versions of the test's environment, as a cluster must.

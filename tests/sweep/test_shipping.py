@@ -139,7 +139,8 @@ def test_the_probe_names_a_missing_module_and_the_version():
     assert bad["missing"] == "wmr_cosim_no_such_module" and bad["version"] is None
     msg = worker_problem("tcp://10.0.0.7:4000", bad, __version__)
     assert msg.startswith("Dask worker tcp://10.0.0.7:4000 (host ") and "\n" not in msg
-    assert "No module named 'wmr_cosim_no_such_module'" in msg and f"wmr-cosim=={__version__}" in msg
+    assert "No module named 'wmr_cosim_no_such_module'" in msg
+    assert f"install this client's wmr-cosim {__version__}" in msg and "pip install wmr_cosim-" in msg
     old = dict(ok, version="0.0.1")
     assert f"runs wmr-cosim 0.0.1 but this client runs wmr-cosim {__version__}" in \
         worker_problem("tcp://w:1", old, __version__)
