@@ -231,3 +231,24 @@ def test_fmi3_components_go_through_ssp_export_and_import(reference, tmp_path):
     assert again.instances["probe"].kind.label == "FMI 3.0 co-simulation"
     for name in ("oscillator.x0", "oscillator.x1", "probe.Float64_continuous_output"):
         np.testing.assert_array_equal(rows_again[name], rows[name])
+
+
+@pytest.mark.parametrize("version, interface", [(2, "ModelExchange"), (3, "ModelExchange"),
+                                                (3, "CoSimulation")])
+def test_a_session_resets_and_reuses_instances_of_the_new_kinds(reference, tmp_path, version, interface):
+    """Studies keep instances across runs (master/session.py): a reset BouncingBall, ME or FMI 3.0
+    CS, runs to the same rows as a fresh one."""
+    from wmr_cosim.master.session import Session
+
+    path = tmp_path / "bb.toml"
+    path.write_text(f'[system]\nstop = 3.0\nstep = 0.01\n[instances.ball]\n'
+                    f'fmu = "{reference.fmu(version, "BouncingBall")}"\ninterface = "{interface}"\n')
+    system = load_system(path)
+    fresh = system.run(out=False, progress=False)
+    with Session() as session:
+        first = system.run(out=False, progress=False, session=session)
+        again = system.run(out=False, progress=False, session=session)
+        assert (session.instantiated, session.reused) == (1, 1)
+    for name in fresh.dtype.names:
+        np.testing.assert_array_equal(first[name], fresh[name])
+        np.testing.assert_array_equal(again[name], fresh[name])
