@@ -133,14 +133,17 @@ def test_cli_interrupted_exits_130_with_its_message(loop_fmus, tmp_path):
     p = subprocess.Popen(_wmr_cosim() + ["run", str(ROOT / "systems" / "iafc_circle.toml"), "--quiet",
                                          "--realtime", "--fmus", str(loop_fmus), "--out", str(out)],
                          stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    partial = out.with_name("run.partial.csv")   # a run's rows, until it finishes
     deadline = time.monotonic() + 120
-    while time.monotonic() < deadline and not out.is_file():
+    # in the loop once rows arrive (a condition, not a delay a busy machine outlasts)
+    while time.monotonic() < deadline and p.poll() is None and (
+            not partial.is_file() or partial.read_bytes().count(b"\n") < 3):
         time.sleep(0.05)
-    time.sleep(0.5)
     p.send_signal(signal.SIGINT)
     stdout, stderr = p.communicate(timeout=120)
     assert p.returncode == 130, stderr
-    assert "wmr-cosim: interrupted; results up to t = " in stderr and str(out) in stderr
+    assert "wmr-cosim: interrupted; results up to t = " in stderr and str(partial) in stderr
+    assert not out.exists()   # an interrupted run leaves no CSV that looks finished
 
 
 @pytest.mark.slow
