@@ -6,6 +6,7 @@ with the all-FMU run within a tolerance, not bit for bit."""
 from __future__ import annotations
 
 import csv
+import json
 import os
 import select
 import shutil
@@ -93,21 +94,26 @@ def test_the_master_runs_against_the_c_robot(hil_fmus, tmp_path, c_robot, mode):
     ref = load_system(system_file(tmp_path, hil_fmus, "iafc_circle.toml", out="fmu.csv", stop=stop)).run(progress=False)
     port = c_robot(*(["--lockstep"] if mode == "lockstep" else []))
     path = system_file(tmp_path, hil_fmus, "iafc_circle_hil.toml", out=f"c_{mode}.csv")
+    js = tmp_path / f"c_{mode}.json"
     t0 = time.perf_counter()
-    done = _run(path, port, *(["--set", "plant.mode=realtime", "--realtime"] if mode == "realtime" else []))
+    done = _run(path, port, "--summary", str(js),
+                *(["--set", "plant.mode=realtime", "--realtime"] if mode == "realtime" else []))
     wall = time.perf_counter() - t0
     assert done.returncode == 0, done.stderr
     res = _rows(tmp_path / f"c_{mode}.csv")
     assert len(res["time"]) == len(ref["time"]) == 2001 and res["time"][-1] == pytest.approx(stop, abs=1e-9)
-    # The robot moved along the reference circle as the all-FMU plant did: Euler instead of RK4
-    # leaves it within 2 mm in lockstep (0.23 mm measured); real time adds one to two samples of
-    # delay and stale steps that depend on the machine's load: within 3 cm (5.9 mm measured).
+    link = json.loads(js.read_text())["links"]["plant"]
     dist = np.hypot(res["plant.x"] - ref["plant.x"], res["plant.y"] - ref["plant.y"])
-    travelled = float(np.hypot(np.diff(ref["plant.x"]), np.diff(ref["plant.y"])).sum())
-    print(f"{mode}: max distance from the all-FMU run {1e3 * dist.max():.3f} mm over {travelled:.3f} m, "
-          f"wall {wall:.2f} s; {done.stderr.strip().splitlines()[-1]}")
-    assert travelled > 0.5
-    assert dist.max() < (2e-3 if mode == "lockstep" else 30e-3)
-    assert dist.max() > 0.0            # its own plant answered, not a copy of the emulator's
-    if mode == "realtime":
-        assert wall > stop             # paced to the wall clock
+    travelled = float(np.hypot(np.diff(res["plant.x"]), np.diff(res["plant.y"])).sum())
+    print(f"{mode}: the C robot travelled {travelled:.3f} m; distance from the all-FMU run max "
+          f"{1e3 * dist.max():.3f} mm, final {1e3 * dist[-1]:.3f} mm; wall {wall:.2f} s; link {link['counters']}")
+    assert travelled > 0.5                 # its plant moved, along the circle (0.99 m in 2 s) ...
+    assert dist.max() > 0.0                # ... its own plant, not a copy of the emulator's
+    if mode == "lockstep":
+        # Euler instead of RK4: within 2 mm of the all-FMU run (0.23 mm measured); one reply per step
+        assert dist.max() < 2e-3 and link["counters"]["replies"] == 2001 and link["counters"]["lost"] == 0
+    else:
+        # One to two samples more delay and stale steps that depend on the machine's load: max
+        # 6-12 mm measured alone, 97 mm (final 23 mm) with two other test suites running.
+        assert dist[-1] < 0.05 and dist.max() < 0.15
+        assert link["counters"]["replies"] > 1000 and wall > stop    # streamed, paced to the wall clock
