@@ -52,6 +52,6 @@ def table(rows: list[Row], width: int = 44) -> str:
         o = textwrap.wrap(r.observed, width) or [""]
         for i in range(max(len(e), len(o))):
             lines.append(f"{r.rule if i == 0 else '':<{rw}}  {e[i] if i < len(e) else '':<{width}}  "
-                         f"{o[i] if i < len(o) else '':<{width}}  {('PASS' if r.ok else 'FAIL') if i == 0 else ''}")
+                         f"{o[i] if i < len(o) else '':<{width}}  {('PASS' if r.ok else 'FAIL') if i == 0 else ''}".rstrip())
     return "\n".join(lines)
 

@@ -523,7 +523,7 @@ def watchdog(chk) -> None:
         need(s.reply(wait_s(chk)) is not None, "the stream stopped with the watchdog")
         return f"zero torque {1e3 * zero:.1f} ms after the last COMMAND, streaming goes on"
     chk.row("watchdog", f"no COMMAND for watchdog ({1e3 * wd:g} ms; a stranger's do not count): zero torque "
-            "within 20 periods after it, the stream goes on", fn)
+            f"within max(50 ms, 20 periods) + {1e3 * chk.reply_timeout:g} ms after it, the stream goes on", fn)
 
 
 def session_timeout(chk) -> None:
