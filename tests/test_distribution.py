@@ -84,6 +84,8 @@ def test_wheel_holds_one_namespace_and_the_run_time_data(wheel):
         assert needed in names, needed
     shipped = {n.rsplit("/", 1)[1] for n in names if n.startswith("wmr_cosim/systems/") and n.endswith(".toml")}
     assert shipped == {p.name for p in (ROOT / "systems").glob("*.toml")}
+    docs = {n.rsplit("/", 1)[1] for n in names if n.startswith("wmr_cosim/docs/") and n.endswith(".md")}
+    assert docs == {p.name for p in (ROOT / "docs").glob("*.md")}   # what --help and errors name
 
 
 def test_every_command_works_from_the_wheel_in_any_folder(venv, user_dir):
@@ -130,6 +132,8 @@ def test_every_command_works_from_the_wheel_in_any_folder(venv, user_dir):
     _run([bin_ / "wmr-cosim", "import-ssp", "iafc.ssp", "imported/iafc.toml"], user_dir, env=env)
     _run([bin_ / "wmr-cosim", "validate", "imported/iafc.toml"], user_dir, env=env)
     assert "LD_PRELOAD" in _run([bin_ / "wmr-cosim", "host-env"], user_dir, env=env).stdout
+    page = Path(_run([bin_ / "wmr-cosim", "docs", "hil"], user_dir, env=env).stdout.strip())
+    assert page.is_file() and venv in page.parents
     emu = _run([bin_ / "wmr-cosim", "emulate-hardware", "--port", "0", "--lockstep", "--duration", "0.3",
                 "--params-from", system], user_dir, env=env)
     assert "emulator stopped" in emu.stdout

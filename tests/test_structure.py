@@ -41,7 +41,7 @@ LAYERS = {
     "wmr_cosim.cli": 6,
 }
 #: data packages (shipped TOML files), mapped into wmr_cosim by pyproject's package-dir
-DATA_PACKAGES = ("wmr_cosim.systems", "wmr_cosim.studies")
+DATA_PACKAGES = ("wmr_cosim.systems", "wmr_cosim.studies", "wmr_cosim.docs")
 MAX_LINES = 80
 
 

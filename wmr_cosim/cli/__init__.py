@@ -11,6 +11,7 @@ the parser and binds their handlers (``set_defaults(handler=...)``):
 * :mod:`.hil`: ``emulate-hardware`` (:mod:`wmr_cosim.hil`);
 * :mod:`.info`: ``info``, an FMU's or a system file's variables;
 * :mod:`.check`: ``check-hardware``, a robot side's conformance to protocol v2 (:mod:`wmr_cosim.hil.check`);
+* :mod:`.docs`: ``docs``, the documentation pages shipped in the wheel;
 * :mod:`.common`: what they share (``--fmus``, ``--debug``, loading a system file);
 * ``__main__``: ``python -m wmr_cosim.cli``;
 * :mod:`.app`: the parser assembled from the modules above, ``--version`` and the error handling.

@@ -5,18 +5,19 @@ numpy and the master, which takes a noticeable part of a second on a busy machin
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 
 from wmr_cosim import __version__
 
 from wmr_cosim.master.errors import UserError, os_error
 
-from . import check, fmus, hil, info, paper, run, ssp, sweep
+from . import check, docs, fmus, hil, info, paper, run, ssp, sweep
 
 #: The subcommands' registration, in the order ``wmr-cosim --help`` lists them (and the
 #: invalid-choice error names them): that of the single parser this replaced.
 _REGISTER = (run.register, fmus.register, ssp.register_export, paper.register, ssp.register_import,
-             sweep.register, hil.register, info.register, check.register)
+             sweep.register, hil.register, info.register, check.register, docs.register)
 
 
 #: ``--help`` examples of the commands whose module gives none (argparse epilogs).
@@ -88,6 +89,9 @@ def main(argv: list[str] | None = None, *, as_program: bool = False) -> int:
             raise
         print("wmr-cosim: interrupted", file=sys.stderr)
         return 130
+    except BrokenPipeError:   # `wmr-cosim ... | head`: the reader has what it wanted
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())   # no error at exit's flush
+        return 0
     except OSError as e:
         if args.debug or e.filename is None:
             raise

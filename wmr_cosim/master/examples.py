@@ -14,13 +14,16 @@ from pathlib import Path
 
 from .errors import UserError
 
+#: what ``wmr-cosim examples`` copies
 KINDS = ("systems", "studies")
+#: every shipped data folder (the documentation too: ``wmr-cosim docs``)
+DATA = (*KINDS, "docs")
 
 
 def shipped_dir(kind: str) -> Path:
     """The folder of the shipped ``systems`` or ``studies`` (a real folder: pip never installs zipped)."""
-    if kind not in KINDS:
-        raise ValueError(f"kind must be one of {KINDS}, not {kind!r}")
+    if kind not in DATA:
+        raise ValueError(f"kind must be one of {DATA}, not {kind!r}")
     try:
         return Path(str(importlib.resources.files(f"wmr_cosim.{kind}")))
     except ModuleNotFoundError:
@@ -33,7 +36,7 @@ def shipped_dir(kind: str) -> Path:
 
 
 def shipped_files(kind: str) -> list[Path]:
-    return sorted(shipped_dir(kind).glob("*.toml"))
+    return sorted(shipped_dir(kind).glob("*.md" if kind == "docs" else "*.toml"))
 
 
 def shipped_system(name: str) -> Path:
@@ -42,6 +45,15 @@ def shipped_system(name: str) -> Path:
     if not path.is_file():
         known = ", ".join(p.stem for p in shipped_files("systems"))
         raise UserError(f"no shipped system named {name!r}; the shipped systems are {known}")
+    return path
+
+
+def shipped_doc(name: str) -> Path:
+    """The shipped documentation page ``name`` (``hil`` or ``hil.md``)."""
+    path = shipped_dir("docs") / f"{name.removesuffix('.md')}.md"
+    if not path.is_file():
+        known = ", ".join(p.stem for p in shipped_files("docs"))
+        raise UserError(f"no documentation page named {name!r}; the pages are {known}")
     return path
 
 
