@@ -39,22 +39,23 @@ def shipped_files(kind: str) -> list[Path]:
     return sorted(shipped_dir(kind).glob("*.md" if kind == "docs" else "*.toml"))
 
 
+def _shipped(kind: str, name: str, what: str) -> Path:
+    suffix = ".md" if kind == "docs" else ".toml"
+    path = shipped_dir(kind) / f"{name.removesuffix(suffix)}{suffix}"
+    if not path.is_file():
+        known = ", ".join(p.stem for p in shipped_files(kind))
+        raise UserError(f"no {what} named {name!r}; the {what.split()[-1]}s are {known}")
+    return path
+
+
 def shipped_system(name: str) -> Path:
     """The shipped system file ``name`` (without ``.toml``), e.g. ``iafc_circle``."""
-    path = shipped_dir("systems") / f"{name}.toml"
-    if not path.is_file():
-        known = ", ".join(p.stem for p in shipped_files("systems"))
-        raise UserError(f"no shipped system named {name!r}; the shipped systems are {known}")
-    return path
+    return _shipped("systems", name, "shipped system")
 
 
 def shipped_doc(name: str) -> Path:
     """The shipped documentation page ``name`` (``hil`` or ``hil.md``)."""
-    path = shipped_dir("docs") / f"{name.removesuffix('.md')}.md"
-    if not path.is_file():
-        known = ", ".join(p.stem for p in shipped_files("docs"))
-        raise UserError(f"no documentation page named {name!r}; the pages are {known}")
-    return path
+    return _shipped("docs", name, "documentation page")
 
 
 def copy_examples(dest: Path, *, force: bool = False, build: bool = True, log=None) -> list[Path]:
