@@ -46,6 +46,17 @@ class WmrPlant(ComponentSlave):
         component.set_state(state)
         return component
 
+    def enter_initialization_mode(self):
+        # In initialization mode the outputs already follow the parameters set before it (x0,
+        # y0, phi0): a host that exchanges values then (libcosim) gives the controllers the
+        # robot's real start, so their initial outputs match. Built again when it ends.
+        super().enter_initialization_mode()
+        try:
+            self.component = self.make_component(self._make_params())
+            self._refresh_outputs()
+        except Exception:  # noqa: BLE001 - a bad parameter is reported when initialization ends
+            pass
+
     def component_outputs(self, t):
         return self.component.outputs()
 
