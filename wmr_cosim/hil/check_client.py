@@ -244,7 +244,10 @@ class Checker:
         self.period = self.h = 1e-3
         self.limits: dict[str, float] = {}
 
-    def peer(self, bind_host: str = "") -> Peer:
+    def peer(self, bind_host: str | None = None) -> Peer:
+        """A socket of the checker: on loopback bound to 127.0.0.1 (nothing beyond it sees it)."""
+        if bind_host is None:
+            bind_host = "127.0.0.1" if self.target[0].startswith("127.") else ""
         p = Peer(self.target, self.key, bind_host)
         self.peers.append(p)
         return p
