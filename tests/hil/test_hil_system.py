@@ -120,9 +120,11 @@ def test_disconnection_mid_run_stops_cleanly_with_partial_results(hil_fmus, tmp_
     print(f"after {time.perf_counter() - t0:.2f} s: {msg}")
     assert time.perf_counter() - t0 < 5.0
     assert "instance 'plant'" in msg and "link to hardware at udp://127.0.0.1" in msg
-    assert "lost" in msg and "zero torque" in msg and "cut.csv" in msg
-    assert e.value.instance == "plant" and e.value.results_path == tmp_path / "cut.csv"
-    times = np.loadtxt(tmp_path / "cut.csv", delimiter=",", skiprows=1, usecols=0)
+    # a failed run's rows are in NAME.partial.csv; NAME.csv is only ever a finished run's
+    assert "lost" in msg and "zero torque" in msg and "cut.partial.csv" in msg
+    assert e.value.instance == "plant" and e.value.results_path == tmp_path / "cut.partial.csv"
+    assert not (tmp_path / "cut.csv").exists()
+    times = np.loadtxt(tmp_path / "cut.partial.csv", delimiter=",", skiprows=1, usecols=0)
     # every step up to the cut is on disk: the emulator's last reply ended at t = 0.5 - h,
     # then the FMU held that measurement for a few steps until the link timed out
     print(f"results on disk from t = {times[0]:g} to {times[-1]:g} s ({len(times)} rows)")
