@@ -34,7 +34,7 @@ def test_the_worker_messages_carry_the_advice_of_this_installation():
     assert msg.startswith("Dask worker tcp://10.0.0.7:40233 (host node7, pid 5121, Python 3.11.7) cannot import "
                           f"wmr_cosim (ModuleNotFoundError: No module named 'wmr_cosim'); install this client's "
                           f"wmr-cosim {__version__} in the worker's environment: ")
-    assert msg.endswith("(README: Running on a cluster)") and install_advice(__version__) in msg
+    assert msg.endswith("(docs/sweeps.md: Running on a cluster)") and install_advice(__version__) in msg
     assert wheel_name(__version__) in msg and "==" not in msg
     old = worker_problem("tcp://10.0.0.7:40233", {**info, "missing": False, "version": "0.1.0"}, __version__)
     assert f"runs wmr-cosim 0.1.0 but this client runs wmr-cosim {__version__}; install the client's" in old

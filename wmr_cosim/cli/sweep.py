@@ -29,7 +29,7 @@ def register(sub) -> None:
     sw.add_argument("--scheduler", metavar="tcp://HOST:PORT",
                     help=f"use an existing Dask cluster (its workers need only this wmr-cosim's wheel, "
                          f"`pip install wmr_cosim-{__version__}-py3-none-any.whl`, on the same Python; "
-                         f"README: Running on a cluster)")
+                         f"docs/sweeps.md: Running on a cluster)")
     add_fmus(sw)
     sw.add_argument("--quiet", action="store_true", help="no progress bar, no summary")
     add_debug(sw)

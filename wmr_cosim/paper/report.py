@@ -170,7 +170,7 @@ def _claims_lines(metrics: dict) -> list[str]:
             "(Figures 9 and 10). The ablation below shows where IN matters.",
             "- Our absolute errors without disturbance are well below the paper's (AFC and IAFC about 10×, F&L "
             "far more): the paper's metric, circle and initial conditions are unknown, and our reference heading "
-            "is the constraint-consistent one (README, model decisions 4 and 5; the section \"Which reading of "
+            "is the constraint-consistent one (docs/reproduction.md, model decisions 4 and 5; the section \"Which reading of "
             "the paper gives its magnitudes?\" below measures the alternatives).", ""]
 
 
@@ -244,7 +244,7 @@ _ASSUMPTIONS = (
     "- \"With disturbance\" = constant 6 N·m and harmonic 3 sin(0.5 t) + 3, 3 sin(0.5 t + π) + 3 N·m "
     "together.",
     "- Metric: 100 · mean |error| / max |reference| over t ≥ 5 s; heading error wrapped, divided by π.",
-    "- RAC gains all 10; α = 1 on the feedback part of the lateral command (README decision 5).",
+    "- RAC gains all 10; α = 1 on the feedback part of the lateral command (docs/reproduction.md, decision 5).",
     "- F&L gains k<sub>1</sub> = 5 1/s, k<sub>2</sub> = 25 1/m², k<sub>3</sub> = 10 1/m, "
     "k<sub>4</sub> = 20 1/s (not in the paper).", "")
 

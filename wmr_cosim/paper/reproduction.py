@@ -355,7 +355,7 @@ def assumptions_lines(rows: list[dict]) -> list[str]:
     paper = " | ".join(f"{PAPER_TABLE1[key][3]:.2f}" for key in keys)
     lines = ["## Which reading of the paper gives its magnitudes? (average %, h = 1 ms, in-process loop)", "",
              "The paper's undisturbed errors are about 0.3 %; ours are 0.04 % (AFC, IAFC). One change at a time "
-             "from our defaults (README, model decisions), measured:", "",
+             "from our defaults (docs/reproduction.md, model decisions), measured:", "",
              "| assumption | " + " | ".join(f"{c} {k}" for c, k in keys) + " |", "|---" * (len(keys) + 1) + "|",
              f"| **the paper's Table 1** | {paper} |"]
     for row in rows:

@@ -269,7 +269,7 @@ def worker_problem(address: str, info: dict, version: str) -> str | None:
     if info.get("missing"):
         return (f"{where} cannot import {info['module']} ({info['error']}); install this client's "
                 f"wmr-cosim {version} in the worker's environment: {install_advice(version)} "
-                f"(README: Running on a cluster)")
+                f"(docs/sweeps.md: Running on a cluster)")
     if info.get("version") != version:
         return (f"{where} runs wmr-cosim {info.get('version')} but this client runs "
                 f"wmr-cosim {version}; install the client's on every worker: {install_advice(version)}")

@@ -5,7 +5,7 @@ Each worker keeps one :class:`wmr_cosim.master.engine.Session` across its runs
 (:func:`wmr_cosim.sweep.execute_run`).  What a worker gets (nothing by hand but this
 client's wheel, ``pip install wmr_cosim-<version>-py3-none-any.whl``: no package index has
 wmr-cosim, and the message for a worker without it names the wheel file or the ``pip wheel``
-command, :func:`wmr_cosim.sweep.worker.install_advice`; see the README, "Running on a cluster"): the study's
+command, :func:`wmr_cosim.sweep.worker.install_advice`; see docs/sweeps.md, "Running on a cluster"): the study's
 system files as text and its FMUs as bytes, read once on the client and keyed by their
 SHA-256; a worker plugin (:func:`wmr_cosim.sweep.worker._files_plugin`, also run on workers
 that join later) writes them under the worker's ``local_directory``
@@ -104,7 +104,7 @@ class DaskBackend:
         except TimeoutError:
             raise UserError(f"--scheduler {self.scheduler}: no Dask worker connected within "
                             f"{WORKER_WAIT_TIMEOUT:g} s; start one with `dask worker "
-                            f"{self.scheduler}` (README: Running on a cluster)") from None
+                            f"{self.scheduler}` (docs/sweeps.md: Running on a cluster)") from None
 
     def _ship_files(self, client, plugin: str, todo: list[dict]) -> None:
         """Register the plugin that writes the files of ``todo`` on every worker."""
@@ -251,4 +251,4 @@ def _check_pythons(client) -> None:
             raise UserError(f"{who} runs Python {py} but this client runs Python {here}; use "
                             f"the same Python {'.'.join(here.split('.')[:2])} on the client, "
                             f"the scheduler and every worker (the study's task code goes to "
-                            f"them as bytecode; README: Running on a cluster)")
+                            f"them as bytecode; docs/sweeps.md: Running on a cluster)")
