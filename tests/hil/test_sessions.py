@@ -3,6 +3,7 @@ robot side's limits and the host's stall detection (issues 31 and 25)."""
 from __future__ import annotations
 
 import socket
+import struct
 import threading
 import time
 
@@ -158,13 +159,17 @@ class Attacker:
 
     def run(self):
         while not self.stop.is_set():
-            robot = self.emu.robot
-            if robot.peer is not None:
-                to_robot, to_host = self.datagrams()
+            peer = self.emu.robot.peer   # read once: the emulator's thread ends sessions meanwhile
+            if peer is not None:
+                try:
+                    to_robot, to_host = self.datagrams()
+                except (TypeError, struct.error):   # the session ended while it was read: next round
+                    time.sleep(self.period)
+                    continue
                 for d in to_robot:
                     self.sock.sendto(d, self.emu.address)
                 for d in to_host:
-                    self.sock.sendto(d, ("127.0.0.1", robot.peer[1]))
+                    self.sock.sendto(d, ("127.0.0.1", peer[1]))
                 self.sent += len(to_robot) + len(to_host)
             time.sleep(self.period)
 
