@@ -28,7 +28,7 @@ import numpy as np
 
 from wmr_cosim.fmi import transfer_type
 
-from .instance import InstanceAdapter, extract, fmu_key, in_this_interpreter
+from .instance import InstanceAdapter, extract, fmu_key, in_this_interpreter, instantiate_or_fail
 from .layout import KIND_OF_TYPE
 
 #: FMI 3.0 type -> the fmpy method suffix (getFloat64, setInt32, ...).
@@ -129,8 +129,6 @@ class GenericAdapter(InstanceAdapter):
     def open(cls, inst, system_path, callbacks, session, current, t_start: float, t_stop: float):
         from wmr_cosim.fmi import new_slave
 
-        from .errors import instantiate_failed
-
         name, md = inst.name, inst.model_description
         current[:] = [name, "instantiate"]
         reused = session.take(name, inst.fmu) if session is not None else None
@@ -142,13 +140,8 @@ class GenericAdapter(InstanceAdapter):
             current[1] = "reset"
             reused.reset()
         else:
-            try:
-                adapter.instantiate(callbacks)
-            except Exception as e:
-                slave.freeLibrary()
-                del callbacks.targets[name]
-                raise instantiate_failed(system_path, name, inst.fmu.name, e, adapter.last_log(),
-                                         t_start) from None
+            instantiate_or_fail(adapter, callbacks, system_path, inst, t_start,
+                                lambda: adapter.instantiate(callbacks))
         adapter.setup(inst, current, t_start, t_stop)
         return adapter
 

@@ -97,8 +97,6 @@ class InstanceAdapter:
         tracks the FMI call in progress for error messages."""
         from wmr_cosim.fmi import new_slave
 
-        from .errors import instantiate_failed
-
         name, md = inst.name, inst.model_description
         current[:] = [name, "instantiate"]
         hold_gil = in_this_interpreter(md)
@@ -114,13 +112,8 @@ class InstanceAdapter:
             slave = new_slave(md, extract(inst.fmu), name)
             adapter = cls(name, slave, inst.decimation, inst.fmu, hold_gil)
             callbacks.targets[name] = adapter
-            try:
-                slave.instantiate(callbacks=callbacks.functions, loggingOn=True)
-            except Exception as e:
-                slave.freeLibrary()
-                del callbacks.targets[name]
-                raise instantiate_failed(system_path, name, inst.fmu.name, e, adapter.last_log(),
-                                         t_start) from None
+            instantiate_or_fail(adapter, callbacks, system_path, inst, t_start,
+                                lambda: slave.instantiate(callbacks=callbacks.functions, loggingOn=True))
         adapter.setup(inst, current, t_start, t_stop)
         return adapter
 
@@ -320,6 +313,20 @@ def raw_untyped(slave, name: str, hold_gil: bool = False):
     fn = getattr((ctypes.PyDLL if hold_gil else ctypes.CDLL)(dll._name, handle=dll._handle), name)
     fn.restype = typed.restype   # fmi2Status, an int
     return fn
+
+
+def instantiate_or_fail(adapter, callbacks, system_path, inst, t_start: float, instantiate) -> None:
+    """``instantiate()``; if it fails, free the library, forget the adapter and raise the
+    one-line error naming the instance and the FMU's last log message."""
+    from .errors import instantiate_failed
+
+    try:
+        instantiate()
+    except Exception as e:
+        adapter.slave.freeLibrary()
+        del callbacks.targets[adapter.name]
+        raise instantiate_failed(system_path, adapter.name, inst.fmu.name, e, adapter.last_log(),
+                                 t_start) from None
 
 
 def in_this_interpreter(md) -> bool:
