@@ -73,6 +73,30 @@ def test_lockstep_against_the_emulator_equals_the_all_fmu_run(hil_fmus, tmp_path
     assert emu.stats.steps == 5000 and emu.stats.malformed == 0
 
 
+def test_lockstep_summary_under_loss_adds_up(hil_fmus, tmp_path, emulator):
+    """Issue 25: with 5 % loss, sampled FMU timing put 56.46 s inside the FMUs of a 54.22 s loop
+    and the overhead at 0.0. A lost datagram costs a retry timeout, so the link's call time is
+    heavy-tailed: a system with a hardware link is timed on every call."""
+    from wmr_cosim.hil.emulator import make_params
+
+    emu = emulator(params=make_params(_plant_params()), lockstep=True, loss=5.0, seed=3)
+    system = load_system(system_file(tmp_path, hil_fmus, "iafc_circle_hil.toml", out="loss.csv", stop=1.0,
+                                     plant={"port": emu.address[1]}))
+    res = system.run(progress=False)
+    st = system.stats
+    d = st.to_dict()
+    retries = d["links"]["plant"]["counters"]["retries"]
+    print(f"lockstep, 5 % loss, 1 s: loop {st.loop_time:.3f} s, inside FMUs {st.fmu_time:.3f} s, "
+          f"overhead {st.overhead:.3f} s, retries {retries}")
+    assert len(res) == 1001 and retries > 0
+    assert d["fmu_time_stride"] == 1
+    assert 0.0 < st.fmu_time <= st.loop_time
+    assert st.fmu_time_by_instance["plant"] == pytest.approx(d["times"]["fmu"] - sum(
+        v for k, v in st.fmu_time_by_instance.items() if k != "plant"), rel=1e-12)
+    assert 0.0 < st.overhead == pytest.approx(st.loop_time - st.fmu_time, rel=1e-9)
+    assert "every call timed" in st.summary()[1]
+
+
 @pytest.mark.slow
 def test_realtime_with_10_percent_loss_still_tracks_the_circle(hil_fmus, tmp_path, emulator_process):
     stop = 5.0

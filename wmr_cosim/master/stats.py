@@ -27,6 +27,7 @@ class RunStats:
     setup_time: float = 0.0        # extract, instantiate, initialize
     loop_time: float = 0.0         # the stepping loop, recording and pacing waits included
     fmu_time: float = 0.0          # inside FMU calls during the loop (sampled)
+    fmu_time_stride: int = 1       # the calls were timed one in this many (1: every call)
     fmu_time_by_instance: dict[str, float] = field(default_factory=dict)
     record_time: float = 0.0       # block work in the loop: rows to the CSV writer, NaN check, progress
     finish_time: float = 0.0       # after the loop: last rows to disk, FMUs freed
@@ -75,7 +76,7 @@ class RunStats:
             f"{self.steps} steps of {self.step:g} s to t = {self.t_end:g} s in "
             f"{self.loop_time:.3f} s wall ({self.realtime_ratio:.1f}x real time), "
             f"set-up {self.setup_time:.3f} s, finish {self.finish_time:.3f} s",
-            f"inside FMUs {self.fmu_time:.3f} s (sampled; "
+            f"inside FMUs {self.fmu_time:.3f} s ({self._timed_how()}; "
             + ", ".join(f"{k} {v:.3f}" for k, v in self.fmu_time_by_instance.items())
             + f"); master overhead {self.overhead_per_step_us:.1f} us/step "
             f"({100 * self.overhead / busy if busy else 0:.0f} % of the "
@@ -91,6 +92,9 @@ class RunStats:
             lines.append(_link_line(name, link))
         return lines
 
+    def _timed_how(self) -> str:
+        return "every call timed" if self.fmu_time_stride <= 1 else f"sampled, 1 call in {self.fmu_time_stride}"
+
     def to_dict(self, *, system: str | Path | None = None, error: str | None = None) -> dict:
         """The run summary as plain JSON types (``wmr-cosim run --summary FILE.json``).
 
@@ -101,6 +105,7 @@ class RunStats:
         ``block_work``, ``pacing_wait``, ``gc``), ``realtime_ratio`` (simulated s per wall s of the
         loop), ``realtime_factor`` (the pacing asked for, None if unpaced), ``overhead_per_step``,
         ``overhead_fraction`` (of the loop's time not spent waiting), ``fmu_time_by_instance``,
+        ``fmu_time_stride`` (FMU calls were timed one in this many and scaled; 1: every call),
         ``pacing`` (None unless paced: ``period``, ``spin``, ``overrun_threshold``, ``releases``,
         ``overruns``, ``overruns_per_10000``, ``finished_late`` (steps whose work ended more than the
         threshold after the next release: the count before issue 17), ``overrun_causes`` (``work``,
@@ -133,6 +138,7 @@ class RunStats:
             "overhead_per_step": self.overhead / self.steps if self.steps else None,
             "overhead_fraction": self.overhead / busy if busy else None,
             "fmu_time_by_instance": dict(self.fmu_time_by_instance),
+            "fmu_time_stride": self.fmu_time_stride,
             "pacing": self.pacing,
             "links": self.links,
         }
