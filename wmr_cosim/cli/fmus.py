@@ -11,8 +11,12 @@ from .common import add_debug
 def register(sub) -> None:
     """Add ``build``, ``examples`` and ``host-env`` to the subparsers ``sub``."""
     b = sub.add_parser("build", help="build the project's FMUs")
-    b.add_argument("--out", type=Path, default=Path("build/fmus"), metavar="DIR",
-                   help="output folder (default build/fmus under the current folder)")
+    b.add_argument("--out", type=Path, default=None, metavar="DIR",
+                   help="output folder (default build/fmus under the current folder, build/fmus3 "
+                        "with --fmi-version 3)")
+    b.add_argument("--fmi-version", type=int, choices=(2, 3), default=2, metavar="{2,3}",
+                   help="build FMI 2.0 (pythonfmu, the default) or FMI 3.0 (pythonfmu3) "
+                        "co-simulation FMUs of the same blocks")
     add_debug(b)
     b.set_defaults(handler=_cmd_build)
 
@@ -31,9 +35,16 @@ def register(sub) -> None:
 
 
 def _cmd_build(args) -> int:
+    import importlib.util
+
+    from wmr_cosim.errors import UserError
     from wmr_cosim.fmus.build import build_all
 
-    for p in build_all(args.out):
+    if args.fmi_version == 3 and importlib.util.find_spec("pythonfmu3") is None:
+        raise UserError(f"wmr-cosim build --fmi-version 3: pythonfmu3 is not installed in {sys.executable}; "
+                        f"install it with `{sys.executable} -m pip install \"pythonfmu3>=0.3.4\"` "
+                        f"(or the wmr-cosim[interop] extra)")
+    for p in build_all(args.out, fmi_version=args.fmi_version):
         print(p)
     return 0
 

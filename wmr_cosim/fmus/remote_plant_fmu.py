@@ -47,6 +47,10 @@ class RemotePlant(ComponentSlave):
         "tau_d_l": "disturbance torque, left wheel (sent to the hardware, which may inject it)",
         **{n: f"measured {n} (from the hardware)" for n in plant.PLANT_OUTPUTS},
     }
+    #: as FMI 3.0 (fmus/fmi3_base.py): the link's counters are UInt64 (hil_local_port stays Int64),
+    #: and no rebuild when the first step shows the start time (the link connects at initialisation)
+    fmi3_types = {f"hil_{name}": "UInt64" for name in hil.COUNTERS}
+    rebuild_for_start_time = False
 
     def _register_all(self) -> None:
         super()._register_all()
