@@ -15,7 +15,11 @@ def register(sub) -> None:
     """Add ``emulate-hardware`` to the subparsers ``sub``."""
     eh = sub.add_parser("emulate-hardware", help="serve the plant behind the RemotePlant UDP protocol "
                         "(docs/hil.md), with fault injection")
-    eh.add_argument("--port", type=_port, required=True, metavar="P", help="UDP port (0: any free port; printed)")
+    eh.add_argument("--transport", choices=("udp", "ros2"), default="udp",
+                    help="udp: wmr-cosim's protocol 2 (default); ros2: a ROS 2 node with a ros2_control "
+                    "robot's topics (docs/hil.md, Pointing RemotePlant at a ROS 2 robot)")
+    eh.add_argument("--port", type=_port, default=None, metavar="P",
+                    help="UDP port (0: any free port; printed); required with --transport udp")
     eh.add_argument("--host", default="127.0.0.1", help="address to bind (default 127.0.0.1, loopback only)")
     eh.add_argument("--lockstep", action="store_true", help="step once per command (default: real time)")
     eh.add_argument("--period", type=float, default=1e-3, metavar="S", help="real-time plant step [s] (default 0.001)")
@@ -39,6 +43,7 @@ def register(sub) -> None:
     eh.add_argument("--summary", type=Path, metavar="FILE.json", help="write the emulator's counters and "
                     "timing as JSON when it stops")
     add_robot_options(eh)
+    add_ros2_options(eh)
     add_debug(eh)
     eh.set_defaults(handler=_cmd_emulate_hardware)
 
@@ -59,6 +64,22 @@ def add_robot_options(p) -> None:
                    help="a key shared with the host (at least 16 bytes): every datagram authenticated")
     p.add_argument("--allow-unauthenticated", action="store_true",
                    help="allow binding beyond loopback without a key")
+
+
+def add_ros2_options(p) -> None:
+    """--transport ros2: the topics, joints and domain, named and defaulted as RemotePlant's."""
+    from wmr_cosim.components.hil_link import HilParams
+
+    d = HilParams()
+    g = p.add_argument_group("--transport ros2 (defaults: RemotePlant's ros_* parameters)")
+    g.add_argument("--step", type=float, default=1e-3, metavar="S",
+                   help="lockstep: the plant's step per command [s] (the system's step; default 0.001)")
+    for name in ("ros_domain_id", "ros_namespace", "ros_command_topic", "ros_joint_state_topic",
+                 "ros_pose_topic", "ros_pose_type", "ros_joints", "ros_profile"):
+        g.add_argument("--" + name.replace("_", "-"), type=type(getattr(d, name)), default=getattr(d, name),
+                       metavar="X", help=f"as RemotePlant's {name} (default {getattr(d, name)!r})")
+    g.add_argument("--no-effort", action="store_true",
+                   help="publish JointState without efforts (a robot without torque sensing)")
 
 
 def robot_options(args) -> dict:
@@ -96,6 +117,10 @@ def _cmd_emulate_hardware(args) -> int:
         if not eq:
             raise UserError(f"--set {item!r}: expected NAME=VALUE, e.g. --set phi0=1.54")
         values[key.strip()] = value.strip()
+    if args.transport == "ros2":
+        return _serve_ros2(args, make_params(values))
+    if args.port is None:
+        raise UserError("emulate-hardware: give --port P (0: any free port) for --transport udp")
     try:
         emu = HardwareEmulator(make_params(values), host=args.host, port=args.port, lockstep=args.lockstep,
                                period=args.period, loss=args.loss, delay=args.delay, jitter=args.jitter,
@@ -128,6 +153,42 @@ def _cmd_emulate_hardware(args) -> int:
         except OSError as e:
             print(f"wmr-cosim: warning: cannot write the summary {args.summary} ({e.strerror or e})",
                   file=sys.stderr)
+    _say(f"wmr-cosim: emulator stopped ({why[0]}): {emu.stats.summary()}")
+    return 0
+
+
+def _serve_ros2(args, params) -> int:
+    """emulate-hardware --transport ros2: the node of wmr_cosim.hil.emulator_ros2 until SIGTERM,
+    Ctrl-C or --duration; its counters on the last line."""
+    import signal
+
+    from wmr_cosim.components.hil_link import HilParams
+    from wmr_cosim.hil.emulator_ros2 import Ros2Emulator
+
+    try:
+        topics = HilParams(transport="ros2", **{n: getattr(args, n) for n in (
+            "ros_domain_id", "ros_namespace", "ros_command_topic", "ros_joint_state_topic", "ros_pose_topic",
+            "ros_pose_type", "ros_joints", "ros_profile")})
+        emu = Ros2Emulator(params, lockstep=args.lockstep, period=args.period, step=args.step, topics=topics,
+                           effort=not args.no_effort, tau_max=args.tau_max, watchdog=args.watchdog)
+    except ValueError as e:
+        raise UserError(f"emulate-hardware --transport ros2: {e}") from None
+    why = ["duration"] if args.duration is not None else ["stop"]
+
+    def on_sigterm(signum, frame):
+        why[0] = "SIGTERM"
+        emu.stop()
+
+    old_term = signal.signal(signal.SIGTERM, on_sigterm)
+    try:
+        with emu:
+            _say(f"wmr-cosim: {emu.describe()}; Ctrl-C stops")
+            try:
+                emu.serve(duration=args.duration)
+            except KeyboardInterrupt:
+                why[0] = "Ctrl-C"
+    finally:
+        signal.signal(signal.SIGTERM, old_term)
     _say(f"wmr-cosim: emulator stopped ({why[0]}): {emu.stats.summary()}")
     return 0
 

@@ -1,10 +1,11 @@
-"""The ``RemotePlant`` FMU: the ``WmrPlant`` interface served by hardware over UDP.
+"""The ``RemotePlant`` FMU: the ``WmrPlant`` interface served by hardware over UDP or ROS 2.
 
 Same inputs (``tau_r``, ``tau_l``, ``tau_d_r``, ``tau_d_l``) and outputs
 (``wmr_cosim.components.plant.PLANT_OUTPUTS``) as ``WmrPlant``; its parameters are the link's
-(``wmr_cosim.components.hil.HilParams``: host, port, mode, timeouts, retries). Each ``doStep`` sends
-the torque commands to the hardware and returns the measured outputs (``docs/hil.md`` has
-the message layout). Link diagnostics are *local* variables (not part of the interface,
+(``wmr_cosim.components.hil.HilParams``: transport, host, port, mode, timeouts, retries, the ROS 2
+topics and joints). Each ``doStep`` sends the torque commands to the hardware and returns the
+measured outputs: ``transport = "udp"``, wmr-cosim's protocol 2; ``"ros2"``, the topics of a
+ros2_control robot (rclpy is imported only then; ``docs/hil.md`` has both). Link diagnostics are *local* variables (not part of the interface,
 recordable by the master with ``record = [...]``): ``hil_<counter>`` for every counter of
 ``wmr_cosim.components.hil.COUNTERS``, ``hil_local_port``, ``hil_rtt``, ``hil_rtt_mean``,
 ``hil_rtt_max``, ``hil_rtt_p50``, ``hil_rtt_p99``, ``hil_rtt_p999`` and ``hil_hw_time``; the
@@ -34,7 +35,8 @@ class RemotePlant(ComponentSlave):
     """The WMR plant on real (or emulated) hardware behind the wmr-cosim UDP protocol."""
 
     description = ("Wheeled mobile robot on hardware in the loop: torque commands out and measured "
-                   "outputs back over UDP (wmr-cosim protocol v2; interface of WmrPlant)")
+                   "outputs back over UDP (wmr-cosim protocol v2) or ROS 2 topics (ros2_control); "
+                   "interface of WmrPlant")
     params_class = hil.HilParams
     input_names = plant.PLANT_INPUTS
     input_units = {n: "N.m" for n in plant.PLANT_INPUTS}
@@ -83,18 +85,18 @@ class RemotePlant(ComponentSlave):
                 getter=(lambda q=q: float(link().rtt_percentile(q)) if self._online() else 0.0)))
 
     def _online(self) -> bool:
-        return isinstance(self.component, hil.HilLink)
+        return isinstance(self.component, hil.HardwareLink)
 
     # -- component -----------------------------------------------------------------------------
     def make_component(self, params):
         old = getattr(self, "component", None)
-        if isinstance(old, hil.HilLink):
+        if isinstance(old, hil.HardwareLink):
             old.close(self._time)
         if not self._initialized:
             # Instantiation only: no socket, outputs at WmrPlant's defaults (the model
             # description's start values).
             return _Offline()
-        return hil.HilLink(params, _Offline.OUTPUTS)
+        return hil.open_link(params, _Offline.OUTPUTS)
 
     def exit_initialization_mode(self):
         super().exit_initialization_mode()

@@ -1,0 +1,642 @@
+"""Hardware in the loop, host side, the ROS 2 transport (``transport = "ros2"``): the topics of a
+ros2_control differential-drive robot.
+
+:class:`Ros2Link` publishes the torque commands as ``std_msgs/Float64MultiArray`` on the
+``commands`` topic of an ``effort_controllers/JointGroupEffortController`` (data in the order of
+``ros_joints``: right, left) and builds the 16 ``PLANT_OUTPUTS`` from ``sensor_msgs/JointState``
+(wheel positions, velocities and, if the robot senses it, efforts) and the pose
+(``nav_msgs/Odometry`` or ``geometry_msgs/PoseStamped``). :func:`derive_outputs` is the one
+place that says which outputs are measured and how the others are derived (docs/hil.md).
+
+Lockstep: the robot steps once per command and publishes its state stamped with its simulation
+clock; the step ends when a JointState and a pose stamped later than the last ones have come
+(command-counted steps, stamped replies; docs/hil.md says why not ``/clock``). Real time: one
+command per step, the newest state is taken; one whose ``header.stamp`` is older than
+``ros_max_age`` counts as stale.
+
+rclpy is imported when a link is made, never at import time, so the FMUs and everything else
+import without ROS. DDS stays on this machine unless ``ros_profile`` says otherwise: the
+process's DDS environment is set by :func:`configure_dds` (wmr-cosim's Fast DDS profile: shared
+memory and UDPv4 on 127.0.0.1, no multicast, localhost the only peer), and the link checks that
+no socket its node opened is bound outside 127.0.0.0/8 before it publishes anything.
+"""
+from __future__ import annotations
+
+import math
+import os
+import tempfile
+import time
+from typing import NamedTuple
+
+from .hil_link import HardwareLink, HardwareLinkLost, HilParams
+
+#: what to install for transport = "ros2" (the pip extra and its packages)
+INSTALL_HINT = ("pip install 'wmr-cosim[ros2]' (ros-jazzy-rclpy, ros-jazzy-std-msgs, ros-jazzy-sensor-msgs, "
+                "ros-jazzy-nav-msgs, ros-jazzy-geometry-msgs, ros-jazzy-rmw-fastrtps-cpp)")
+RMW = "rmw_fastrtps_cpp"
+#: DDS discovery of the robot's endpoints on loopback takes 0.1-1 s; the wait for the first
+#: measurement at start-up is this plus ``link_timeout`` [s]
+DISCOVERY_ALLOWANCE = 3.0
+#: Lockstep and the start-up wait: block in the wait set at most this long before checking [s].
+_SPIN_SLICE = 0.002
+#: Waiting for the robot's state, take messages from the subscriptions directly (no wait) for
+#: this long before blocking in the wait set [s]. 0: always block (polling on a loaded 2-core
+#: machine took the CPU from the robot's process and doubled the round trip).
+REPLY_POLL = 0.0
+
+#: wmr-cosim's Fast DDS profile (also shipped as examples/ros2/fastdds_loopback.xml; a test keeps
+#: the two equal): the built-in transports off, only shared memory and UDPv4 on 127.0.0.1, unicast
+#: discovery with 127.0.0.1 the only initial peer, no multicast locator.
+LOOPBACK_PROFILE = """\
+<?xml version="1.0" encoding="UTF-8" ?>
+<!-- wmr-cosim's Fast DDS profile: discovery and traffic confined to this machine.
+     The built-in transports (UDPv4 on every interface, multicast discovery) are disabled; only
+     shared memory and UDPv4 on 127.0.0.1 are declared; discovery is unicast to 127.0.0.1 only
+     (no multicast locator, localhost the only initial peer). RemotePlant (transport = "ros2")
+     and `wmr-cosim emulate-hardware transport ros2` load it unless ros_profile names another;
+     docs/hil.md says how to widen it for a robot on the LAN. -->
+<dds xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
+  <profiles>
+    <transport_descriptors>
+      <transport_descriptor>
+        <transport_id>wmr_shm</transport_id>
+        <type>SHM</type>
+      </transport_descriptor>
+      <transport_descriptor>
+        <transport_id>wmr_udp_loopback</transport_id>
+        <type>UDPv4</type>
+        <interfaceWhiteList>
+          <address>127.0.0.1</address>
+        </interfaceWhiteList>
+      </transport_descriptor>
+    </transport_descriptors>
+    <participant profile_name="wmr_cosim_loopback" is_default_profile="true">
+      <rtps>
+        <useBuiltinTransports>false</useBuiltinTransports>
+        <userTransports>
+          <transport_id>wmr_shm</transport_id>
+          <transport_id>wmr_udp_loopback</transport_id>
+        </userTransports>
+        <defaultUnicastLocatorList>
+          <locator><udpv4><address>127.0.0.1</address></udpv4></locator>
+        </defaultUnicastLocatorList>
+        <builtin>
+          <metatrafficUnicastLocatorList>
+            <locator><udpv4><address>127.0.0.1</address></udpv4></locator>
+          </metatrafficUnicastLocatorList>
+          <initialPeersList>
+            <locator><udpv4><address>127.0.0.1</address></udpv4></locator>
+          </initialPeersList>
+        </builtin>
+      </rtps>
+    </participant>
+  </profiles>
+</dds>
+"""
+
+_written_profile: str | None = None
+
+
+def loopback_profile_path() -> str:
+    """A file holding :data:`LOOPBACK_PROFILE` (written once per process, in the temp folder)."""
+    global _written_profile
+    if _written_profile is None or not os.path.exists(_written_profile):
+        fd, path = tempfile.mkstemp(prefix="wmr_cosim_fastdds_", suffix=".xml")
+        with os.fdopen(fd, "w") as f:
+            f.write(LOOPBACK_PROFILE)
+        _written_profile = path
+    return _written_profile
+
+
+def configure_dds(profile: str = "") -> str:
+    """Set this process's DDS environment before rclpy creates a participant: Fast DDS with
+    ``profile`` (empty: the loopback-only profile); returns the profile's path.
+
+    ``ROS_AUTOMATIC_DISCOVERY_RANGE`` is set to SYSTEM_DEFAULT (the profile decides): with
+    LOCALHOST, rmw_fastrtps adds transports of its own, and a probe here showed its participant
+    with UDP sockets bound to 0.0.0.0 and to the machine's interface address.
+    ``ROS_STATIC_PEERS`` is removed for the same reason."""
+    path = profile or loopback_profile_path()
+    os.environ["RMW_IMPLEMENTATION"] = RMW
+    os.environ["FASTRTPS_DEFAULT_PROFILES_FILE"] = path
+    os.environ["FASTDDS_DEFAULT_PROFILES_FILE"] = path
+    os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "SYSTEM_DEFAULT"
+    for name in ("ROS_STATIC_PEERS", "ROS_LOCALHOST_ONLY"):
+        os.environ.pop(name, None)
+    return path
+
+
+def import_rclpy(what: str):
+    """rclpy, or ValueError with one line naming ``what`` and what to install."""
+    try:
+        import rclpy
+    except ImportError as e:
+        raise ValueError(f"{what}: transport = 'ros2' needs ROS 2's rclpy, which is not installed in "
+                         f"this Python ({e}); {INSTALL_HINT}") from None
+    return rclpy
+
+
+# -- sockets: the evidence that DDS stays on loopback -------------------------------------------
+
+def socket_inodes(pid: int | str = "self") -> set[str]:
+    """The inodes of the sockets process ``pid`` has open."""
+    out = set()
+    fd_dir = f"/proc/{pid}/fd"
+    try:
+        fds = os.listdir(fd_dir)
+    except OSError:
+        return out
+    for fd in fds:
+        try:
+            target = os.readlink(f"{fd_dir}/{fd}")
+        except OSError:
+            continue
+        if target.startswith("socket:["):
+            out.add(target[8:-1])
+    return out
+
+
+def bound_addresses(inodes: set[str]) -> list[tuple[str, int, str]]:
+    """(address, port, table) of every IPv4/IPv6 UDP or TCP socket among ``inodes``."""
+    found = []
+    for table in ("udp", "udp6", "tcp", "tcp6"):
+        try:
+            with open(f"/proc/net/{table}") as f:
+                lines = f.read().splitlines()[1:]
+        except OSError:
+            continue
+        for line in lines:
+            parts = line.split()
+            if len(parts) > 9 and parts[9] in inodes:
+                ip, port = parts[1].split(":")
+                found.append((_proc_ip(ip), int(port, 16), table))
+    return found
+
+
+def _proc_ip(hexip: str) -> str:
+    if len(hexip) == 8:
+        return ".".join(str(int(hexip[i:i + 2], 16)) for i in (6, 4, 2, 0))
+    words = [hexip[i:i + 8] for i in range(0, 32, 8)]
+    raw = b"".join(bytes.fromhex(w)[::-1] for w in words)
+    import ipaddress
+
+    return str(ipaddress.IPv6Address(raw))
+
+
+def off_loopback(addresses) -> list[str]:
+    """The ``address:port`` of those not bound within 127.0.0.0/8 (or ::1); 0.0.0.0 counts."""
+    import ipaddress
+
+    bad = []
+    for addr, port, _ in addresses:
+        ip = ipaddress.ip_address(addr)
+        mapped = getattr(ip, "ipv4_mapped", None)
+        if not (ip.is_loopback or (mapped is not None and mapped.is_loopback)):
+            bad.append(f"{addr}:{port}")
+    return bad
+
+
+# -- messages --------------------------------------------------------------------------------
+
+def qos_profiles(params_qos: str, lockstep: bool):
+    """(commands, measurements) QoS: commands reliable, keep last 1 (forward_command_controller
+    subscribes reliable, which a best-effort publisher would never match); measurements
+    sensor-data (best effort, keep last 1) unless ``reliable`` or lockstep (keep last 10)."""
+    from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+    reliable = ReliabilityPolicy.RELIABLE
+    commands = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10 if lockstep else 1, reliability=reliable,
+                          durability=DurabilityPolicy.VOLATILE)
+    if lockstep or params_qos == "reliable":
+        meas = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliability=reliable,
+                          durability=DurabilityPolicy.VOLATILE)
+    else:
+        meas = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.BEST_EFFORT,
+                          durability=DurabilityPolicy.VOLATILE)
+    return commands, meas
+
+
+def topic_name(namespace: str, topic: str) -> str:
+    """The absolute name of ``topic`` in ``namespace`` (a topic starting with / is absolute)."""
+    if topic.startswith("/"):
+        return topic
+    ns = namespace.strip("/")
+    return f"/{ns}/{topic}" if ns else f"/{topic}"
+
+
+def yaw_of(x: float, y: float, z: float, w: float) -> float:
+    """The heading (rotation about z) of a unit quaternion, in (-pi, pi]."""
+    return math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+
+
+def quaternion_of(yaw: float) -> tuple[float, float, float, float]:
+    """(x, y, z, w) of a rotation by ``yaw`` about z."""
+    return 0.0, 0.0, math.sin(0.5 * yaw), math.cos(0.5 * yaw)
+
+
+def stamp_ns(stamp) -> int:
+    return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
+
+
+class Wheels(NamedTuple):
+    """One JointState, the two wheels taken out: stamp [ns] and right/left values (SI)."""
+
+    stamp: int
+    theta_r: float
+    theta_l: float
+    dtheta_r: float
+    dtheta_l: float
+    effort: tuple[float, float] | None   # None: the robot publishes no effort
+
+
+class Pose(NamedTuple):
+    """One pose message: stamp [ns], the pose frame's origin (axle midpoint) and heading."""
+
+    stamp: int
+    x: float
+    y: float
+    yaw: float   # in (-pi, pi]
+
+
+def unwrap(previous: float, angle: float) -> float:
+    """``angle`` plus the multiple of 2 pi that puts it nearest ``previous`` (a continuous
+    heading, as the plant's ``phi``, from a quaternion's (-pi, pi])."""
+    return previous + math.remainder(angle - previous, 2.0 * math.pi)
+
+
+def derive_outputs(p: HilParams, wheels: Wheels, pose: Pose, phi_previous: float | None,
+                   previous: Wheels | None, commanded: tuple[float, float, float, float]) -> tuple[float, ...]:
+    """The 16 PLANT_OUTPUTS from one JointState and one pose (docs/hil.md, "which outputs are
+    measured"). Measured: ``theta_*``, ``dtheta_*`` (JointState position, velocity), the pose's
+    position and heading. Derived:
+
+    * ``phi``: the quaternion's yaw, unwrapped to the nearest of the previous ``phi``;
+    * ``x``, ``y``: P_c, ``pose_offset`` ahead of the pose's origin along the heading;
+    * ``v = r (dtheta_r + dtheta_l) / 2``, ``omega = r (dtheta_r - dtheta_l) / wheel_separation``
+      (the plant's kinematics, r = ``wheel_radius``), ``dphi = omega``, ``dx = v cos phi -
+      d omega sin phi``, ``dy = v sin phi + d omega cos phi`` (d = ``pose_offset``);
+    * ``ddtheta_*``: the backward difference of the wheel velocities over the two JointStates'
+      stamps (0 for the first): the mean acceleration over the last step;
+    * ``tau_meas_*``: the JointState's efforts plus the commanded disturbance torques (the
+      disturbance is injected through the motors: the robot applied tau - tau_d); a robot that
+      publishes no effort: the commanded motor torques ``tau_r``, ``tau_l``.
+    """
+    phi = pose.yaw if phi_previous is None else unwrap(phi_previous, pose.yaw)
+    d = p.pose_offset
+    cp, sp = math.cos(phi), math.sin(phi)
+    wr, wl = wheels.dtheta_r, wheels.dtheta_l
+    v = 0.5 * p.wheel_radius * (wr + wl)
+    om = p.wheel_radius / p.wheel_separation * (wr - wl)
+    if previous is not None and wheels.stamp > previous.stamp:
+        dt = (wheels.stamp - previous.stamp) * 1e-9
+        ar, al = (wr - previous.dtheta_r) / dt, (wl - previous.dtheta_l) / dt
+    else:
+        ar = al = 0.0
+    if wheels.effort is not None:
+        tr, tl = wheels.effort[0] + commanded[2], wheels.effort[1] + commanded[3]
+    else:
+        tr, tl = commanded[0], commanded[1]
+    return (pose.x + d * cp, pose.y + d * sp, phi, v * cp - d * om * sp, v * sp + d * om * cp, om, v, om,
+            wheels.theta_r, wheels.theta_l, wr, wl, ar, al, tr, tl)
+
+
+def joint_indices(names, joints: tuple[str, str]) -> tuple[int, int] | None:
+    """Where the right and the left wheel are in a JointState's ``name`` (None: not both there)."""
+    names = list(names)
+    try:
+        return names.index(joints[0]), names.index(joints[1])
+    except ValueError:
+        return None
+
+
+class Waiter:
+    """Messages of some subscriptions, without rclpy's executor: one rcl wait set built once,
+    messages taken directly and handed to the subscriptions' callbacks. rclpy's ``spin_once``
+    rebuilds its wait set and tasks on every call: about 2,700 Python calls and 3 ms of CPU per
+    lockstep step here, more than the DDS round trip itself."""
+
+    def __init__(self, context, subs):
+        from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
+
+        self.subs = list(subs)
+        self.context = context
+        self.ws = _rclpy.WaitSet(len(self.subs), 0, 0, 0, 0, 0, context.handle)
+
+    def take(self) -> int:
+        """Take every queued message (callbacks called); how many."""
+        n = 0
+        for sub in self.subs:
+            handle, kind, callback = sub.handle, sub.msg_type, sub.callback
+            for _ in range(1000):   # bounded: a flood cannot hold the step forever
+                got = handle.take_message(kind, False)
+                if got is None:
+                    break
+                callback(got[0])
+                n += 1
+        return n
+
+    def wait(self, timeout: float) -> None:
+        """Block until a subscription has a message or ``timeout`` seconds passed."""
+        ws = self.ws
+        ws.clear_entities()
+        for sub in self.subs:
+            ws.add_subscription(sub.handle)
+        ws.wait(max(int(timeout * 1e9), 0))
+
+
+class Ros2Link(HardwareLink):
+    """The host side of a link to a ROS 2 robot (see the module docstring).
+
+    ``Ros2Link(params, initial)`` sets the DDS environment, creates its own rclpy context (in
+    ``ros_domain_id``), node, publisher and subscriptions, and checks the node's sockets;
+    :meth:`connect` waits for the robot's endpoints and first state; :meth:`step` publishes one
+    command and returns the outputs the step ends with; :meth:`close` publishes zero torque.
+    """
+
+    def __init__(self, params: HilParams, initial):
+        self._init_link(params, initial)
+        self.node = None
+        rclpy = import_rclpy("HilParams.transport")
+        configure_dds(params.ros_profile)
+        from sensor_msgs.msg import JointState
+        from std_msgs.msg import Float64MultiArray
+
+        self._Float64MultiArray = Float64MultiArray
+        self.joints = tuple(j.strip() for j in params.ros_joints.split(",") if j.strip())
+        ns = params.ros_namespace
+        self.topics = {"commands": topic_name(ns, params.ros_command_topic),
+                       "joint_states": topic_name(ns, params.ros_joint_state_topic),
+                       "pose": topic_name(ns, params.ros_pose_topic)}
+        before = socket_inodes()
+        self.context = rclpy.Context()
+        rclpy.init(context=self.context, domain_id=params.ros_domain_id)
+        try:
+            self.node = rclpy.create_node(f"wmr_cosim_remote_plant_{os.getpid()}_{id(self) % 100000}",
+                                          context=self.context)
+            cmd_qos, meas_qos = qos_profiles(params.ros_qos, self.lockstep)
+            self.pub = self.node.create_publisher(Float64MultiArray, self.topics["commands"], cmd_qos)
+            pose_type = self._pose_type()
+            self._subs = [
+                self.node.create_subscription(JointState, self.topics["joint_states"], self._on_joint_state, meas_qos),
+                self.node.create_subscription(pose_type, self.topics["pose"], self._on_pose, meas_qos)]
+            self._pose_type_name = f"{pose_type.__module__.split('.')[0]}/msg/{pose_type.__name__}"
+            self.waiter = Waiter(self.context, self._subs)
+            if not params.ros_profile:
+                self._check_loopback(before)
+        except BaseException:
+            self._shutdown()
+            raise
+        self.local_port = 0
+        self.wheels: Wheels | None = None      # the newest JointState taken
+        self.pose: Pose | None = None
+        self._used: tuple[int, int] = (-1, -1)   # stamps of the JointState and pose last used
+        self._previous: Wheels | None = None   # the JointState before the one in the outputs
+        self._phi: float | None = None
+        self._commanded = (0.0, 0.0, 0.0, 0.0)
+        self._problem: str | None = None       # wrong joint names: one line, raised at the step
+        self._sent_at = 0.0
+        self._last_valid = time.perf_counter()
+        self.t_sent = 0.0
+        self._h = 0.0
+
+    def _pose_type(self):
+        if self.params.ros_pose_type == "pose_stamped":
+            from geometry_msgs.msg import PoseStamped
+
+            return PoseStamped
+        from nav_msgs.msg import Odometry
+
+        return Odometry
+
+    def _check_loopback(self, before: set[str]) -> None:
+        bad = off_loopback(bound_addresses(socket_inodes() - before))
+        if bad:
+            raise ValueError(f"HilParams.ros_profile: the DDS participant opened sockets beyond loopback "
+                             f"({', '.join(bad)}) with wmr-cosim's loopback profile; refusing to publish "
+                             f"(is {RMW} the ROS middleware in use?)")
+
+    @property
+    def where(self) -> str:
+        ns = self.params.ros_namespace or "/"
+        return f"robot at ros2://{self.params.ros_domain_id}{'' if ns.startswith('/') else '/'}{ns}"
+
+    # -- callbacks (called by the Waiter, i.e. in step's thread) -----------------------------
+    def _on_joint_state(self, msg) -> None:
+        idx = joint_indices(msg.name, self.joints)
+        if idx is None:
+            self._problem = (f"{self.where}: the JointState on {self.topics['joint_states']} names the joints "
+                             f"{list(msg.name)}, not {self.joints[0]!r} and {self.joints[1]!r}: set the plant's "
+                             f"ros_joints to the right and the left wheel's names, e.g. "
+                             f"ros_joints = \"{','.join(list(msg.name)[:2])}\"")
+            return
+        i, j = idx
+        pos, vel, eff = msg.position, msg.velocity, msg.effort
+        if len(pos) <= max(i, j) or len(vel) <= max(i, j):
+            self.counts["malformed"] += 1
+            return
+        effort = (float(eff[i]), float(eff[j])) if len(eff) > max(i, j) else None
+        values = (float(pos[i]), float(pos[j]), float(vel[i]), float(vel[j]))
+        if not all(map(math.isfinite, values)) or (effort is not None and not all(map(math.isfinite, effort))):
+            self.counts["malformed"] += 1
+            return
+        stamp = stamp_ns(msg.header.stamp)
+        if self.wheels is not None and stamp <= self.wheels.stamp:
+            if stamp < self.wheels.stamp:
+                self.counts["out_of_order"] += 1
+            return
+        self.wheels = Wheels(stamp, *values, effort)
+
+    def _on_pose(self, msg) -> None:
+        pose = msg.pose.pose if hasattr(msg, "child_frame_id") else msg.pose   # Odometry / PoseStamped
+        q, o = pose.orientation, pose.position
+        values = (float(o.x), float(o.y), float(q.x), float(q.y), float(q.z), float(q.w))
+        if not all(map(math.isfinite, values)):
+            self.counts["malformed"] += 1
+            return
+        stamp = stamp_ns(msg.header.stamp)
+        if self.pose is not None and stamp <= self.pose.stamp:
+            if stamp < self.pose.stamp:
+                self.counts["out_of_order"] += 1
+            return
+        self.pose = Pose(stamp, values[0], values[1], yaw_of(*values[2:]))
+
+    # -- life cycle ----------------------------------------------------------------------------
+    def connect(self, t0: float, h: float = 0.0) -> None:
+        """Wait for the robot: its command subscription matched and a first JointState and pose
+        (for DISCOVERY_ALLOWANCE + ``link_timeout``); they are the outputs at ``t0``."""
+        p = self.params
+        start = time.perf_counter()
+        deadline = start + DISCOVERY_ALLOWANCE + p.link_timeout
+        while time.perf_counter() < deadline:
+            self._spin(_SPIN_SLICE)
+            self._raise_problem()
+            if self.wheels is not None and self.pose is not None and self.pub.get_subscription_count() > 0:
+                break
+        else:
+            self._fail(self._silent_text(time.perf_counter() - start))
+        self._take()
+        self.messages.append(("info", f"connected to {self.where} ({p.mode}; commands {self.topics['commands']}, "
+                              f"state {self.topics['joint_states']}, pose {self.topics['pose']}) in "
+                              f"{1e3 * (time.perf_counter() - start):.1f} ms, hardware time {self.hw_time:.6g} s"))
+
+    def _silent_text(self, waited: float) -> str:
+        """Why start-up failed: which endpoint never showed, naming a topic of another type."""
+        missing = []
+        if self.pub.get_subscription_count() == 0:
+            missing.append(f"no subscriber of {self.topics['commands']}")
+        if self.wheels is None:
+            missing.append(f"no JointState on {self.topics['joint_states']}")
+        if self.pose is None:
+            missing.append(f"no {self._pose_type_name} on {self.topics['pose']}")
+        types = dict(self.node.get_topic_names_and_types())
+        wrong = [f"{topic} carries {', '.join(types[topic])}, not {want}"
+                 for topic, want in ((self.topics["joint_states"], "sensor_msgs/msg/JointState"),
+                                     (self.topics["pose"], self._pose_type_name),
+                                     (self.topics["commands"], "std_msgs/msg/Float64MultiArray"))
+                 if topic in types and want not in types[topic]]
+        hint = ("; " + "; ".join(wrong) + " (set the plant's ros_pose_type or the topic names)") if wrong else ""
+        lock = " --lockstep" if self.lockstep else ""
+        return (f"no reply from {self.where} within {waited:.3g} s at start-up ({', '.join(missing)}){hint}; is "
+                f"the robot (or `wmr-cosim emulate-hardware --transport ros2 --ros-domain-id "
+                f"{self.params.ros_domain_id}{lock}`) running in ROS domain {self.params.ros_domain_id}"
+                f"{' with namespace ' + self.params.ros_namespace if self.params.ros_namespace else ''}?")
+
+    def close(self, t: float = 0.0) -> None:
+        """Publish zero torque (three times: best effort may lose one), then end the node."""
+        if self.node is None:
+            return
+        try:
+            self._publish((0.0, 0.0, 0.0, 0.0))
+            self._publish((0.0, 0.0, 0.0, 0.0))
+            self._publish((0.0, 0.0, 0.0, 0.0))
+            self._spin(0.0)
+        except Exception:  # noqa: BLE001 - a context already shut down: nothing left to tell
+            pass
+        self._shutdown()
+
+    def _shutdown(self) -> None:
+        import rclpy
+
+        node, self.node = self.node, None
+        try:
+            if node is not None:
+                node.destroy_node()
+        finally:
+            if self.context.ok():
+                rclpy.shutdown(context=self.context)
+
+    def __del__(self):
+        if getattr(self, "node", None) is not None:
+            try:
+                self._shutdown()
+            except Exception:  # noqa: BLE001 - at interpreter exit
+                pass
+
+    def _fail(self, reason: str) -> None:
+        self.lost_reason = reason
+        raise HardwareLinkLost(reason)
+
+    def _raise_problem(self) -> None:
+        if self._problem is not None:
+            self._fail(self._problem)
+
+    def _publish(self, inputs) -> None:
+        tau_r, tau_l, td_r, td_l = inputs
+        msg = self._Float64MultiArray()
+        # the disturbance is injected through the motors: the robot drives tau - tau_d
+        msg.data = [float(tau_r) - float(td_r), float(tau_l) - float(td_l)]
+        self.pub.publish(msg)
+
+    def _spin(self, timeout: float) -> None:
+        self.waiter.take()
+        if timeout > 0.0:
+            self.waiter.wait(timeout)
+            self.waiter.take()
+
+    # -- stepping ------------------------------------------------------------------------------
+    def step(self, t: float, h: float, inputs) -> tuple[float, ...]:
+        """Publish the command for [t, t + h]; return the outputs the step ends with."""
+        if self.lost_reason is not None:
+            raise HardwareLinkLost(self.lost_reason)
+        p = self.params
+        inputs = tuple(float(v) for v in inputs)
+        self.t_sent = t
+        self._h = h
+        self._commanded = inputs
+        self._sent_at = time.perf_counter()
+        self._publish(inputs)
+        if self.lockstep:
+            fresh = self._wait_fresh(p.link_timeout)
+        else:
+            self.waiter.take()
+            fresh = self._has_fresh() or (p.realtime_wait > 0.0 and self._wait_fresh(p.realtime_wait))
+        self._raise_problem()
+        now = time.perf_counter()
+        if fresh:
+            self._take()
+            if not self.lockstep and time.time_ns() - self.wheels.stamp > p.ros_max_age * 1e9:
+                fresh = False   # came, but too old to count as this step's
+        if not fresh:
+            self.counts["stale"] += 1
+            silent = now - self._last_valid
+            if silent > p.link_timeout:
+                self._lose(t, silent)
+            if self.lockstep:
+                self.counts["lost"] += 1
+        return self.measurement
+
+    def _has_fresh(self) -> bool:
+        w, q = self.wheels, self.pose
+        if w is None or q is None or w.stamp <= self._used[0]:
+            return False
+        if self.lockstep:   # the step's JointState and pose: both stamped after the last step's
+            return q.stamp >= w.stamp
+        return True
+
+    def _wait_fresh(self, timeout: float) -> bool:
+        perf = time.perf_counter
+        start = perf()
+        deadline = start + timeout
+        poll_until = start + min(timeout, REPLY_POLL)
+        take, wait = self.waiter.take, self.waiter.wait
+        while True:
+            take()
+            if self._has_fresh():
+                return True
+            if self._problem is not None:
+                return False
+            now = perf()
+            if now < poll_until:
+                continue
+            remaining = deadline - now
+            if remaining <= 0.0:
+                return False
+            wait(min(remaining, _SPIN_SLICE))
+
+    def _take(self) -> None:
+        w, q = self.wheels, self.pose
+        if self.lockstep and self._previous is not None and self._h > 0.0:
+            stepped = (w.stamp - self._previous.stamp) * 1e-9
+            if abs(stepped - self._h) > 0.5 * self._h:
+                self._fail(f"{self.where} stepped {stepped:.6g} s for the command at t = {self.t_sent:.9g} s, "
+                           f"but the system's step is {self._h:g} s: give the robot the same step (e.g. "
+                           f"`wmr-cosim emulate-hardware --transport ros2 --lockstep --step {self._h:g}`)")
+        self.measurement = derive_outputs(self.params, w, q, self._phi, self._previous, self._commanded)
+        self._phi = self.measurement[2]
+        if self.lockstep and self._previous is not None:
+            self._add_rtt(time.perf_counter() - self._sent_at)
+        self._previous = w
+        self._used = (w.stamp, q.stamp)
+        self.hw_time = w.stamp * 1e-9
+        self.counts["replies"] += 1
+        self._last_valid = time.perf_counter()
+
+    def _lose(self, t: float, silent: float) -> None:
+        for _ in range(3):
+            self._publish((0.0, 0.0, 0.0, 0.0))
+        self._spin(0.0)
+        self.messages.append(("warning", f"link counts when it was lost: {self.summary()}"))
+        self._fail(f"link to {self.where} lost at t = {t:.9g} s: no {'' if self.wheels else 'valid '}JointState "
+                   f"and pose on {self.topics['joint_states']} and {self.topics['pose']} for {silent:.3g} s "
+                   f"(link_timeout {self.params.link_timeout:g} s); zero torque commanded on "
+                   f"{self.topics['commands']}; check the robot and its controllers")

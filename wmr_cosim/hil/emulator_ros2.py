@@ -1,0 +1,239 @@
+"""The hardware emulator as a ROS 2 node: ``WmrPlant`` behind the topics of a ros2_control
+differential-drive robot (``wmr-cosim emulate-hardware --transport ros2``).
+
+It subscribes and publishes what such a robot does with the controllers of
+``examples/ros2/diff_drive_effort_controllers.yaml``: an ``effort_controllers/
+JointGroupEffortController`` takes ``std_msgs/Float64MultiArray`` torques on
+``effort_controller/commands`` (data: right wheel, left wheel, N m); the
+``joint_state_broadcaster`` publishes ``sensor_msgs/JointState`` on ``joint_states`` (position
+rad, velocity rad/s and effort N m of both wheels); the pose of the axle midpoint (``base_link``
+in ``odom``) comes as ``nav_msgs/Odometry`` on ``odom`` (or ``geometry_msgs/PoseStamped``, as a
+motion-capture system publishes), with the twist (v, omega) in ``base_link``.
+
+* **lockstep** (``--lockstep``): every command steps the plant once by ``step`` seconds with its
+  torques and publishes the state stamped with the plant's clock (simulation time, from 0);
+  while no command comes for 0.1 s it republishes the state unchanged (same stamp), so a host
+  that starts later gets its first state.
+* **real time** (default): the plant steps every ``period`` seconds of the wall clock with the
+  newest torques and publishes the state after every step, stamped with the system clock
+  (ROS time); no command for ``watchdog`` seconds -> zero torque.
+
+A command with other than two values, or a non-finite one, is ignored and counted (as the
+JointGroupEffortController does); one beyond ``tau_max`` is applied as zero torque and counted.
+The node's DDS traffic stays on loopback (:func:`~wmr_cosim.components.hil_ros2.configure_dds`),
+checked at start like the host's.
+"""
+from __future__ import annotations
+
+import math
+import os
+import threading
+import time
+from dataclasses import asdict, dataclass
+
+from wmr_cosim.components import hil_ros2 as r2
+from wmr_cosim.components.hil_link import HilParams
+from wmr_cosim.components.plant import WmrParams, WmrPlant
+
+#: lockstep: republish the unchanged state after this long without a command [s]
+IDLE_REPUBLISH = 0.1
+#: lockstep: after a command, take the next from the subscription directly (polling) for this
+#: long before blocking in the wait set [s]: a host stepping at 1 kHz sends its next command
+#: within this, and a process woken from a blocking wait is late by 50-100 us on a VM
+COMMAND_POLL = 1.5e-3
+
+
+@dataclass
+class Ros2EmulatorStats:
+    """What the node did: commands taken, ignored (wrong size or non-finite), beyond tau_max;
+    steps; states published; watchdog trips."""
+
+    commands: int = 0
+    ignored: int = 0
+    over_limit: int = 0
+    steps: int = 0
+    published: int = 0
+    watchdog: int = 0
+
+    def summary(self) -> str:
+        return ", ".join(f"{k} {v}" for k, v in asdict(self).items())
+
+
+class Ros2Emulator:
+    """``WmrPlant`` as a ROS 2 node; see the module docstring. ``topics`` takes the names and
+    the joint names from a :class:`HilParams` (its ``ros_*`` fields), so the emulator and a
+    RemotePlant with the same parameters match."""
+
+    def __init__(self, params: WmrParams | None = None, *, lockstep: bool = False, period: float = 1e-3,
+                 step: float = 1e-3, topics: HilParams | None = None, effort: bool = True,
+                 tau_max: float = 200.0, watchdog: float = 0.1):
+        if not (period > 0.0 and step > 0.0):
+            raise ValueError(f"period and step must be > 0 s, got {period!r}, {step!r}")
+        self.params = params if params is not None else WmrParams()
+        self.topics_from = topics if topics is not None else HilParams(transport="ros2")
+        self.lockstep, self.period, self.h = lockstep, period, step
+        self.effort, self.tau_max, self.watchdog = effort, tau_max, watchdog
+        self.stats = Ros2EmulatorStats()
+        self.plant = WmrPlant(self.params)
+        self.torques = (0.0, 0.0)
+        self._last_command = -math.inf   # perf_counter of the last command taken
+        self._stop = threading.Event()
+        self._make_node()
+
+    def _make_node(self) -> None:
+        rclpy = r2.import_rclpy("emulate-hardware --transport ros2")
+        p = self.topics_from
+        r2.configure_dds(p.ros_profile)
+        from sensor_msgs.msg import JointState
+        from std_msgs.msg import Float64MultiArray
+
+        self.joints = tuple(j.strip() for j in p.ros_joints.split(",") if j.strip())
+        self.names = {"commands": r2.topic_name(p.ros_namespace, p.ros_command_topic),
+                      "joint_states": r2.topic_name(p.ros_namespace, p.ros_joint_state_topic),
+                      "pose": r2.topic_name(p.ros_namespace, p.ros_pose_topic)}
+        before = r2.socket_inodes()
+        self.context = rclpy.Context()
+        rclpy.init(context=self.context, domain_id=p.ros_domain_id)
+        self.node = rclpy.create_node("wmr_cosim_robot_emulator", context=self.context)
+        cmd_qos, _ = r2.qos_profiles("reliable", True)
+        # what joint_state_broadcaster does: reliable, so both best-effort and reliable readers match
+        _, state_qos = r2.qos_profiles("reliable", True)
+        self._JointState = JointState
+        self._pose_type = self._make_pose_type(p.ros_pose_type)
+        self._odometry = p.ros_pose_type == "odometry"
+        self._msgs = None
+        self.pub_js = self.node.create_publisher(JointState, self.names["joint_states"], state_qos)
+        self.pub_pose = self.node.create_publisher(self._pose_type, self.names["pose"], state_qos)
+        self.sub = self.node.create_subscription(Float64MultiArray, self.names["commands"], self._on_command,
+                                                 cmd_qos)
+        self.waiter = r2.Waiter(self.context, [self.sub])
+        if not p.ros_profile:
+            bad = r2.off_loopback(r2.bound_addresses(r2.socket_inodes() - before))
+            if bad:
+                self.close()
+                raise ValueError(f"the DDS participant opened sockets beyond loopback ({', '.join(bad)})")
+
+    @staticmethod
+    def _make_pose_type(kind: str):
+        if kind == "pose_stamped":
+            from geometry_msgs.msg import PoseStamped
+
+            return PoseStamped
+        from nav_msgs.msg import Odometry
+
+        return Odometry
+
+    def describe(self) -> str:
+        p = self.topics_from
+        mode = f"lockstep, step {self.h:g} s" if self.lockstep else f"real time, period {self.period:g} s"
+        return (f"ROS 2 robot emulator at ros2://{p.ros_domain_id}/{p.ros_namespace.strip('/')} ({mode}; pid "
+                f"{os.getpid()}): commands {self.names['commands']}, state {self.names['joint_states']}, pose "
+                f"{self.names['pose']} ({self._pose_type.__name__}), joints {', '.join(self.joints)}")
+
+    # -- commands ------------------------------------------------------------------------------
+    def _on_command(self, msg) -> None:
+        data = list(msg.data)
+        if len(data) != 2 or not all(map(math.isfinite, data)):
+            self.stats.ignored += 1
+            return
+        self.stats.commands += 1
+        if max(abs(data[0]), abs(data[1])) > self.tau_max:
+            self.stats.over_limit += 1
+            data = [0.0, 0.0]
+        self.torques = (float(data[0]), float(data[1]))
+        self._last_command = time.perf_counter()
+        if self.lockstep:
+            self.plant.step(self.plant.t, self.h, self.torques[0], self.torques[1], 0.0, 0.0)
+            self.stats.steps += 1
+            self._publish(int(round(self.plant.t * 1e9)))
+
+    # -- state ---------------------------------------------------------------------------------
+    def _publish(self, stamp: int) -> None:
+        o = self.plant.outputs()
+        sec, nsec = divmod(stamp, 1_000_000_000)
+        js, msg = self._messages()
+        js.header.stamp.sec, js.header.stamp.nanosec = int(sec), int(nsec)
+        js.position = [o.theta_r, o.theta_l]
+        js.velocity = [o.dtheta_r, o.dtheta_l]
+        if self.effort:
+            js.effort = [o.tau_meas_r, o.tau_meas_l]
+        msg.header.stamp.sec, msg.header.stamp.nanosec = int(sec), int(nsec)
+        pose = msg.pose.pose if self._odometry else msg.pose
+        d = self.params.d
+        pose.position.x = o.x - d * math.cos(o.phi)      # the axle midpoint, base_link's origin
+        pose.position.y = o.y - d * math.sin(o.phi)
+        q = pose.orientation
+        q.x, q.y, q.z, q.w = r2.quaternion_of(o.phi)
+        if self._odometry:
+            msg.twist.twist.linear.x = o.v
+            msg.twist.twist.angular.z = o.omega
+        self.pub_js.publish(js)
+        self.pub_pose.publish(msg)
+        self.stats.published += 1
+
+    def _messages(self):
+        """The JointState and pose message, made once and refilled (a new Odometry costs ~100 us)."""
+        if self._msgs is None:
+            js = self._JointState()
+            js.name = list(self.joints)
+            msg = self._pose_type()
+            msg.header.frame_id = "odom"
+            if self._odometry:
+                msg.child_frame_id = "base_link"
+            self._msgs = (js, msg)
+        return self._msgs
+
+    # -- serving -------------------------------------------------------------------------------
+    def stop(self) -> None:
+        self._stop.set()
+
+    def serve(self, duration: float | None = None) -> Ros2EmulatorStats:
+        """Serve until :meth:`stop` or ``duration`` seconds of wall clock."""
+        perf = time.perf_counter
+        end = math.inf if duration is None else perf() + duration
+        take, wait = self.waiter.take, self.waiter.wait
+        next_tick = perf() + self.period
+        last_idle = -math.inf
+        while not self._stop.is_set():
+            now = perf()
+            if now >= end:
+                break
+            if self.lockstep:
+                if now - max(self._last_command, last_idle) >= IDLE_REPUBLISH:
+                    self._publish(int(round(self.plant.t * 1e9)))
+                    last_idle = now
+                if not take() and now - self._last_command >= COMMAND_POLL:
+                    wait(0.01)
+                continue
+            if now >= next_tick:
+                self._tick(now)
+                next_tick += self.period
+                if now - next_tick > 0.1:   # fell far behind (suspended): do not burst
+                    next_tick = now + self.period
+                continue
+            if not take():
+                wait(next_tick - now)
+        return self.stats
+
+    def _tick(self, now: float) -> None:
+        if now - self._last_command > self.watchdog and self.torques != (0.0, 0.0):
+            self.torques = (0.0, 0.0)
+            self.stats.watchdog += 1
+        self.plant.step(self.plant.t, self.period, self.torques[0], self.torques[1], 0.0, 0.0)
+        self.stats.steps += 1
+        self._publish(time.time_ns())
+
+    def close(self) -> None:
+        import rclpy
+
+        node, self.node = getattr(self, "node", None), None
+        if node is not None:
+            node.destroy_node()
+        if self.context.ok():
+            rclpy.shutdown(context=self.context)
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
