@@ -116,7 +116,8 @@ def missing_modules(names) -> list[str]:
     return missing
 
 
-def missing_requirements_message(fmu: str, instance: str | None, missing, requires) -> str:
+def missing_requirements_message(fmu: str, instance: str | None, missing, requires,
+                                 deploy: str = "pythonfmu") -> str:
     """One line: which modules of FMU ``fmu`` are missing, in which Python, and the fix."""
     exe = sys.executable or "(no sys.executable)"
     # In a native host embedding Python, sys.executable is the host program, not a Python.
@@ -127,7 +128,7 @@ def missing_requirements_message(fmu: str, instance: str | None, missing, requir
     verb = "are" if len(missing) > 1 else "is"
     return (f"{where}: cannot instantiate: {what} {verb} not installed in the Python running this FMU, "
             f"{exe} (Python {sys.version.split()[0]}, sys.prefix {sys.prefix}); the FMU imports "
-            f"{', '.join(requires)}. Fix: {python} -m pip install {specs}, or run `pythonfmu deploy -f "
+            f"{', '.join(requires)}. Fix: {python} -m pip install {specs}, or run `{deploy} deploy -f "
             f"{fmu}.fmu` with that Python (installs the FMU's resources/requirements.txt)")
 
 
@@ -140,12 +141,13 @@ def _to_stderr(message: str) -> None:
         pass
 
 
-def check_requirements(fmu: str, instance: str | None, requires) -> None:
+def check_requirements(fmu: str, instance: str | None, requires, deploy: str = "pythonfmu") -> None:
     """Raise MissingRequirementError (after printing its one-line message to stderr) if a
-    module of ``requires`` cannot be imported."""
+    module of ``requires`` cannot be imported. ``deploy``: the tool whose ``deploy`` installs the
+    FMU's requirements (pythonfmu, pythonfmu3 for an FMI 3.0 FMU)."""
     missing = missing_modules(requires)
     if missing:
-        message = missing_requirements_message(fmu, instance, missing, requires)
+        message = missing_requirements_message(fmu, instance, missing, requires, deploy)
         _to_stderr(message)
         raise MissingRequirementError(message)
 
@@ -322,6 +324,8 @@ class ComponentSlave(Fmi2Slave):
     #: the modules (keys of ``REQUIREMENTS``) this block may import at run time, with any
     #: parameters; checked at every instantiation, written to resources/requirements.txt
     requires: ClassVar[tuple[str, ...]] = ("numpy",)
+    #: the tool whose ``deploy -f X.fmu`` installs resources/requirements.txt (fmus/fmi3_base.py: pythonfmu3)
+    deploy_tool: ClassVar[str] = "pythonfmu"
     #: The modelDescription's DefaultExperiment: the design step h = 1 ms and the paper's 20 s,
     #: so that a plain FMI tool (``fmpy simulate X.fmu``) runs the FMU as the shipped systems do.
     default_experiment: ClassVar[DefaultExperiment] = DefaultExperiment(start_time=0.0, stop_time=20.0,
@@ -332,7 +336,7 @@ class ComponentSlave(Fmi2Slave):
     def __init__(self, **kwargs):
         # First: an exception here is the one failure pythonfmu 0.7.0 turns into a clean
         # fmi2Instantiate = NULL (with the message, when logging is on); see check_requirements.
-        check_requirements(type(self).__name__, kwargs.get("instance_name"), self.requires)
+        check_requirements(type(self).__name__, kwargs.get("instance_name"), self.requires, self.deploy_tool)
         super().__init__(**kwargs)
         self._specs = list(self.params_class.specs()) if self.params_class is not None else []
         self._kinds = {s.name: s.kind for s in self._specs}
@@ -727,8 +731,10 @@ class TimeFunctionSlave(ComponentSlave):
         return list(self.component(t + h))
 
 
-if BUNDLED:
+if BUNDLED and not (Path(__file__).parent / "fmi3_base.py").is_file():
     # Inside an FMU this module is imported before the slave module imports the components
     # (and with them numpy): a missing numpy gets the same one-line message, here at import
-    # (pythonfmu 0.7.0 then returns NULL from fmi2Instantiate as well).
+    # (pythonfmu 0.7.0 then returns NULL from fmi2Instantiate as well). Not in an FMI 3.0 FMU
+    # (its package holds fmi3_base.py): pythonfmu3 0.3.4 crashes the host on an import error of
+    # the slave script, whose generated code checks before it imports (fmus/build.py).
     check_requirements(__package__[len("wmrfmu_"):].rsplit("_", 1)[0], None, ComponentSlave.requires)
