@@ -189,8 +189,18 @@ import ctypes as _ctypes  # noqa: E402
 
 ''' + _EXIT_FIX.replace("{binaries}", "x86_64-linux") + '''from pythonfmu3 import Fmi3Slave  # noqa: E402
 
-from {package}.fmi3_base import Fmi3Block  # noqa: E402
-from {package}.{module} import {name} as _Block  # noqa: E402
+from {package}.base import missing_modules  # noqa: E402 (standard library and pythonfmu only)
+from {package}.fmi3_base import Fmi3Block, unavailable_block  # noqa: E402
+
+# pythonfmu3 0.3.4 crashes the host on an import error here: a missing requirement (or a broken
+# install) makes the class one whose instantiation fails with the one-line message instead.
+_REQUIRES = {requires!r}
+try:
+    if missing_modules(_REQUIRES):
+        raise ImportError("missing requirements")
+    from {package}.{module} import {name} as _Block  # noqa: E402
+except ImportError as _error:
+    _Block = unavailable_block("{name}", _REQUIRES, _error)
 
 
 class {name}(Fmi3Block, _Block, Fmi3Slave):
@@ -226,12 +236,13 @@ def fmu_requires(name: str) -> tuple[str, ...]:
     return tuple(getattr(module, name).requires)
 
 
-def requirements_txt(name: str) -> str:
+def requirements_txt(name: str, fmi_version: int = 2) -> str:
     """The resources/requirements.txt of FMU ``name`` (pip syntax; comments say why)."""
     from wmr_cosim.fmus.base import REQUIREMENT_NOTES, REQUIREMENTS
 
+    tool = "pythonfmu3" if fmi_version == 3 else "pythonfmu"
     lines = [f"# The Python packages the {name} FMU imports at run time (wmr-cosim fmus/build.py).",
-             f"# Install them into the Python that runs the FMU: pythonfmu deploy -f {name}.fmu",
+             f"# Install them into the Python that runs the FMU: {tool} deploy -f {name}.fmu",
              "# (or pip install -r this file). The FMU checks them at every instantiation."]
     for module in fmu_requires(name):
         note = REQUIREMENT_NOTES.get(module)
@@ -319,11 +330,12 @@ def _build_one(name: str, out_dir: Path, stage: Path, digest: str, fmi_version: 
     script = stage / "scripts" / name / f"{package}_fmu.py"
     script.parent.mkdir(parents=True, exist_ok=True)
     template = SCRIPT_TEMPLATE3 if fmi_version == 3 else SCRIPT_TEMPLATE
-    script.write_text(template.format(name=name, package=package, module=REGISTRY[name]))
+    script.write_text(template.format(name=name, package=package, module=REGISTRY[name],
+                                      requires=fmu_requires(name)))
     extra = [_pythonfmu_sources(stage)] if fmi_version == 3 else []
     requirements = stage / "requirements" / name / "requirements.txt"
     requirements.parent.mkdir(parents=True, exist_ok=True)
-    requirements.write_text(requirements_txt(name))
+    requirements.write_text(requirements_txt(name, fmi_version))
     tmp_dest = out_dir / f".{name}.tmp{os.getpid()}.fmu"  # must end in .fmu: a file name
     # pythonfmu imports the script to find the class: the package must be importable.
     sys.path.insert(0, str(stage))

@@ -44,7 +44,7 @@ from pythonfmu3.fmi3slave import Fmi3SlaveBase
 from pythonfmu3.logmsg import LogMsg
 from pythonfmu3.unit import Unit
 
-from .base import UnitReal, base_unit_exponents
+from .base import UnitReal, _to_stderr, base_unit_exponents, check_requirements
 
 #: pythonfmu3's model options (FMI 3.0 spells FMUState with a capital S) for our FMUs.
 BUILD_OPTIONS3 = {
@@ -78,6 +78,7 @@ class Fmi3Block:
     # Int64) and ``rebuild_for_start_time`` (default True); not here, where they would hide the
     # block's own (this class comes first).
     log_categories = Fmi3SlaveBase.log_categories
+    deploy_tool = "pythonfmu3"
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)  # ComponentSlave: the requirement check first, then registration
@@ -145,14 +146,23 @@ class Fmi3Block:
         self.do_step = self._first_step
 
     def _first_step(self, current_time, step_size):
-        later = self.__dict__.pop("_step_after_init", None)
-        self.__dict__.pop("do_step", None)
-        if later is not None:
-            self.do_step = later
+        self._drop_first_step()
         if (math.isfinite(current_time) and current_time != self._start_time and self._failed is None
                 and getattr(self, "rebuild_for_start_time", True)):
             self._restart_at(float(current_time))
         return self.do_step(current_time, step_size)
+
+    def _drop_first_step(self) -> None:
+        if "_step_after_init" in self.__dict__:
+            later = self.__dict__.pop("_step_after_init")
+            self.__dict__.pop("do_step", None)
+            if later is not None:
+                self.do_step = later
+
+    def _restore(self, state: dict) -> None:
+        # A restored state brings its own start time and time: no start time to take from the step.
+        self._drop_first_step()
+        super()._restore(state)
 
     def _restart_at(self, t0: float) -> None:
         """Take ``t0`` as the start time (the host's first communication point): the component
@@ -170,6 +180,26 @@ class Fmi3Block:
     # -- model description ---------------------------------------------------------------------
     def to_xml(self, model_options: dict[str, str] = dict()) -> Element:
         return model_description(self, model_options)
+
+
+def unavailable_block(name: str, requires, error: BaseException | None = None):
+    """A stand-in for block class ``name`` whose modules cannot be imported: instantiating it fails
+    with the one-line message (missing requirements, else ``error``). pythonfmu3 0.3.4 crashes the
+    host on an import error of the slave script (its uninitialised ``pClass_`` is released), but
+    turns an exception at instantiation into a clean NULL from fmi3InstantiateCoSimulation."""
+
+    class Unavailable:
+        def __init__(self, **kwargs):
+            instance = kwargs.get("instance_name")
+            check_requirements(name, instance, requires, "pythonfmu3")  # prints and raises if missing
+            message = (f"{name} FMU (instance {instance!r}): cannot instantiate: a module it needs failed "
+                       f"to import: {type(error).__name__}: {error}; reinstall its resources/requirements.txt "
+                       f"(pythonfmu3 deploy -f {name}.fmu)")
+            _to_stderr(message)
+            raise ImportError(message)
+
+    Unavailable.__name__ = Unavailable.__qualname__ = name
+    return Unavailable
 
 
 def fmi3_class(block):
@@ -206,9 +236,10 @@ def model_description(slave, model_options) -> Element:
     """The FMI 3.0 modelDescription of ``slave`` (an :class:`Fmi3Block` instance), rendered by
     pythonfmu3 from the block's registered variables, with what pythonfmu3 does not write."""
     desc = _Description(instance_name=slave.instance_name)
-    for attr in ("modelName", "description", "author", "license", "version", "copyright",
-                 "default_experiment", "guid"):
-        setattr(desc, attr, getattr(slave, attr, None))
+    for attr in ("description", "author", "license", "version", "copyright", "default_experiment"):
+        # the class's first, as pythonfmu does (its __init__ sets every one to None)
+        setattr(desc, attr, getattr(type(slave), attr, getattr(slave, attr, None)))
+    desc.modelName, desc.guid = slave.modelName, slave.guid
     desc.log_categories = slave.log_categories
     registered = list(slave.vars.values())
     for var in registered:
