@@ -3,7 +3,7 @@
      The built-in transports (UDPv4 on every interface, multicast discovery) are disabled; only
      shared memory and UDPv4 on 127.0.0.1 are declared; discovery is unicast to 127.0.0.1 only
      (no multicast locator, localhost the only initial peer). RemotePlant (transport = "ros2")
-     and `wmr-cosim emulate-hardware --transport ros2` load it unless ros_profile names another;
+     and `wmr-cosim emulate-hardware` (transport ros2) load it unless ros_profile names another;
      docs/hil.md says how to widen it for a robot on the LAN. -->
 <dds xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
   <profiles>

@@ -53,7 +53,7 @@ LOOPBACK_PROFILE = """\
      The built-in transports (UDPv4 on every interface, multicast discovery) are disabled; only
      shared memory and UDPv4 on 127.0.0.1 are declared; discovery is unicast to 127.0.0.1 only
      (no multicast locator, localhost the only initial peer). RemotePlant (transport = "ros2")
-     and `wmr-cosim emulate-hardware transport ros2` load it unless ros_profile names another;
+     and `wmr-cosim emulate-hardware` (transport ros2) load it unless ros_profile names another;
      docs/hil.md says how to widen it for a robot on the LAN. -->
 <dds xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
   <profiles>
@@ -133,6 +133,16 @@ def import_rclpy(what: str):
     except ImportError as e:
         raise ValueError(f"{what}: transport = 'ros2' needs ROS 2's rclpy, which is not installed in "
                          f"this Python ({e}); {INSTALL_HINT}") from None
+    import warnings
+
+    with warnings.catch_warnings():
+        # rclpy's type support imports lark-parser 0.12, which imports the deprecated sre_parse
+        # (a DeprecationWarning at the first node; an error where warnings are errors)
+        warnings.simplefilter("ignore", DeprecationWarning)
+        try:
+            import lark  # noqa: F401
+        except ImportError:
+            pass
     return rclpy
 
 
@@ -488,12 +498,12 @@ class Ros2Link(HardwareLink):
             missing.append(f"no JointState on {self.topics['joint_states']}")
         if self.pose is None:
             missing.append(f"no {self._pose_type_name} on {self.topics['pose']}")
-        types = dict(self.node.get_topic_names_and_types())
-        wrong = [f"{topic} carries {', '.join(types[topic])}, not {want}"
-                 for topic, want in ((self.topics["joint_states"], "sensor_msgs/msg/JointState"),
-                                     (self.topics["pose"], self._pose_type_name),
-                                     (self.topics["commands"], "std_msgs/msg/Float64MultiArray"))
-                 if topic in types and want not in types[topic]]
+        types = dict(self.node.get_topic_names_and_types())   # (our own endpoints' types among them)
+        wanted = ((self.topics["joint_states"], "sensor_msgs/msg/JointState"),
+                  (self.topics["pose"], self._pose_type_name),
+                  (self.topics["commands"], "std_msgs/msg/Float64MultiArray"))
+        wrong = [f"{topic} carries {', '.join(t for t in types[topic] if t != want)}, not {want}"
+                 for topic, want in wanted if any(t != want for t in types.get(topic, ()))]
         hint = ("; " + "; ".join(wrong) + " (set the plant's ros_pose_type or the topic names)") if wrong else ""
         lock = " --lockstep" if self.lockstep else ""
         return (f"no reply from {self.where} within {waited:.3g} s at start-up ({', '.join(missing)}){hint}; is "

@@ -1,0 +1,279 @@
+"""The ROS 2 transport (wmr_cosim.components.hil_ros2): what it derives, that rclpy stays optional,
+and the link against the emulator node in another process over DDS on loopback (no mocks)."""
+from __future__ import annotations
+
+import math
+import os
+import subprocess
+import sys
+import time
+
+import pytest
+
+from wmr_cosim.components import hil, hil_ros2 as r2
+from wmr_cosim.components.plant import PLANT_OUTPUTS, WmrParams, WmrPlant
+from tests.hil.conftest import ROOT
+
+INIT = tuple(WmrPlant().outputs())
+
+
+# -- without ROS: the derivation, the profile, the lazy import ----------------------------------
+
+def _messages(plant: WmrPlant, stamp: int, effort: bool = True):
+    """The JointState and Odometry the emulator publishes for ``plant``, as the link takes them."""
+    o = plant.outputs()
+    d = plant.params.d
+    wheels = r2.Wheels(stamp, o.theta_r, o.theta_l, o.dtheta_r, o.dtheta_l,
+                       (o.tau_meas_r, o.tau_meas_l) if effort else None)
+    q = r2.quaternion_of(o.phi)
+    return wheels, r2.Pose(stamp, o.x - d * math.cos(o.phi), o.y - d * math.sin(o.phi), r2.yaw_of(*q))
+
+
+def test_derived_outputs_follow_the_stated_method():
+    """Measured outputs come back to rounding; v, omega, dx, dy, dphi by the plant's kinematics;
+    ddtheta the backward difference of the velocities over the stamps; tau_meas = effort + tau_d
+    (the disturbance injected through the motors) or, without effort, the commanded torques."""
+    p = hil.HilParams(transport="ros2")
+    plant = WmrPlant(WmrParams(x0=1.0, y0=0.0, phi0=1.5408))
+    h = 1e-3
+    previous, phi = None, None
+    for k in range(400):
+        before = plant.outputs()
+        tau = (12.0, -4.0 + 0.01 * k, 1.5, -0.5)
+        plant.step(k * h, h, tau[0] - tau[2], tau[1] - tau[3], 0.0, 0.0)
+        wheels, pose = _messages(plant, (k + 1) * 1_000_000)
+        out = dict(zip(PLANT_OUTPUTS, r2.derive_outputs(p, wheels, pose, phi, previous, tau)))
+        ref = plant.outputs()._asdict()
+        for name in ("x", "y", "phi", "dx", "dy", "dphi", "v", "omega"):
+            assert out[name] == pytest.approx(ref[name], abs=1e-12), name
+        for name in ("theta_r", "theta_l", "dtheta_r", "dtheta_l"):
+            assert out[name] == ref[name], name
+        if previous is not None:
+            assert out["ddtheta_r"] == pytest.approx((ref["dtheta_r"] - before.dtheta_r) / h, rel=1e-9)
+            assert out["ddtheta_l"] == pytest.approx((ref["dtheta_l"] - before.dtheta_l) / h, rel=1e-9)
+        else:
+            assert out["ddtheta_r"] == out["ddtheta_l"] == 0.0
+        assert (out["tau_meas_r"], out["tau_meas_l"]) == pytest.approx(tau[:2], abs=1e-12)
+        previous, phi = wheels, out["phi"]
+    bare = dict(zip(PLANT_OUTPUTS, r2.derive_outputs(p, wheels._replace(effort=None), pose, phi, None, tau)))
+    assert (bare["tau_meas_r"], bare["tau_meas_l"]) == (tau[0], tau[1])
+
+
+def test_the_heading_is_unwrapped_as_the_plants():
+    phi = 0.0
+    for k in range(1, 2001):   # three turns in 2000 steps
+        true = 3 * 2 * math.pi * k / 2000
+        phi = r2.unwrap(phi, r2.yaw_of(*r2.quaternion_of(true)))
+        assert phi == pytest.approx(true, abs=1e-12)
+
+
+def test_the_shipped_profile_is_the_one_the_code_writes():
+    assert (ROOT / "examples" / "ros2" / "fastdds_loopback.xml").read_text() == r2.LOOPBACK_PROFILE
+    text = r2.LOOPBACK_PROFILE
+    assert "<useBuiltinTransports>false</useBuiltinTransports>" in text
+    assert "Multicast" not in text and "239." not in text
+
+
+def test_nothing_imports_rclpy_until_a_ros2_link_is_made():
+    code = ("import sys; import wmr_cosim.components.hil, wmr_cosim.fmus.remote_plant_fmu, wmr_cosim.cli, "
+            "wmr_cosim.hil.emulator_ros2; print('rclpy' in sys.modules)")
+    out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=60)
+    assert out.stdout.strip() == "False", out.stderr
+
+
+def test_without_rclpy_a_ros2_link_fails_with_one_line_saying_what_to_install(monkeypatch):
+    monkeypatch.setitem(sys.modules, "rclpy", None)   # import rclpy -> ImportError
+    with pytest.raises(ValueError) as e:
+        hil.open_link(hil.HilParams(transport="ros2"), INIT)
+    text = str(e.value)
+    assert "\n" not in text
+    assert text.startswith("HilParams.transport: transport = 'ros2' needs ROS 2's rclpy")
+    assert "pip install 'wmr-cosim[ros2]'" in text
+
+
+@pytest.mark.parametrize("kw,words", [(dict(transport="ros"), "transport"), (dict(ros_qos="fast"), "ros_qos"),
+                                      (dict(ros_pose_type="tf"), "ros_pose_type"),
+                                      (dict(ros_joints="only_one"), "ros_joints"),
+                                      (dict(ros_domain_id=300), "ros_domain_id")])
+def test_ros2_parameters_are_checked(kw, words):
+    with pytest.raises(ValueError, match=words):
+        hil.HilParams(**kw)
+
+
+def test_topic_names():
+    assert r2.topic_name("", "joint_states") == "/joint_states"
+    assert r2.topic_name("/robot1/", "effort_controller/commands") == "/robot1/effort_controller/commands"
+    assert r2.topic_name("robot1", "/odom") == "/odom"
+
+
+def test_sockets_outside_loopback_are_named():
+    assert r2.off_loopback([("127.0.0.1", 7400, "udp"), ("127.0.0.53", 53, "udp"), ("::1", 1, "udp6")]) == []
+    assert r2.off_loopback([("0.0.0.0", 7400, "udp"), ("192.0.2.2", 9, "udp")]) == ["0.0.0.0:7400",
+                                                                                      "192.0.2.2:9"]
+    assert r2._proc_ip("0100007F") == "127.0.0.1"
+
+
+# -- with ROS 2: the link against the emulator node ---------------------------------------------
+
+rclpy = pytest.importorskip("rclpy", reason="needs ROS 2's rclpy: pip install 'wmr-cosim[ros2]'")
+
+from tests.hil.ros2_fixtures import DOMAIN, check_loopback, new_namespace, ros_robot  # noqa: E402,F401
+
+
+def _link(robot, **kw) -> hil.HardwareLink:
+    link = hil.open_link(hil.HilParams(**robot.params(**kw)), INIT)
+    addrs = check_loopback(os.getpid())   # before anything is published
+    assert addrs
+    return link
+
+
+def test_lockstep_steps_the_robot_once_per_command(ros_robot):
+    robot = ros_robot("--lockstep")
+    link = _link(robot, mode="lockstep")
+    try:
+        link.connect(0.0)
+        ref = WmrPlant()
+        worst = 0.0
+        for k in range(500):
+            tau = (8.0, 6.0, 1.0, 0.5)
+            out = link.step(k * 1e-3, 1e-3, tau)
+            ref.step(k * 1e-3, 1e-3, *tau)
+            measured = [i for i, n in enumerate(PLANT_OUTPUTS) if not n.startswith("ddtheta")]
+            worst = max(worst, max(abs(out[i] - ref.outputs()[i]) for i in measured))
+        assert worst < 1e-12
+        assert link.counts["replies"] == 501 and link.counts["stale"] == 0 and link.counts["lost"] == 0
+        assert link.hw_time == pytest.approx(0.5, abs=1e-9)
+        print(f"ROS 2 lockstep, 500 steps: {link.summary()}")
+    finally:
+        link.close()
+    assert "commands 503," in robot.stop()   # 500 commands and the three zero-torque commands at close
+
+
+def test_a_silent_topic_at_start_fails_after_link_timeout_naming_what_is_missing():
+    link = hil.open_link(hil.HilParams(transport="ros2", ros_domain_id=DOMAIN, ros_namespace=new_namespace(),
+                                       link_timeout=0.3), INIT)
+    t0 = time.perf_counter()
+    with pytest.raises(hil.HardwareLinkLost) as e:
+        link.connect(0.0)
+    waited = time.perf_counter() - t0
+    link.close()
+    text = str(e.value)
+    assert "\n" not in text and text.startswith("no reply from robot at ros2://")
+    assert "no subscriber of /wmr_test_" in text and "no JointState on /wmr_test_" in text
+    assert f"--ros-domain-id {DOMAIN}" in text
+    assert waited >= r2.DISCOVERY_ALLOWANCE + 0.3
+
+
+def test_joint_names_that_do_not_match_fail_with_one_line(ros_robot):
+    robot = ros_robot("--lockstep", "--ros-joints", "wheel_right,wheel_left")
+    link = _link(robot)
+    with pytest.raises(hil.HardwareLinkLost) as e:
+        link.connect(0.0)
+    link.close()
+    text = str(e.value)
+    assert "\n" not in text
+    assert "names the joints ['wheel_right', 'wheel_left'], not 'right_wheel_joint' and 'left_wheel_joint'" in text
+    assert 'ros_joints = "wheel_right,wheel_left"' in text
+
+
+def test_a_pose_of_the_wrong_type_is_named(ros_robot):
+    robot = ros_robot("--lockstep", "--ros-pose-type", "pose_stamped")
+    link = _link(robot, link_timeout=0.3)   # expects nav_msgs/Odometry
+    with pytest.raises(hil.HardwareLinkLost) as e:
+        link.connect(0.0)
+    link.close()
+    text = str(e.value)
+    assert "\n" not in text
+    assert f"{robot.namespace}/odom carries geometry_msgs/msg/PoseStamped, not nav_msgs/msg/Odometry" in text
+
+
+def test_pose_stamped_works_as_odometry_does(ros_robot):
+    robot = ros_robot("--lockstep", "--ros-pose-type", "pose_stamped", "--no-effort")
+    link = _link(robot, ros_pose_type="pose_stamped")
+    try:
+        link.connect(0.0)
+        for k in range(50):
+            out = dict(zip(PLANT_OUTPUTS, link.step(k * 1e-3, 1e-3, (5.0, 5.0, 1.0, 1.0))))
+        ref = WmrPlant()
+        for k in range(50):
+            ref.step(k * 1e-3, 1e-3, 4.0, 4.0, 0.0, 0.0)   # the robot drove tau - tau_d
+        assert out["x"] == pytest.approx(ref.outputs().x, abs=1e-12)
+        assert out["tau_meas_r"] == 5.0   # no effort published: the commanded motor torque
+    finally:
+        link.close()
+
+
+def test_the_robot_killed_mid_run_stops_the_link_naming_the_topic_and_time(ros_robot):
+    from std_msgs.msg import Float64MultiArray
+
+    robot = ros_robot("--lockstep")
+    link = _link(robot, link_timeout=0.3)
+    # a listener on the robot's command topic sees the zero torque the link publishes on loss
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx, domain_id=DOMAIN)
+    node = rclpy.create_node("listener", context=ctx)
+    heard: list = []
+    sub = node.create_subscription(Float64MultiArray, f"{robot.namespace}/effort_controller/commands",
+                                   lambda m: heard.append(list(m.data)), r2.qos_profiles("reliable", True)[0])
+    waiter = r2.Waiter(ctx, [sub])
+    try:
+        link.connect(0.0)
+        k = 0
+        with pytest.raises(hil.HardwareLinkLost) as e:
+            while True:
+                if k == 100:
+                    robot.proc.kill()
+                    robot.proc.wait(10)
+                link.step(k * 1e-3, 1e-3, (7.0, 7.0, 0.0, 0.0))
+                k += 1
+        deadline = time.monotonic() + 5
+        while [0.0, 0.0] not in heard and time.monotonic() < deadline:
+            waiter.wait(0.05)
+            waiter.take()
+    finally:
+        link.close()
+        node.destroy_node()
+        rclpy.shutdown(context=ctx)
+    text = str(e.value)
+    assert "\n" not in text
+    assert text.startswith(f"link to robot at ros2://{DOMAIN}{robot.namespace} lost at t = 0.1 s")
+    assert f"{robot.namespace}/joint_states" in text and "zero torque commanded on" in text
+    assert [7.0, 7.0] in heard and heard[-1] == [0.0, 0.0]
+
+
+def test_two_robots_in_separate_domains_at_once(ros_robot):
+    ns = new_namespace()   # the same names in both: only the domain separates them
+    a = ros_robot("--lockstep", "--set", "x0=1.0", namespace=ns, domain=DOMAIN)
+    b = ros_robot("--lockstep", "--set", "x0=5.0", namespace=ns, domain=DOMAIN % 100 + 1)
+    links = [_link(a), _link(b)]
+    try:
+        for link in links:
+            link.connect(0.0)
+        for k in range(100):
+            outs = [link.step(k * 1e-3, 1e-3, (3.0, 3.0, 0.0, 0.0)) for link in links]
+        assert outs[0][0] == pytest.approx(1.0, abs=0.01) and outs[1][0] == pytest.approx(5.0, abs=0.01)
+        assert all(link.counts["replies"] == 101 for link in links)
+    finally:
+        for link in links:
+            link.close()
+
+
+def test_realtime_takes_the_newest_state_and_counts_old_ones_stale(ros_robot):
+    robot = ros_robot()   # real time, period 1 ms
+    link = _link(robot, mode="realtime", realtime_wait=3e-4)
+    try:
+        link.connect(0.0)
+        start = time.perf_counter()
+        k = 0
+        while k < 1000:
+            link.step(k * 1e-3, 1e-3, (4.0, 4.0, 0.0, 0.0))
+            k += 1
+            while time.perf_counter() < start + k * 1e-3:   # paced at 1 kHz
+                pass
+        c = link.counts
+        print(f"ROS 2 real time, 1000 steps at 1 kHz: {link.summary()}")
+        assert c["replies"] > 100 and c["replies"] + c["stale"] >= 1000
+        assert link.measurement[PLANT_OUTPUTS.index("dtheta_r")] > 0.0   # it drove forward
+        assert abs(time.time() - link.hw_time) < 1.0   # stamps of the robot's (system) clock
+    finally:
+        link.close()
