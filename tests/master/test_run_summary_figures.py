@@ -1,7 +1,7 @@
 """The run summary's figures add up, for any figures (RunStats.to_dict and the printed lines):
 wall = set-up + loop + finish, overhead = loop - inside FMUs - pacing waits, real-time ratio =
-simulated / loop wall time, per-step figures per step; and, on real runs, inside-FMU <= loop and
-the three parts inside the wall time measured around the run."""
+simulated / loop wall time, per-step figures per step; and, on real runs, the three parts inside
+the wall time measured around the run."""
 from __future__ import annotations
 
 import re
@@ -97,9 +97,11 @@ def test_a_real_runs_figures_add_up(mass_spring, algorithm):
     assert s.steps == s.n_steps == 2000 and s.t_end == pytest.approx(2.0, abs=1e-12)
     assert min(s.setup_time, s.loop_time, s.finish_time) > 0.0
     assert d["wall_time"] <= wall
-    # Inside FMUs is sampled (one call in TIMING_STRIDE, scaled): an estimate, but one that
-    # never exceeds the loop it was measured in by more than the sampling noise.
-    assert 0.0 < s.fmu_time <= 1.05 * s.loop_time
+    # Inside FMUs is sampled (one call in TIMING_STRIDE timed, scaled to all): an estimate. On a
+    # loaded machine a timed call that lost the CPU inflates it past the loop it is part of
+    # (seen: 0.145 s inside FMUs in a 0.129 s loop at load 8), so only its sign is asserted here;
+    # the overhead derived from it never goes negative.
+    assert s.fmu_time > 0.0 and 0.0 <= s.overhead <= s.loop_time
     assert sum(s.fmu_time_by_instance.values()) == pytest.approx(s.fmu_time, rel=1e-9)
     assert set(s.fmu_time_by_instance) == {"mass", "spring"}
     assert d["realtime_ratio"] == pytest.approx(2.0 / s.loop_time, rel=1e-9)
