@@ -13,6 +13,10 @@ from the two summaries. Cases (``--cases``, default all):
 - ``fmu-rt``: the all-FMU system (WmrPlant) paced at 1 kHz: overruns and lateness percentiles;
 - ``realtime-rt``: RemotePlant in real-time mode against the emulator's own 1 kHz clock, paced
   at 1 kHz: overruns, stale steps, round trip of the acknowledged commands;
+- ``ros2-lockstep``, ``ros2-lockstep-rt``, ``ros2-realtime-rt``: the three RemotePlant cases with
+  ``transport = "ros2"`` against ``emulate-hardware --transport ros2`` (rclpy over Fast DDS, shared
+  memory and UDP on loopback, wmr-cosim's profile), a ROS domain and namespace of this run's own;
+  the same figures, read from the run's summary (the ROS 2 emulator writes none);
 - ``floor``: what the machine itself allows, in a fresh process with the master's real-time
   settings (SCHED_FIFO, timer slack, frozen collector) and no work at all: (1) the pacer's wait
   (sleep to 250 us before each 1 kHz release, then spin) with an empty step, its overruns counted
@@ -50,7 +54,10 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 FMUS = ["Trajectory", "Disturbance", "IafcController", "WmrPlant", "RemotePlant"]
-CASES = ("breakdown", "floor", "lockstep", "lockstep-rt", "fmu-rt", "realtime-rt")
+CASES = ("breakdown", "floor", "lockstep", "lockstep-rt", "fmu-rt", "realtime-rt", "ros2-lockstep",
+         "ros2-lockstep-rt", "ros2-realtime-rt")
+#: this run's ROS domain (the benchmark's robots also get namespaces of their own)
+ROS_DOMAIN = 1 + os.getpid() % 100
 PLAIN_ENV = {"WMR_COSIM_RT_SPIN": "0", "WMR_COSIM_RT_PRIORITY": "0", "WMR_COSIM_RT_GC": "0"}
 CLI = [sys.executable, "-m", "wmr_cosim.cli"]
 
@@ -109,6 +116,30 @@ class Emulator:
         out, _ = self.proc.communicate(timeout=20)
         self.lines += out.strip().splitlines()
         return json.loads(self.summary.read_text())
+
+
+class Ros2Robot:
+    """`emulate-hardware --transport ros2` in a process of its own, in this run's domain."""
+
+    def __init__(self, tag: str, lockstep: bool):
+        self.namespace = f"/bench_{os.getpid()}_{tag.replace('-', '_')}"
+        cmd = CLI + ["emulate-hardware", "--transport", "ros2", "--duration", "900", "--ros-domain-id",
+                     str(ROS_DOMAIN), "--ros-namespace", self.namespace,
+                     "--params-from", str(ROOT / "systems" / "iafc_circle.toml")] + (["--lockstep"] if lockstep else [])
+        self.proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, text=True)
+        line = self.proc.stdout.readline()
+        if "ROS 2 robot emulator at" not in line:
+            self.proc.kill()
+            raise SystemExit(f"the ROS 2 emulator did not start: {line!r}")
+        self.lines = [line.strip()]
+
+    def plant(self, mode: str) -> dict:
+        return {"transport": "ros2", "ros_domain_id": ROS_DOMAIN, "ros_namespace": self.namespace, "mode": mode}
+
+    def stop(self) -> None:
+        self.proc.terminate()
+        out, _ = self.proc.communicate(timeout=20)
+        self.lines += out.strip().splitlines()
 
 
 def run(tmp: Path, system: Path, tag: str, args, realtime: bool) -> dict:
@@ -339,6 +370,11 @@ def one_case(case: str, tmp: Path, fmus: Path, args, i: int) -> dict:
     try:
         if case == "fmu-rt":
             s = run(tmp, write_system(tmp, fmus, "iafc_circle.toml", n, None, tag), tag, args, True)
+        elif case.startswith("ros2-"):
+            mode = "realtime" if case == "ros2-realtime-rt" else "lockstep"
+            emu = Ros2Robot(tag, mode == "lockstep")
+            path = write_system(tmp, fmus, "iafc_circle_hil.toml", n, emu.plant(mode), tag)
+            s = run(tmp, path, tag, args, case != "ros2-lockstep")
         else:
             mode = "realtime" if case == "realtime-rt" else "lockstep"
             extra = ("--lockstep",) if mode == "lockstep" else ()
@@ -349,6 +385,8 @@ def one_case(case: str, tmp: Path, fmus: Path, args, i: int) -> dict:
             s = run(tmp, path, tag, args, case != "lockstep")
     finally:
         e = emu.stop() if emu is not None else None
+    if isinstance(emu, Ros2Robot):
+        res["emulator_line"] = emu.lines[-1]
     res["load"] = load()
     res["summary"] = s
     res["emulator"] = e
@@ -413,7 +451,10 @@ def main() -> None:
         print("medians:")
     targets = {"fmu-rt": [("overruns", 5, "overruns per 10,000")],
                "realtime-rt": [("overruns", 20, "overruns per 10,000"), ("stale_pct", 1.0, "% stale")],
-               "lockstep": [("rtt_p99", 400e-6, "round trip p99 [s]")]}
+               "lockstep": [("rtt_p99", 400e-6, "round trip p99 [s]")],
+               # issue 26's targets for ROS 2 (quiet machine)
+               "ros2-lockstep": [("rtt_p99", 1e-3, "round trip p99 [s]")],
+               "ros2-realtime-rt": [("overruns", 20, "overruns per 10,000"), ("stale_pct", 1.0, "% stale")]}
     for case in cases:
         if case == "breakdown":
             continue

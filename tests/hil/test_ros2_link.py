@@ -237,7 +237,8 @@ def test_the_robot_killed_mid_run_stops_the_link_naming_the_topic_and_time(ros_r
     text = str(e.value)
     assert "\n" not in text
     assert text.startswith(f"link to robot at ros2://{DOMAIN}{robot.namespace} lost at t = 0.1 s")
-    assert f"{robot.namespace}/joint_states" in text and "zero torque commanded on" in text
+    assert f"no new JointState on {robot.namespace}/joint_states" in text
+    assert f"zero torque commanded on {robot.namespace}/effort_controller/commands" in text
     assert [7.0, 7.0] in heard and heard[-1] == [0.0, 0.0]
 
 

@@ -37,6 +37,8 @@ RMW = "rmw_fastrtps_cpp"
 #: DDS discovery of the robot's endpoints on loopback takes 0.1-1 s; the wait for the first
 #: measurement at start-up is this plus ``link_timeout`` [s]
 DISCOVERY_ALLOWANCE = 3.0
+#: Stopping: wait at most this long for the robot to acknowledge the zero-torque commands [s].
+ZERO_ACK_WAIT = 0.2
 #: Lockstep and the start-up wait: block in the wait set at most this long before checking [s].
 _SPIN_SLICE = 0.002
 #: Waiting for the robot's state, take messages from the subscriptions directly (no wait) for
@@ -516,10 +518,7 @@ class Ros2Link(HardwareLink):
         if self.node is None:
             return
         try:
-            self._publish((0.0, 0.0, 0.0, 0.0))
-            self._publish((0.0, 0.0, 0.0, 0.0))
-            self._publish((0.0, 0.0, 0.0, 0.0))
-            self._spin(0.0)
+            self._publish_zero()
         except Exception:  # noqa: BLE001 - a context already shut down: nothing left to tell
             pass
         self._shutdown()
@@ -556,6 +555,15 @@ class Ros2Link(HardwareLink):
         # the disturbance is injected through the motors: the robot drives tau - tau_d
         msg.data = [float(tau_r) - float(td_r), float(tau_l) - float(td_l)]
         self.pub.publish(msg)
+
+    def _publish_zero(self) -> None:
+        """Zero torque, three times, and wait (at most ZERO_ACK_WAIT) until the robot's reliable
+        subscription acknowledged them: the node may be destroyed right after."""
+        from rclpy.duration import Duration
+
+        for _ in range(3):
+            self._publish((0.0, 0.0, 0.0, 0.0))
+        self.pub.wait_for_all_acked(Duration(nanoseconds=int(ZERO_ACK_WAIT * 1e9)))
 
     def _spin(self, timeout: float) -> None:
         self.waiter.take()
@@ -642,11 +650,11 @@ class Ros2Link(HardwareLink):
         self._last_valid = time.perf_counter()
 
     def _lose(self, t: float, silent: float) -> None:
-        for _ in range(3):
-            self._publish((0.0, 0.0, 0.0, 0.0))
-        self._spin(0.0)
+        self._publish_zero()
         self.messages.append(("warning", f"link counts when it was lost: {self.summary()}"))
-        self._fail(f"link to {self.where} lost at t = {t:.9g} s: no {'' if self.wheels else 'valid '}JointState "
-                   f"and pose on {self.topics['joint_states']} and {self.topics['pose']} for {silent:.3g} s "
-                   f"(link_timeout {self.params.link_timeout:g} s); zero torque commanded on "
-                   f"{self.topics['commands']}; check the robot and its controllers")
+        w = self.wheels
+        silent_topic = (f"JointState on {self.topics['joint_states']}" if w is None or w.stamp <= self._used[0]
+                        else f"pose on {self.topics['pose']}")
+        # short: the master keeps 300 characters of an FMU's message
+        self._fail(f"link to {self.where} lost at t = {t:.9g} s: no new {silent_topic} for {silent:.3g} s "
+                   f"(> link_timeout); zero torque commanded on {self.topics['commands']}")
