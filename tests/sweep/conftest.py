@@ -65,6 +65,13 @@ STUDY_20 = """
 """
 
 
+#: A LocalCluster's scheduler serves HTTP (health, metrics) even without a dashboard, by default
+#: on port 8787 of its host: when that port is taken (another cluster, another test run) distributed
+#: warns "Port 8787 is already in use", an error under pytest's warnings filter (issue 30: seen
+#: failing test_a_scheduler_without_workers_fails_with_a_message). Loopback, a port the OS chooses.
+LOOPBACK_HTTP = {"dashboard_address": "127.0.0.1:0", "scheduler_kwargs": {"dashboard": False}}
+
+
 def study_text(text: str, out: Path, systems: Path, fmus: Path | None = None) -> str:
     text = textwrap.dedent(text).replace("{systems}", systems.as_posix()).replace("{out}", out.as_posix())
     return text.replace("{fmus}", fmus.as_posix()) if fmus is not None else text

@@ -15,7 +15,7 @@ import pytest
 
 from wmr_cosim.sweep import read_table, run_study
 
-from .conftest import STUDY_20, needs_pyarrow, same_rows
+from .conftest import LOOPBACK_HTTP, STUDY_20, needs_pyarrow, same_rows
 
 @pytest.mark.slow
 @needs_pyarrow
@@ -103,7 +103,7 @@ def test_existing_scheduler(write_study, tmp_path):
 
     path = write_study(STUDY_20 % "remote.parquet")
     with LocalCluster(n_workers=1, threads_per_worker=1, processes=True,
-                      dashboard_address=None) as cluster:
+                      **LOOPBACK_HTTP) as cluster:
         from wmr_cosim.sweep import load_study
 
         study = load_study(path)
@@ -146,7 +146,7 @@ def test_a_cluster_left_without_workers_stops_the_study_with_a_message(write_stu
     path = write_study((STUDY_20 % "orphan.csv").replace("stop = 1.0", "stop = 8.0"))
 
     with LocalCluster(n_workers=1, threads_per_worker=1, processes=True,
-                      dashboard_address=None) as cluster:
+                      **LOOPBACK_HTTP) as cluster:
         def retire_all(row, n_done, client):
             # Scaled to no workers, and waited for: retire_workers refuses now and then to retire
             # a worker that holds a result no other worker can take (then the study finished
@@ -162,3 +162,24 @@ def test_a_cluster_left_without_workers_stops_the_study_with_a_message(write_stu
                                             r"not done\); start workers and rerun"):
             run_study(path, scheduler=cluster.scheduler_address, on_result=retire_all, figure=False)
     assert 2 <= len(read_table(tmp_path / "orphan.csv")) < 20
+
+
+@pytest.mark.slow
+def test_a_studys_own_cluster_serves_http_on_loopback_at_a_port_the_os_chose(write_study):
+    # Not on 8787 of every interface (distributed's default): a second study, a notebook's
+    # cluster or a test run beside it holding 8787 would make distributed warn (an error under
+    # pytest), and the scheduler's metrics would be open beyond this machine.
+    from wmr_cosim.sweep import load_study
+
+    study = load_study(write_study(STUDY_20 % "http.csv"))
+    study.runs = study.runs[:2]
+    seen = []
+
+    def where(row, n_done, client):
+        server = client.cluster.scheduler.http_server
+        seen.append((server.address, server.port))
+
+    res = run_study(study, workers=1, figure=False, on_result=where)
+    assert res.executed == 2 and res.failed == 0
+    (address, port), _ = seen
+    assert address == "127.0.0.1" and port != 8787

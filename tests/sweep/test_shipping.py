@@ -16,7 +16,7 @@ from wmr_cosim.master.errors import UserError
 from wmr_cosim.sweep import (WORKER_MODULES, WorkerState, _files_plugin, _worker_functions, execute_run,
                              load_study, run_study, worker_problem)
 
-from .conftest import ROOT, STUDY_20, SYSTEMS, study_text
+from .conftest import LOOPBACK_HTTP, ROOT, STUDY_20, SYSTEMS, study_text
 
 SWAP = """
     [parameters.controller]
@@ -154,7 +154,7 @@ def test_a_scheduler_without_workers_fails_with_a_message(write_study, monkeypat
     monkeypatch.setattr(dask_backend, "WORKER_WAIT_TIMEOUT", 1.0)
     path = write_study(STUDY_20 % "none.csv")
     with LocalCluster(n_workers=0, processes=False, protocol="tcp", host="127.0.0.1",
-                      dashboard_address=None) as cluster:
+                      **LOOPBACK_HTTP) as cluster:
         t = time.perf_counter()
         with pytest.raises(UserError, match="no Dask worker connected within 1 s; start one with "
                                             "`dask worker tcp://"):

@@ -89,8 +89,12 @@ class DaskBackend:
 
         if self.scheduler is None:
             n = self.workers if self.workers else (os.cpu_count() or 1)
+            # The scheduler serves HTTP (health, metrics) even without a dashboard, by default
+            # on port 8787: loopback and a port the OS chooses, so a second study or another
+            # cluster holding 8787 is no "Port 8787 is already in use" warning.
             cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
-                                   dashboard_address=None, silence_logs=40)
+                                   dashboard_address="127.0.0.1:0",
+                                   scheduler_kwargs={"dashboard": False}, silence_logs=40)
             return Client(cluster), cluster
         try:
             return Client(self.scheduler, timeout=10), None
