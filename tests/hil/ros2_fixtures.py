@@ -25,6 +25,8 @@ rclpy = pytest.importorskip("rclpy", reason="needs ROS 2's rclpy: pip install 'w
 
 from wmr_cosim.components import hil_ros2 as r2  # noqa: E402
 
+r2.import_rclpy("tests")   # and lark, quietly (its DeprecationWarning is an error here)
+
 #: this test run's ROS domain (ROS_DOMAIN_ID) and robot namespaces
 DOMAIN = random.SystemRandom().randint(1, 100)
 _names = itertools.count(1)

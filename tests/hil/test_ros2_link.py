@@ -278,3 +278,45 @@ def test_realtime_takes_the_newest_state_and_counts_old_ones_stale(ros_robot):
         assert abs(time.time() - link.hw_time) < 1.0   # stamps of the robot's (system) clock
     finally:
         link.close()
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_the_cdr_codec_agrees_with_rclpys_serialisation(seed):
+    """The link reads and the emulator writes JointState, Odometry and PoseStamped as bytes
+    (hil_ros2.read_*/write_*): the same as rclpy's own (de)serialisation, for names and
+    sequences of every length (alignment after strings and empty sequences)."""
+    import random
+
+    from geometry_msgs.msg import PoseStamped
+    from nav_msgs.msg import Odometry
+    from rclpy.serialization import deserialize_message, serialize_message
+    from sensor_msgs.msg import JointState
+
+    rng = random.Random(seed)
+    word = lambda: "".join(rng.choice("abcxyz_") for _ in range(rng.randint(0, 9)))  # noqa: E731
+    js = JointState()
+    js.header.stamp.sec, js.header.stamp.nanosec, js.header.frame_id = rng.randint(0, 2**31 - 1), rng.randint(0, 10**9 - 1), word()
+    js.name = [word() for _ in range(rng.randint(0, 4))]
+    js.position, js.velocity, js.effort = ([rng.uniform(-9, 9) for _ in range(rng.randint(0, 4))] for _ in range(3))
+    stamp = js.header.stamp.sec * 10**9 + js.header.stamp.nanosec
+    assert r2.read_joint_state(serialize_message(js)) == (stamp, list(js.name), tuple(js.position),
+                                                          tuple(js.velocity), tuple(js.effort))
+    back = deserialize_message(r2.write_joint_state(stamp, js.name, js.position, js.velocity, js.effort), JointState)
+    assert (list(back.name), list(back.position), list(back.effort)) == (list(js.name), list(js.position), list(js.effort))
+    assert (back.header.stamp.sec, back.header.stamp.nanosec) == (js.header.stamp.sec, js.header.stamp.nanosec)
+    pose7 = tuple(rng.uniform(-5, 5) for _ in range(7))
+    for msg, odometry in ((Odometry(), True), (PoseStamped(), False)):
+        msg.header.frame_id = word()
+        p = msg.pose.pose if odometry else msg.pose
+        if odometry:
+            msg.child_frame_id = word()
+        p.position.x, p.position.y, p.position.z = pose7[:3]
+        p.orientation.x, p.orientation.y, p.orientation.z, p.orientation.w = pose7[3:]
+        assert r2.read_pose(serialize_message(msg), odometry) == (0, *pose7)
+        data = r2.write_pose(stamp, msg.header.frame_id, pose7, child=msg.child_frame_id if odometry else None,
+                             twist6=(1.0, 2.0, 3.0, 4.0, 5.0, 6.0) if odometry else None)
+        back = deserialize_message(data, type(msg))
+        q = back.pose.pose if odometry else back.pose
+        assert (q.position.x, q.position.y, q.orientation.z, q.orientation.w) == (pose7[0], pose7[1], pose7[5], pose7[6])
+        if odometry:
+            assert back.child_frame_id == msg.child_frame_id and back.twist.twist.angular.z == 6.0

@@ -170,7 +170,8 @@ def _serve_ros2(args, params) -> int:
             "ros_domain_id", "ros_namespace", "ros_command_topic", "ros_joint_state_topic", "ros_pose_topic",
             "ros_pose_type", "ros_joints", "ros_profile")})
         emu = Ros2Emulator(params, lockstep=args.lockstep, period=args.period, step=args.step, topics=topics,
-                           effort=not args.no_effort, tau_max=args.tau_max, watchdog=args.watchdog)
+                           effort=not args.no_effort, tau_max=args.tau_max, watchdog=args.watchdog,
+                           priority=args.priority, cpu=args.cpu)
     except ValueError as e:
         raise UserError(f"emulate-hardware --transport ros2: {e}") from None
     why = ["duration"] if args.duration is not None else ["stop"]
@@ -183,6 +184,7 @@ def _serve_ros2(args, params) -> int:
     try:
         with emu:
             _say(f"wmr-cosim: {emu.describe()}; Ctrl-C stops")
+            _say(f"wmr-cosim: emulator timing: {emu.realtime_text()}")
             try:
                 emu.serve(duration=args.duration)
             except KeyboardInterrupt:

@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import math
 import os
+import struct
 import tempfile
 import time
 from typing import NamedTuple
@@ -250,6 +251,159 @@ def stamp_ns(stamp) -> int:
     return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
 
 
+# -- the three state messages in CDR, without rclpy's Python conversion -------------------------
+# rclpy turns a taken message into Python objects field by field: 150 us of CPU for an Odometry
+# (two 36-value covariances), 45 us for a JointState, per step. The link takes them serialized
+# (``raw``) and reads only the fields it uses; the emulator publishes bytes it packed itself.
+# Layout: XCDR1 as rmw_fastrtps writes it, a 4-byte encapsulation header (0x0001: little-endian
+# CDR), then every primitive aligned to its size counted from after that header; a string is a
+# uint32 length (with its NUL) and the bytes; a sequence a uint32 count and the elements.
+# Tested against rclpy's own (de)serialisation (tests/hil/test_ros2_link.py).
+
+_CDR_LE = b"\x00\x01\x00\x00"
+_U32 = struct.Struct("<I")
+_STAMP = struct.Struct("<iI")
+_F64x7 = struct.Struct("<7d")
+
+
+class CdrReader:
+    """Read a little-endian XCDR1 buffer (see above); raises ValueError on a short or
+    big-endian one."""
+
+    __slots__ = ("b", "p")
+
+    def __init__(self, data: bytes):
+        if data[:2] != _CDR_LE[:2]:
+            raise ValueError("not a little-endian CDR buffer")
+        self.b = data
+        self.p = 4
+
+    def align(self, n: int) -> None:
+        r = (self.p - 4) % n
+        if r:
+            self.p += n - r
+
+    def u32(self) -> int:
+        self.align(4)
+        v = _U32.unpack_from(self.b, self.p)[0]
+        self.p += 4
+        return v
+
+    def stamp(self) -> int:
+        self.align(4)
+        sec, nsec = _STAMP.unpack_from(self.b, self.p)
+        self.p += 8
+        return sec * 1_000_000_000 + nsec
+
+    def string(self) -> str:
+        n = self.u32()
+        text = self.b[self.p:self.p + n - 1].decode("utf-8", "replace") if n else ""
+        self.p += n
+        return text
+
+    def doubles(self, n: int) -> tuple[float, ...]:
+        self.align(8)
+        v = struct.unpack_from(f"<{n}d", self.b, self.p)
+        self.p += 8 * n
+        return v
+
+    def double_seq(self) -> tuple[float, ...]:
+        n = self.u32()
+        return self.doubles(n) if n else ()   # an empty sequence is not aligned
+
+
+class CdrWriter:
+    """Pack a little-endian XCDR1 buffer (see above)."""
+
+    __slots__ = ("parts", "n")
+
+    def __init__(self):
+        self.parts = [_CDR_LE]
+        self.n = 0   # bytes after the encapsulation header
+
+    def _pad(self, k: int) -> None:
+        r = self.n % k
+        if r:
+            self.parts.append(b"\x00" * (k - r))
+            self.n += k - r
+
+    def raw(self, data: bytes, align: int) -> None:
+        self._pad(align)
+        self.parts.append(data)
+        self.n += len(data)
+
+    def stamp(self, ns: int) -> None:
+        sec, nsec = divmod(ns, 1_000_000_000)
+        self.raw(_STAMP.pack(sec, nsec), 4)
+
+    def string(self, text: str) -> None:
+        data = text.encode() + b"\x00"
+        self.raw(_U32.pack(len(data)) + data, 4)
+
+    def u32(self, v: int) -> None:
+        self.raw(_U32.pack(v), 4)
+
+    def doubles(self, values) -> None:
+        self.raw(struct.pack(f"<{len(values)}d", *values), 8)
+
+    def double_seq(self, values) -> None:
+        self.u32(len(values))
+        if values:
+            self.doubles(values)
+
+    def bytes(self) -> bytes:
+        return b"".join(self.parts)
+
+
+def read_joint_state(data: bytes):
+    """(stamp ns, names, positions, velocities, efforts) of a serialized sensor_msgs/JointState."""
+    r = CdrReader(data)
+    stamp = r.stamp()
+    r.string()                                    # header.frame_id
+    names = [r.string() for _ in range(r.u32())]
+    return stamp, names, r.double_seq(), r.double_seq(), r.double_seq()
+
+
+def read_pose(data: bytes, odometry: bool):
+    """(stamp ns, px, py, pz, qx, qy, qz, qw) of a serialized nav_msgs/Odometry or
+    geometry_msgs/PoseStamped (the pose; the rest is not read)."""
+    r = CdrReader(data)
+    stamp = r.stamp()
+    r.string()                                    # header.frame_id
+    if odometry:
+        r.string()                                # child_frame_id
+    return (stamp, *r.doubles(7))
+
+
+def write_joint_state(stamp: int, names, position, velocity, effort) -> bytes:
+    w = CdrWriter()
+    w.stamp(stamp)
+    w.string("")
+    w.u32(len(names))
+    for name in names:
+        w.string(name)
+    for seq in (position, velocity, effort):
+        w.double_seq(seq)
+    return w.bytes()
+
+
+_ZERO36 = (0.0,) * 36
+
+
+def write_pose(stamp: int, frame: str, pose7, *, child: str | None = None, twist6=None) -> bytes:
+    """A serialized Odometry (``child`` given: its child_frame_id; ``twist6``: linear and angular
+    twist) or PoseStamped; covariances zero."""
+    w = CdrWriter()
+    w.stamp(stamp)
+    w.string(frame)
+    if child is None:
+        w.doubles(pose7)
+        return w.bytes()
+    w.string(child)
+    w.doubles(tuple(pose7) + _ZERO36 + tuple(twist6 if twist6 is not None else (0.0,) * 6) + _ZERO36)
+    return w.bytes()
+
+
 class Wheels(NamedTuple):
     """One JointState, the two wheels taken out: stamp [ns] and right/left values (SI)."""
 
@@ -338,9 +492,9 @@ class Waiter:
         """Take every queued message (callbacks called); how many."""
         n = 0
         for sub in self.subs:
-            handle, kind, callback = sub.handle, sub.msg_type, sub.callback
+            handle, kind, callback, raw = sub.handle, sub.msg_type, sub.callback, sub.raw
             for _ in range(1000):   # bounded: a flood cannot hold the step forever
-                got = handle.take_message(kind, False)
+                got = handle.take_message(kind, raw)
                 if got is None:
                     break
                 callback(got[0])
@@ -389,8 +543,10 @@ class Ros2Link(HardwareLink):
             self.pub = self.node.create_publisher(Float64MultiArray, self.topics["commands"], cmd_qos)
             pose_type = self._pose_type()
             self._subs = [
-                self.node.create_subscription(JointState, self.topics["joint_states"], self._on_joint_state, meas_qos),
-                self.node.create_subscription(pose_type, self.topics["pose"], self._on_pose, meas_qos)]
+                self.node.create_subscription(JointState, self.topics["joint_states"], self._on_joint_state, meas_qos,
+                                              raw=True),
+                self.node.create_subscription(pose_type, self.topics["pose"], self._on_pose, meas_qos, raw=True)]
+            self._odometry = params.ros_pose_type == "odometry"
             self._pose_type_name = f"{pose_type.__module__.split('.')[0]}/msg/{pose_type.__name__}"
             self.waiter = Waiter(self.context, self._subs)
             if not params.ros_profile:
@@ -433,44 +589,48 @@ class Ros2Link(HardwareLink):
         return f"robot at ros2://{self.params.ros_domain_id}{'' if ns.startswith('/') else '/'}{ns}"
 
     # -- callbacks (called by the Waiter, i.e. in step's thread) -----------------------------
-    def _on_joint_state(self, msg) -> None:
-        idx = joint_indices(msg.name, self.joints)
+    def _on_joint_state(self, data: bytes) -> None:
+        try:
+            stamp, names, pos, vel, eff = read_joint_state(data)
+        except (ValueError, struct.error, IndexError):
+            self.counts["malformed"] += 1
+            return
+        idx = joint_indices(names, self.joints)
         if idx is None:
             self._problem = (f"{self.where}: the JointState on {self.topics['joint_states']} names the joints "
-                             f"{list(msg.name)}, not {self.joints[0]!r} and {self.joints[1]!r}: set the plant's "
+                             f"{names}, not {self.joints[0]!r} and {self.joints[1]!r}: set the plant's "
                              f"ros_joints to the right and the left wheel's names, e.g. "
-                             f"ros_joints = \"{','.join(list(msg.name)[:2])}\"")
+                             f"ros_joints = \"{','.join(names[:2])}\"")
             return
         i, j = idx
-        pos, vel, eff = msg.position, msg.velocity, msg.effort
         if len(pos) <= max(i, j) or len(vel) <= max(i, j):
             self.counts["malformed"] += 1
             return
-        effort = (float(eff[i]), float(eff[j])) if len(eff) > max(i, j) else None
-        values = (float(pos[i]), float(pos[j]), float(vel[i]), float(vel[j]))
+        effort = (eff[i], eff[j]) if len(eff) > max(i, j) else None
+        values = (pos[i], pos[j], vel[i], vel[j])
         if not all(map(math.isfinite, values)) or (effort is not None and not all(map(math.isfinite, effort))):
             self.counts["malformed"] += 1
             return
-        stamp = stamp_ns(msg.header.stamp)
         if self.wheels is not None and stamp <= self.wheels.stamp:
             if stamp < self.wheels.stamp:
                 self.counts["out_of_order"] += 1
             return
         self.wheels = Wheels(stamp, *values, effort)
 
-    def _on_pose(self, msg) -> None:
-        pose = msg.pose.pose if hasattr(msg, "child_frame_id") else msg.pose   # Odometry / PoseStamped
-        q, o = pose.orientation, pose.position
-        values = (float(o.x), float(o.y), float(q.x), float(q.y), float(q.z), float(q.w))
-        if not all(map(math.isfinite, values)):
+    def _on_pose(self, data: bytes) -> None:
+        try:
+            stamp, px, py, _, qx, qy, qz, qw = read_pose(data, self._odometry)
+        except (ValueError, struct.error, IndexError):
             self.counts["malformed"] += 1
             return
-        stamp = stamp_ns(msg.header.stamp)
+        if not all(map(math.isfinite, (px, py, qx, qy, qz, qw))):
+            self.counts["malformed"] += 1
+            return
         if self.pose is not None and stamp <= self.pose.stamp:
             if stamp < self.pose.stamp:
                 self.counts["out_of_order"] += 1
             return
-        self.pose = Pose(stamp, values[0], values[1], yaw_of(*values[2:]))
+        self.pose = Pose(stamp, px, py, yaw_of(qx, qy, qz, qw))
 
     # -- life cycle ----------------------------------------------------------------------------
     def connect(self, t0: float, h: float = 0.0) -> None:

@@ -66,7 +66,7 @@ class Ros2Emulator:
 
     def __init__(self, params: WmrParams | None = None, *, lockstep: bool = False, period: float = 1e-3,
                  step: float = 1e-3, topics: HilParams | None = None, effort: bool = True,
-                 tau_max: float = 200.0, watchdog: float = 0.1):
+                 tau_max: float = 200.0, watchdog: float = 0.1, priority: int = 0, cpu: int | None = None):
         if not (period > 0.0 and step > 0.0):
             raise ValueError(f"period and step must be > 0 s, got {period!r}, {step!r}")
         self.params = params if params is not None else WmrParams()
@@ -78,6 +78,11 @@ class Ros2Emulator:
         self.torques = (0.0, 0.0)
         self._last_command = -math.inf   # perf_counter of the last command taken
         self._stop = threading.Event()
+        # Real-time settings first: the DDS threads the node starts (Fast DDS's receivers) inherit
+        # them from this thread.
+        from wmr_cosim.master.observers.pacing import RealtimeThread
+
+        self.rt = RealtimeThread(priority, cpu).apply() if priority or cpu is not None else None
         self._make_node()
 
     def _make_node(self) -> None:
@@ -98,10 +103,8 @@ class Ros2Emulator:
         cmd_qos, _ = r2.qos_profiles("reliable", True)
         # what joint_state_broadcaster does: reliable, so both best-effort and reliable readers match
         _, state_qos = r2.qos_profiles("reliable", True)
-        self._JointState = JointState
         self._pose_type = self._make_pose_type(p.ros_pose_type)
         self._odometry = p.ros_pose_type == "odometry"
-        self._msgs = None
         self.pub_js = self.node.create_publisher(JointState, self.names["joint_states"], state_qos)
         self.pub_pose = self.node.create_publisher(self._pose_type, self.names["pose"], state_qos)
         self.sub = self.node.create_subscription(Float64MultiArray, self.names["commands"], self._on_command,
@@ -149,39 +152,21 @@ class Ros2Emulator:
 
     # -- state ---------------------------------------------------------------------------------
     def _publish(self, stamp: int) -> None:
+        """The state as joint_state_broadcaster and an odometry source publish it, packed here
+        (r2.write_*: rclpy's message objects cost ~160 us per step to fill and convert)."""
         o = self.plant.outputs()
-        sec, nsec = divmod(stamp, 1_000_000_000)
-        js, msg = self._messages()
-        js.header.stamp.sec, js.header.stamp.nanosec = int(sec), int(nsec)
-        js.position = [o.theta_r, o.theta_l]
-        js.velocity = [o.dtheta_r, o.dtheta_l]
-        if self.effort:
-            js.effort = [o.tau_meas_r, o.tau_meas_l]
-        msg.header.stamp.sec, msg.header.stamp.nanosec = int(sec), int(nsec)
-        pose = msg.pose.pose if self._odometry else msg.pose
-        d = self.params.d
-        pose.position.x = o.x - d * math.cos(o.phi)      # the axle midpoint, base_link's origin
-        pose.position.y = o.y - d * math.sin(o.phi)
-        q = pose.orientation
-        q.x, q.y, q.z, q.w = r2.quaternion_of(o.phi)
+        effort = (o.tau_meas_r, o.tau_meas_l) if self.effort else ()
+        self.pub_js.publish(r2.write_joint_state(stamp, self.joints, (o.theta_r, o.theta_l),
+                                                 (o.dtheta_r, o.dtheta_l), effort))
+        d, phi = self.params.d, o.phi
+        # the axle midpoint (base_link's origin), heading as a quaternion
+        pose7 = (o.x - d * math.cos(phi), o.y - d * math.sin(phi), 0.0, *r2.quaternion_of(phi))
         if self._odometry:
-            msg.twist.twist.linear.x = o.v
-            msg.twist.twist.angular.z = o.omega
-        self.pub_js.publish(js)
-        self.pub_pose.publish(msg)
+            data = r2.write_pose(stamp, "odom", pose7, child="base_link", twist6=(o.v, 0.0, 0.0, 0.0, 0.0, o.omega))
+        else:
+            data = r2.write_pose(stamp, "odom", pose7)
+        self.pub_pose.publish(data)
         self.stats.published += 1
-
-    def _messages(self):
-        """The JointState and pose message, made once and refilled (a new Odometry costs ~100 us)."""
-        if self._msgs is None:
-            js = self._JointState()
-            js.name = list(self.joints)
-            msg = self._pose_type()
-            msg.header.frame_id = "odom"
-            if self._odometry:
-                msg.child_frame_id = "base_link"
-            self._msgs = (js, msg)
-        return self._msgs
 
     # -- serving -------------------------------------------------------------------------------
     def stop(self) -> None:
@@ -223,8 +208,18 @@ class Ros2Emulator:
         self.stats.steps += 1
         self._publish(time.time_ns())
 
+    def realtime_text(self) -> str:
+        """The real-time settings it got, in words."""
+        if self.rt is None:
+            return "normal scheduling"
+        return "; ".join([self.rt.text()] + self.rt.notes)
+
     def close(self) -> None:
         import rclpy
+
+        if self.rt is not None:
+            self.rt.restore()
+            self.rt = None
 
         node, self.node = getattr(self, "node", None), None
         if node is not None:
