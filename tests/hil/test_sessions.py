@@ -353,7 +353,10 @@ def test_a_flood_from_a_second_sender_cannot_affect_a_realtime_run(hil_fmus, tmp
     assert sent > 5000
     # before: 2.2 m off (a COMMAND with seq + 50) and 82.7 % stale (the STOP flood)
     assert path.max() < 0.05 and err.max() < 0.05
-    assert link["stale_fraction"] < 0.1 and link["counters"]["other_session"] == 0
+    # Stale steps also come from the load: a real-time link on a busy machine holds the last
+    # measurement whenever the emulator or this loop waits for a CPU (11.2 % at load 10, no
+    # attack needed; issue 30), so the bound is the one that separates the STOP flood (82.7 %).
+    assert link["stale_fraction"] < 0.5 and link["counters"]["other_session"] == 0
 
 
 # -- the shared key -------------------------------------------------------------------------------
