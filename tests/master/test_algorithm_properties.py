@@ -126,3 +126,18 @@ def test_a_failing_fmu_is_named_under_both_algorithms(make_system, tmp_path, alg
     assert info.value.instance == "f"
     r = read_results(partial_path(out))
     np.testing.assert_allclose(r["f.y"], np.arange(10) * 0.1, atol=1e-15)
+
+
+@pytest.mark.parametrize("algorithm", ["gauss-seidel", "jacobi"])
+@pytest.mark.parametrize("mode", [1, 3, 4, 5])
+def test_a_failed_run_says_so_in_its_figures(make_system, algorithm, mode):
+    # The run summary's "ended" (wmr-cosim run --summary) comes from stats.stopped_by.
+    s = load_system(make_system(FAULTY.format(algorithm=algorithm, mode=mode, fmus="{fmus}")))
+    with pytest.raises(SimulationError):
+        s.run(out=False, progress=False)
+    assert s.stats.stopped_by == "error" and s.stats.ended() == "error"
+    assert s.stats.to_dict()["ended"] == "error" and s.stats.steps == 9
+    # and the same system runs to the end afterwards, with fresh instances
+    r = s.run(values={"f.mode": 0}, out=False, progress=False)
+    assert s.stats.stopped_by is None and s.stats.ended() == "completed"
+    assert r["f.y"][-1] == pytest.approx(2.0, abs=1e-12)
