@@ -1,4 +1,5 @@
-"""`make mutation`: mutation testing of components/ and the master's stepping with mutmut 3.
+"""`make mutation`: mutation testing with mutmut 3 of components/, the master, the sweeps,
+fmus/base.py and the HIL link, each part against its own tests.
 
 mutmut 3 copies the code into ``mutants/`` and names each mutant by the module path it derives
 from the file path (``wmr_cosim/components/plant.py`` -> ``wmr_cosim.components.plant``), which
@@ -9,8 +10,8 @@ in RUNS below):
     wmr_cosim/            wmr_cosim/ with the data folders systems/ and studies/ (mapped into
                           the package by pyproject's ``package-dir``) moved into it, as an
                           installed wheel has them
-    tests/                the run's test subset (tests/components for components/,
-                          tests/master for the master), with tests/conftest.py
+    tests/                the folder of the run's tests (tests/components for components/,
+                          tests/master for the master, ...), with tests/conftest.py
     systems/, docs/       what those tests read relative to the checkout root
     pyproject.toml        the project's [tool.pytest.ini_options] (warnings are errors there
                           too) and the run's [tool.mutmut], written from RUNS
@@ -48,20 +49,38 @@ PACKAGE_DIRS = {"systems": "systems", "studies": "studies"}
 #: plant or a controller that survives the cheaper tests); test_mutants_controllers.py checks the
 #: same tracking and disturbance claims on short runs.
 SKIP_FIXTURES = ["runs"]
-#: run -> (modules to mutate, test folder). mutmut runs, per mutant, only the tests of that folder
-#: that called the mutated function. The master's tests would also reach components/ (its
-#: paper-system tests run the FMUs) but add minutes for no kill its own tests miss, and the
-#: components' tests never reach the master; so each set has its own tests.
+#: Test files no run needs: test_docs_command checks that ``wmr-cosim docs`` prints the checkout's
+#: docs/ paths, which the staged package (its own wmr_cosim/docs) cannot; it reaches no mutated code.
+LEFT_OUT = ["tests/master/test_docs_command.py"]
+#: run -> (modules to mutate, tests: a folder under tests/, or files in it). mutmut runs, per
+#: mutant, only the selected tests that called the mutated function. Each part has its own tests
+#: (the master's would also reach components/ through the paper systems, the components' never
+#: reach the master). Parts, so that one can run at a time (``make mutation MUTATION_RUNS=sweep``):
+#: a run of every part takes over an hour on this 2-core machine (docs/mutation.md).
 RUNS = {
     "components": (["components/plant.py", "components/controllers.py", "components/fuzzy.py",
-                    "components/kinematics.py", "components/metrics.py"], "components"),
-    "master": (["master/execution.py", "master/algorithms/*.py"], "master"),
+                    "components/kinematics.py", "components/metrics.py"], ["components"]),
+    # the stepping: the execution and the algorithms
+    "master": (["master/execution.py", "master/algorithms/*.py"], ["master"]),
+    # where values live, what is recorded and written, the run's figures, the FMU instances
+    "master-data": (["master/layout.py", "master/results.py", "master/stats.py",
+                     "master/instance.py"], ["master"]),
+    "sweep": (["sweep/worker.py", "sweep/expand.py", "sweep/runner.py", "sweep/study.py",
+               "sweep/table.py", "sweep/run_ids.py", "sweep/metrics.py"], ["sweep"]),
+    # the slave classes' own tests: a built FMU bundles its own copy of base.py, which the
+    # tests of built FMUs would run (mutmut's trampolines inside an FMU's resources)
+    "fmus": (["fmus/base.py"], ["fmus/test_slaves.py", "fmus/test_state_properties.py"]),
+    # the HIL link's host side and its wire format, against the link's tests (the real-time
+    # and C-robot tests are slow-marked and left out like every slow test)
+    "hil": (["components/hil.py", "components/hil_wire.py"],
+            ["hil/test_protocol.py", "hil/test_link.py", "hil/test_sessions.py", "hil/test_fuzz.py"]),
 }
-#: read by those tests relative to the checkout root (test_docs, test_paper_systems)
-ROOT_FILES = ["systems", "docs/parameters.md"]
-#: the modules the issue's 90 % target is about; the rest of the mutated set is reported as well
-TARGET = ["components/plant.py", "components/controllers.py", "components/fuzzy.py",
-          "components/kinematics.py", "components/metrics.py"]
+#: read by those tests relative to the checkout root (test_docs, test_paper_systems, test_study_files)
+ROOT_FILES = ["systems", "studies", "docs/parameters.md"]
+#: the modules with the 90 % target (issue 30 set it for every part); others are reported
+TARGET = sorted({m for modules, _ in RUNS.values() for m in modules if "*" not in m}
+                | {"master/algorithms/base.py", "master/algorithms/gauss_seidel.py",
+                   "master/algorithms/jacobi.py"})
 
 IGNORE = shutil.ignore_patterns("__pycache__", "*.pyc", "*.fmu")
 
@@ -73,10 +92,11 @@ def mutmut_config(run: str) -> dict:
         "only_mutate": [f"wmr_cosim/{m}" for m in modules],
         # folders: mutmut copies a file only into a folder that exists already
         "also_copy": sorted({n.split("/")[0] for n in ROOT_FILES}) + ["mutation_order.py"],
-        "pytest_add_cli_args_test_selection": [f"tests/{tests}"],
+        "pytest_add_cli_args_test_selection": [f"tests/{p}" for p in tests],
         # slow tests (the whole paper closed loop) would dominate the run for few extra kills;
         # mutation_order runs each mutant's tests cheapest first (its docstring says why)
         "pytest_add_cli_args": ["-m", "not slow", "-p", "no:cacheprovider", "-p", "mutation_order",
+                                *(f"--ignore={p}" for p in LEFT_OUT),
                                 *(f"--mutation-skip-fixture={f}" for f in SKIP_FIXTURES)],
     }
 
@@ -93,7 +113,7 @@ def stage(run: str, ignore_tests: list[str]) -> Path:
     (tree / "tests").mkdir()
     for name in ("__init__.py", "conftest.py"):
         shutil.copy2(ROOT / "tests" / name, tree / "tests" / name)
-    sub = RUNS[run][1]
+    sub = RUNS[run][1][0].split("/")[0]   # the folder (its conftest and helpers) of the tests
     shutil.copytree(ROOT / "tests" / sub, tree / "tests" / sub,
                     ignore=shutil.ignore_patterns("__pycache__", "*.pyc", "*.fmu", *ignore_tests))
     for name in ROOT_FILES:
@@ -122,22 +142,27 @@ def results(runs) -> dict[str, dict]:
         if not codes:
             continue
         out[rel] = Counter(status_by_exit_code[c] for c in codes.values())
-        survivors[rel] = sorted(k for k, c in codes.items() if status_by_exit_code[c] != "killed"
-                                and status_by_exit_code[c] != "timeout")
+        survivors[rel] = sorted(k for k, c in codes.items()
+                                if status_by_exit_code[c] not in ("killed", "timeout", "not checked"))
     return {"counts": out, "survivors": survivors}
 
 
 def summary(res, seconds: dict[str, float]) -> str:
-    lines = ["mutmut run, wall time: " + ", ".join(f"{r} {s / 60:.1f} min" for r, s in seconds.items()),
+    lines = ["mutmut run, wall time: " + (", ".join(f"{r} {s / 60:.1f} min" for r, s in seconds.items())
+                                          or "(no part has finished)"),
              "",
-             "| module | killed | total | % | survived | other |", "|---|---|---|---|---|---|"]
+             "| module | killed | checked | total | % of checked | survived | other |",
+             "|---|---|---|---|---|---|---|"]
     for rel, c in sorted(res["counts"].items(), key=lambda kv: (kv[0] not in TARGET, kv[0])):
         total = sum(c.values())
+        # a part stopped before its end leaves mutants "not checked": the % is of those checked
+        checked = total - c["not checked"]
         # a mutant that hangs the tests (timeout) is caught too: the suite does not pass
         killed = c["killed"] + c["timeout"]
-        other = {k: v for k, v in c.items() if k not in ("killed", "timeout", "survived")}
+        other = {k: v for k, v in c.items() if k not in ("killed", "timeout", "survived") and v}
         mark = " (target)" if rel in TARGET else ""
-        lines.append(f"| {rel}{mark} | {killed} | {total} | {100.0 * killed / total:.1f} | "
+        pct = f"{100.0 * killed / checked:.1f}" if checked else "-"
+        lines.append(f"| {rel}{mark} | {killed} | {checked} | {total} | {pct} | "
                      f"{c['survived']} | {', '.join(f'{k}: {v}' for k, v in other.items()) or '-'} |")
     lines += ["", "Not killed (`mutmut show <name>` in build/mutation/<run>/ prints the diff):", ""]
     for rel, names in sorted(res["survivors"].items()):
@@ -169,10 +194,16 @@ def main(argv=None) -> int:
                                   "--max-children", str(args.max_children)], cwd=tree,
                                  env={**os.environ, "PYTHONDONTWRITEBYTECODE": "1"})
             seconds[run] = time.perf_counter() - t0
+            (tree / "seconds.txt").write_text(f"{seconds[run]:.1f}\n")
             if rc != 0:
                 print(f"mutmut run ({run}) exited {rc}", file=sys.stderr)
                 return rc
-    text = summary(results(runs), seconds)
+    # Every part run so far (each leaves its tree): parts run one at a time add up to one summary.
+    done = [r for r in RUNS if (STAGE / r / "mutants").is_dir()]
+    for r in done:
+        if r not in seconds and (STAGE / r / "seconds.txt").is_file():
+            seconds[r] = float((STAGE / r / "seconds.txt").read_text())
+    text = summary(results(done), seconds)
     (STAGE / "summary.md").write_text(text)
     print(text)
     return 0
