@@ -82,3 +82,36 @@ def test_a_mixed_system_runs_to_the_fmi2_rows(built, built3, tmp_path, name, fmi
                  "--fmus", str(_fmi2_dir(built)))
     assert len(plain) == 1001
     _assert_same_rows(plain, mixed)
+
+
+def test_the_hil_system_with_fmi3_blocks_gives_the_fmi2_rows_and_link_summary(built, built3, tmp_path):
+    """iafc_circle_hil.toml against the lockstep robot emulator (in a thread, a port the OS
+    chose): all blocks FMI 3.0 (RemotePlant's counters UInt64) give the FMI 2.0 rows and the
+    same link counters in the run summary."""
+    import tomllib
+
+    from wmr_cosim.hil.emulator import HardwareEmulator, make_params
+    from wmr_cosim.master.system import load_system
+
+    with open(ROOT / "systems" / "iafc_circle.toml", "rb") as f:
+        plant = tomllib.load(f)["instances"]["plant"]["parameters"]
+    results, links = [], []
+    for folder in (_fmi2_dir(built), next(iter(built3.values())).parent):
+        emu = HardwareEmulator(host="127.0.0.1", port=0, params=make_params(plant), lockstep=True)
+        emu.start_thread()
+        try:
+            path = _mixed(tmp_path, "iafc_circle_hil", {}, folder)
+            text = path.read_text().replace("port = 47600", f"port = {emu.address[1]}")
+            assert f"port = {emu.address[1]}" in text
+            path.write_text(text)
+            system = load_system(path)
+            results.append(system.run(progress=False, stop_time=1.0, out=tmp_path / f"hil{len(results)}.csv"))
+            links.append(system.stats.to_dict()["links"]["plant"])
+        finally:
+            emu.stop()
+            emu.join(5.0)
+            emu.close()
+    assert len(results[0]) == 1001
+    _assert_same_rows(*results)
+    counters = [{k: v for k, v in link["counters"].items() if k != "local_port"} for link in links]
+    assert counters[0] == counters[1] and counters[0]["stale"] == 0 and len(counters[0]) > 3

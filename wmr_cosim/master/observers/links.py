@@ -14,6 +14,10 @@ from __future__ import annotations
 from .base import Observer
 
 PREFIX = "hil_"
+#: the integer and real types of both FMI versions, with the call that reads them (FMI 3.0: our
+#: RemotePlant's counters are UInt64, its port Int64, its round trips Float64)
+_INTS = {"Integer": "getInteger", "Int64": "getInt64", "UInt64": "getUInt64", "Int32": "getInt32"}
+_REALS = {"Real": "getReal", "Float64": "getFloat64"}
 
 
 class LinkCounters(Observer):
@@ -22,7 +26,7 @@ class LinkCounters(Observer):
         found = {}
         for name, inst in ex.system.instances.items():
             hil = {v: sv for v, sv in inst.variables.items()
-                   if v.startswith(PREFIX) and sv.type in ("Integer", "Real")}
+                   if v.startswith(PREFIX) and (sv.type in _INTS or sv.type in _REALS)}
             if hil:
                 found[name] = hil
         if not found:
@@ -45,11 +49,11 @@ class LinkCounters(Observer):
         ex.stats.links = links
 
     def _read(self, name, adapter, variables) -> dict:
-        ints = [(v, sv) for v, sv in variables.items() if sv.type == "Integer"]
-        reals = [(v, sv) for v, sv in variables.items() if sv.type == "Real"]
+        ints = [(v, sv) for v, sv in variables.items() if sv.type in _INTS]
+        reals = [(v, sv) for v, sv in variables.items() if sv.type in _REALS]
         slave = adapter.slave
-        ivals = slave.getInteger([sv.valueReference for _, sv in ints]) if ints else []
-        rvals = slave.getReal([sv.valueReference for _, sv in reals]) if reals else []
+        ivals = [getattr(slave, _INTS[sv.type])([sv.valueReference])[0] for _, sv in ints]
+        rvals = [getattr(slave, _REALS[sv.type])([sv.valueReference])[0] for _, sv in reals]
         inst = self.ex.system.instances[name]
         link: dict = {}
 
