@@ -268,6 +268,11 @@ class Controller:
         _check_inputs(ref, meas)
         return self._step(ref, meas, h)
 
+    def step_prechecked(self, ref: Reference, meas: PlantOutputs, h: float) -> ControlOutput:
+        """:meth:`step` for a caller that has already checked h (> 0, finite) and every input
+        (finite), as the FMU's do_step does: the same outputs, without checking twice."""
+        return self._step(ref, meas, h)
+
     def _finish(self, h, tr, tl, IN, dstar, ref, meas) -> ControlOutput:
         tr, tl, sat = self.sat.apply(h, tr, tl)
         ex, ey, ephi = tracking_errors(ref, meas)

@@ -366,6 +366,11 @@ class WmrPlant:
                           p.noise_torque_std * z[2], p.noise_torque_std * z[3])
 
     def outputs(self) -> PlantOutputs:
+        return _make_outputs(self.output_list())
+
+    def output_list(self) -> list[float]:
+        """:meth:`outputs` as a new list, in the order of ``PLANT_OUTPUTS`` (what the FMU hands
+        to its host: one list built, no named tuple in between)."""
         p = self.params
         x, y, phi, thr, thl, wr, wl = self.state
         v = 0.5 * p.r * (wr + wl)
@@ -378,6 +383,5 @@ class WmrPlant:
             ar, al = self._wheel_accel(self._phase(self.t), wr, wl, inputs)
         nr, nl, ntr, ntl = self.noise
         d = p.d
-        # _make (tuple construction from one tuple) rather than 16 keyword-capable arguments.
-        return _make_outputs((x, y, phi, v * cp - d * om * sp, v * sp + d * om * cp, om, v, om,
-                              thr, thl, wr, wl, ar + nr, al + nl, inputs[0] + ntr, inputs[1] + ntl))
+        return [x, y, phi, v * cp - d * om * sp, v * sp + d * om * cp, om, v, om,
+                thr, thl, wr, wl, ar + nr, al + nl, inputs[0] + ntr, inputs[1] + ntl]

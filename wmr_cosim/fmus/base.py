@@ -291,6 +291,10 @@ _CONVERT = {float: float, int: int, bool: bool, str: str}
 #: step a host would make on purpose.
 GRID_SNAP = 1e-6
 
+# Module constants for the per-step path (a global name costs one look-up, math.inf two).
+_INF = math.inf
+_isfinite = math.isfinite
+
 
 def grid_step(h: float) -> float:
     """The step of a time grid: ``h`` as its shortest decimal within rounding of it (1e-14
@@ -348,6 +352,7 @@ class ComponentSlave(Fmi2Slave):
         self._start_time = 0.0
         self._time = 0.0
         self._grid = None
+        self._snap = None   # do_step's working copy of the grid (see _new_grid)
         self._initialized = False
         self._failed: str | None = None
         # The outputs' start values: the component with default parameters at t = 0, so the
@@ -505,6 +510,7 @@ class ComponentSlave(Fmi2Slave):
         self._initialized = True
         self._time = self._start_time
         self._grid = None   # (origin, step) of the communication points, set by the first step
+        self._snap = None
         try:
             self.component = self.make_component(self._make_params())
             self._refresh_outputs()
@@ -531,8 +537,8 @@ class ComponentSlave(Fmi2Slave):
         inputs = self._in
         # The usual case in one expression (a chained comparison is false for NaN); any
         # failure goes to _check_step, which says what is wrong.
-        if (self._failed is None and self._initialized and 0.0 < step_size < math.inf
-                and -math.inf < current_time < math.inf and math.isfinite(sum(inputs))):
+        if (self._failed is None and self._initialized and 0.0 < step_size < _INF
+                and -_INF < current_time < _INF and _isfinite(sum(inputs))):
             try:
                 # Hosts keep time in their own ways: ecos adds the step to its time, libcosim
                 # counts nanoseconds and passes (t + dt) - t as the step; both are a few ulps off
@@ -540,13 +546,22 @@ class ComponentSlave(Fmi2Slave):
                 # sees the same times and steps in every host, so its results do not depend on
                 # how the host keeps time. Only within GRID_SNAP: a step of another size starts
                 # a new grid, and a time off the grid is kept.
-                grid = self._grid
-                if grid is None or abs(step_size - grid[1]) > GRID_SNAP * grid[1]:
-                    self._grid = grid = (current_time, grid_step(step_size))
-                origin, step_size = grid
-                on_grid = origin + round((current_time - origin) / step_size) * step_size
-                if abs(on_grid - current_time) <= GRID_SNAP * step_size:
-                    current_time = on_grid
+                snap = self._snap
+                if snap is None or (step_size != snap[1] and abs(step_size - snap[1]) > snap[2]):
+                    snap = self._new_grid(current_time, step_size)
+                step_size = snap[1]
+                if current_time == snap[4]:
+                    # The grid point after the last step, as the host usually passes it (fmpy,
+                    # our master): the general path below would give this very float.
+                    current_time, n = snap[4], snap[3]
+                else:
+                    origin = snap[0]
+                    n = round((current_time - origin) / step_size)
+                    on_grid = origin + n * step_size
+                    if abs(on_grid - current_time) <= snap[2]:
+                        current_time = on_grid
+                snap[3] = n = n + 1
+                snap[4] = snap[0] + n * step_size
                 self._out = self.step_outputs(current_time, step_size, inputs)
                 self._time = current_time + step_size
                 return True
@@ -558,6 +573,18 @@ class ComponentSlave(Fmi2Slave):
                 problem = "internal error: step refused without a reason"
         self.log(f"{self._where()}: {problem}", Fmi2Status.error)
         return False
+
+    def _new_grid(self, origin: float, step_size: float) -> list:
+        """Start the time grid of the communication points at ``origin`` with the step
+        ``grid_step(step_size)``; returns do_step's working copy ``[origin, step, tolerance,
+        n, origin + n * step]``: the snap tolerance GRID_SNAP * step, and the grid point (index
+        n) the next step most likely starts from. That point is only a short cut: a time equal
+        to it is the point the general snap (round to the nearest grid point) gives, for any
+        grid of fewer than 2**50 steps since its origin."""
+        step = grid_step(step_size)
+        self._grid = (origin, step)
+        self._snap = snap = [origin, step, GRID_SNAP * step, 0, origin + 0 * step]
+        return snap
 
     def _check_step(self, t: float, h: float, inputs: Sequence[float]) -> str | None:
         if not self._initialized:
@@ -616,6 +643,9 @@ class ComponentSlave(Fmi2Slave):
         self._time = float(state["time"])
         grid = state.get("grid")
         self._grid = (float(grid[0]), float(grid[1])) if grid is not None else None
+        # No next point known after a restore: the first step snaps by the general rule.
+        self._snap = (None if grid is None else
+                      [self._grid[0], self._grid[1], GRID_SNAP * self._grid[1], 0, math.nan])
         self._initialized = bool(state["initialized"])
         self._failed = None
         if self._initialized:

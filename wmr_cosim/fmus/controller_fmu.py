@@ -1,6 +1,6 @@
 """Controller FMUs: the exchangeable controllers and the paper's Fig. 2 split into blocks.
 
-Every controller FMU has the same interface (README "FMU interface"): inputs are the
+Every controller FMU has the same interface (docs/fmus.md, "FMUs and their interface"): inputs are the
 trajectory outputs and the plant outputs under the same names, outputs the wheel torque
 commands and the diagnostics of ``wmr_cosim.components.controllers.ControlOutput``. Swapping one for
 another in a system file needs no rewiring.
@@ -143,6 +143,13 @@ class _ControllerSlave(_DiscreteBlock):
         # tuple.__new__ skips the named tuples' argument parsing (the lengths are fixed by
         # input_names); a measurable part of a microseconds-long step.
         return self.component.step(_new(_Reference, inputs[:_REF_N]), _new(_PlantOutputs, inputs[_REF_N:]), h)
+
+    def step_outputs(self, t, h, inputs):
+        # compute() written in: one Python call less per step. do_step has checked h and
+        # every input, so the controller's own checks (the same tests) are skipped.
+        self._last = out = list(self.component.step_prechecked(
+            _new(_Reference, inputs[:_REF_N]), _new(_PlantOutputs, inputs[_REF_N:]), h))
+        return out
 
 
 class IafcController(_ControllerSlave):

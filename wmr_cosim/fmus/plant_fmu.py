@@ -58,9 +58,9 @@ class WmrPlant(ComponentSlave):
             pass
 
     def component_outputs(self, t):
-        return self.component.outputs()
+        return self.component.output_list()
 
     def step_outputs(self, t, h, inputs):
         component = self.component
         component.step(t, h, *inputs)
-        return list(component.outputs())
+        return component.output_list()
