@@ -320,3 +320,23 @@ def test_fmusim_runs_an_fmi3_fmu_to_fmpys_values_and_exits_cleanly(built3, tmp_p
     assert len(sim) == len(ref) == 201
     for n in ref.dtype.names:  # fmusim prints 16 significant digits
         assert np.allclose(sim[n], ref[n], rtol=1e-14, atol=1e-15), n
+
+
+def test_do_step_writes_terminate_simulation(built3):
+    """pythonfmu3 writes terminateSimulation only from a result object: ours says false, also to
+    a host that did not preset it (eventHandlingNeeded and earlyReturn pythonfmu3 never writes:
+    docs/interop.md)."""
+    from ctypes import byref
+
+    from fmpy.fmi3 import fmi3Boolean, fmi3Float64
+
+    run = Run3(built3["Trajectory"])
+    for k, ok in enumerate((True, False)):
+        terminate, last = fmi3Boolean(True), fmi3Float64(-1.0)
+        flags = [byref(fmi3Boolean(False)), byref(terminate), byref(fmi3Boolean(False)), byref(last)]
+        t = k * 1e-3 if ok else math.nan
+        status = run.fmu.dll.fmi3DoStep(run.fmu.component, t, 1e-3, True, *flags)
+        assert (status, terminate.value) == ((0, False) if ok else (2, False)), k
+        assert last.value == (1e-3 if ok else -1.0) or not ok
+    assert "current communication point must be finite" in run.logs[-1][1]
+    run.close()

@@ -25,7 +25,8 @@ empty ``dependencies`` (no output feeds through; without it FMI 3.0 means "every
 What pythonfmu3 0.3.4 itself does not do, and what is done about it (docs/interop.md, "FMI 3.0"):
 its ``fmi3EnterInitializationMode`` drops the start time (``setup_experiment`` is never called):
 the first ``fmi3DoStep`` after initialisation takes its communication point as the start time
-(:meth:`Fmi3Block._first_step`); its ``fmi3GetUInt64`` wants objects with a ``value`` (a plain int
+(:meth:`Fmi3Block._first_step`); its ``fmi3DoStep`` writes ``terminateSimulation`` only from a result object (``do_step`` returns
+one) and never ``eventHandlingNeeded`` or ``earlyReturn``; its ``fmi3GetUInt64`` wants objects with a ``value`` (a plain int
 leaves a Python error set in the host), so UInt64 values go out as ``ctypes.c_uint64``; it writes
 Float64 start values with 16 significant digits, which do not round-trip: they are rewritten with
 ``repr``.
@@ -40,7 +41,7 @@ from pythonfmu import Fmi2Variability
 from pythonfmu3 import Fmi3Slave
 from pythonfmu3 import variables as v3
 from pythonfmu3.enums import Fmi3Causality, Fmi3Initial, Fmi3Status, Fmi3Variability
-from pythonfmu3.fmi3slave import Fmi3SlaveBase
+from pythonfmu3.fmi3slave import Fmi3SlaveBase, Fmi3StepResult
 from pythonfmu3.logmsg import LogMsg
 from pythonfmu3.unit import Unit
 
@@ -60,6 +61,11 @@ _V3 = {"Float64": v3.Float64, "Int64": v3.Int64, "UInt64": v3.UInt64, "Boolean":
 #: the FMI 3.0 type of each pythonfmu (FMI 2.0) variable class; Integer: Int64 unless the block
 #: says otherwise in ``fmi3_types``
 _DEFAULT_TYPE = {"Real": "Float64", "Integer": "Int64", "Boolean": "Boolean", "String": "String"}
+
+
+#: doStep's results: fmi3OK or fmi3Discard (the step refused, the message logged), never terminate
+_STEP_OK = Fmi3StepResult(status=Fmi3Status.ok, terminateSimulation=False)
+_STEP_DISCARD = Fmi3StepResult(status=Fmi3Status.discard, terminateSimulation=False)
 
 
 def fmi3_type(cls, var) -> str:
@@ -136,6 +142,13 @@ class Fmi3Block:
 
     def set_int32(self, vrs, values):
         self._typed(vrs, "Int32")
+
+    # -- doStep: a result that sets terminateSimulation -----------------------------------------
+    def do_step(self, current_time, step_size):
+        # pythonfmu3 0.3.4 writes fmi3DoStep's terminateSimulation only from a result that has the
+        # attribute (and never eventHandlingNeeded or earlyReturn): a bool would leave whatever
+        # the host's variable held, and a C host that does not preset it may see "terminate".
+        return _STEP_OK if super().do_step(current_time, step_size) else _STEP_DISCARD
 
     # -- the start time: pythonfmu3 0.3.4 drops fmi3EnterInitializationMode's startTime ----------
     def exit_initialization_mode(self):
