@@ -149,6 +149,14 @@ def import_rclpy(what: str):
     return rclpy
 
 
+def _thread_ids() -> set[int]:
+    """The ids of this process's threads (Linux; empty elsewhere)."""
+    try:
+        return {int(t) for t in os.listdir("/proc/self/task")}
+    except OSError:
+        return set()
+
+
 # -- sockets: the evidence that DDS stays on loopback -------------------------------------------
 
 def socket_inodes(pid: int | str = "self") -> set[str]:
@@ -534,6 +542,7 @@ class Ros2Link(HardwareLink):
                        "joint_states": topic_name(ns, params.ros_joint_state_topic),
                        "pose": topic_name(ns, params.ros_pose_topic)}
         before = socket_inodes()
+        tids = _thread_ids()
         self.context = rclpy.Context()
         rclpy.init(context=self.context, domain_id=params.ros_domain_id)
         try:
@@ -549,6 +558,8 @@ class Ros2Link(HardwareLink):
             self._odometry = params.ros_pose_type == "odometry"
             self._pose_type_name = f"{pose_type.__module__.split('.')[0]}/msg/{pose_type.__name__}"
             self.waiter = Waiter(self.context, self._subs)
+            self._dds_threads = _thread_ids() - tids   # Fast DDS's receive and event threads
+            self._sched = (os.SCHED_OTHER, 0)
             if not params.ros_profile:
                 self._check_loopback(before)
         except BaseException:
@@ -737,6 +748,7 @@ class Ros2Link(HardwareLink):
         if self.lost_reason is not None:
             raise HardwareLinkLost(self.lost_reason)
         p = self.params
+        self._follow_scheduling()
         inputs = tuple(float(v) for v in inputs)
         self.t_sent = t
         self._h = h
@@ -762,6 +774,24 @@ class Ros2Link(HardwareLink):
             if self.lockstep:
                 self.counts["lost"] += 1
         return self.measurement
+
+    def _follow_scheduling(self) -> None:
+        """Give the node's DDS threads the stepping thread's policy and priority when it changes
+        (the master's --realtime makes it SCHED_FIFO after the node exists): a state reaches
+        take() only through Fast DDS's receive thread, which at normal priority waited behind
+        the machine's other processes (thousands of late steps per 10,000 on a loaded VM)."""
+        try:
+            now = (os.sched_getscheduler(0), os.sched_getparam(0).sched_priority)
+        except (AttributeError, OSError):
+            return
+        if now == self._sched:
+            return
+        self._sched = now
+        for tid in self._dds_threads:
+            try:
+                os.sched_setscheduler(tid, now[0], os.sched_param(now[1]))
+            except (OSError, ValueError):
+                pass   # the thread ended, or not allowed: it keeps its scheduling
 
     def _has_fresh(self) -> bool:
         w, q = self.wheels, self.pose
