@@ -24,13 +24,14 @@ def add_fmus(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--fmus", action="append", default=[], type=Path, metavar="DIR", help=FMUS_HELP)
 
 
-def load(path: Path, values=None, fmu_dirs=()):
-    """The system file at ``path``; its warnings go to stderr as ``warning: ...`` lines."""
+def load(path: Path, values=None, fmu_dirs=(), sampling: str | None = None):
+    """The system file at ``path`` (with ``--sampling`` applied before its checks); its warnings
+    go to stderr as ``warning: ...`` lines."""
     from wmr_cosim.master.system import load_system
 
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", SystemWarning)
-        system = load_system(path, fmu_dirs=fmu_dirs)
+        system = load_system(path, fmu_dirs=fmu_dirs, sampling=sampling)
     for w in caught:
         print(f"warning: {w.message}", file=sys.stderr)
     return with_checked_values(system, values) if values else system

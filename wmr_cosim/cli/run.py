@@ -71,7 +71,11 @@ def register(sub) -> None:
     r.set_defaults(handler=_cmd_run)
 
     v = sub.add_parser("validate", help="check a system file without running it")
-    v.add_argument("system", type=Path, metavar="SYSTEM.toml", help="the system file to check")
+    v.add_argument("system", type=Path, metavar="SYSTEM.toml",
+                   help="the system file to check (or an SSP archive: checked as import-ssp "
+                        "would write it)")
+    v.add_argument("--sampling", choices=("sampled", "newest"), default=None,
+                   help="check with this timing instead of the system file's (as run --sampling)")
     add_fmus(v)
     add_debug(v)
     v.set_defaults(handler=_cmd_validate)
@@ -100,9 +104,7 @@ def _parse_sets(items: list[str]) -> dict[str, str]:
 
 
 def _cmd_run(args) -> int:
-    system = load(args.system, _parse_sets(args.set), args.fmus)
-    if args.sampling is not None:
-        system = system.with_timing(sampling=args.sampling)
+    system = load(args.system, _parse_sets(args.set), args.fmus, sampling=args.sampling)
     if args.output_variables is not None:
         system = with_output_variables(system, args.output_variables)
     if args.start_time is not None:
@@ -213,7 +215,11 @@ def _write_summary(args, system, error: str | None = None) -> None:
 
 
 def _cmd_validate(args) -> int:
-    system = load(args.system, fmu_dirs=args.fmus)
+    if args.system.suffix.lower() == ".ssp":   # an archive: imported to a temporary folder first
+        from .ssp import validate_archive
+
+        return validate_archive(args, _cmd_validate)
+    system = load(args.system, fmu_dirs=args.fmus, sampling=args.sampling)
     order = " -> ".join(system.execution_order())
     print(f"{args.system}: OK, {len(system.instances)} instances, {len(system.connections)} "
           f"connections, {system.n_steps} steps of {system.step:g} s, {system.algorithm} "

@@ -40,24 +40,53 @@ def register_import(sub) -> None:
 
 def _cmd_export_ssp(args) -> int:
     from wmr_cosim.master.ssp import export_ssp
+    from wmr_cosim.master.ssp.timing import host_note
     from wmr_cosim.master.system import system_to_dict
 
     system = load(args.system, fmu_dirs=args.fmus)
-    print(export_ssp(system_to_dict(system), args.ssp, name=system.name))
+    spec = system_to_dict(system)
+    print(export_ssp(spec, args.ssp, name=system.name))
+    note = host_note(spec, args.ssp)   # what other tools make of our timing
+    if note:
+        print(f"wmr-cosim: note: {note}", file=sys.stderr)
     return 0
 
 
 def _cmd_import_ssp(args) -> int:
+    print(_imported(args.ssp, args.toml, step=args.step, stop_time=args.stop_time,
+                    parameter_set=args.parameter_set))
+    return 0
+
+
+def _imported(ssp: Path, toml: Path, **options) -> Path:
+    """``ssp`` imported as the system file ``toml`` (its FMUs extracted beside it, which it
+    refers to relatively); the import's notes, and what other hosts do with the timing of an
+    archive of ours, go to stderr."""
     from wmr_cosim.master.ssp import import_ssp
+    from wmr_cosim.master.ssp.timing import host_note
     from wmr_cosim.master.system import write_system_toml
 
-    # The FMUs are extracted beside the new system file, which refers to them relatively.
     notes: list[str] = []
-    spec = import_ssp(args.ssp, args.toml.parent, step=args.step, stop_time=args.stop_time,
-                      parameter_set=args.parameter_set, notes=notes)
-    for note in notes:
+    spec = import_ssp(ssp, toml.parent, notes=notes, **options)
+    for note in notes + [n for n in [host_note(spec, ssp)] if n]:
         print(f"wmr-cosim: note: {note}", file=sys.stderr)
-    # The default sampled timing: every input holds its producer's output at t_k, as libcosim and
-    # ecos step an SSP (an SSP has no notion of a value passed within the macro step).
-    print(write_system_toml(spec, args.toml, name=args.toml.stem))
-    return 0
+    # Without our annotation, the default sampled timing: every input holds its producer's
+    # output at t_k, as libcosim and ecos step an SSP.
+    return write_system_toml(spec, toml, name=toml.stem)
+
+
+def validate_archive(args, validate) -> int:
+    """``wmr-cosim validate ARCHIVE.ssp``: the archive imported to a temporary folder (its notes
+    printed), then ``validate`` of that system file, reported under the archive's name."""
+    import argparse
+    import contextlib
+    import io
+    import tempfile
+
+    with tempfile.TemporaryDirectory(prefix="wmr-cosim-validate-") as tmp:
+        toml = _imported(args.system, Path(tmp) / (args.system.stem + ".toml"))
+        out = io.StringIO()
+        with contextlib.redirect_stdout(out):
+            status = validate(argparse.Namespace(**{**vars(args), "system": toml}))
+        print(out.getvalue().replace(str(toml), str(args.system)), end="")
+        return status

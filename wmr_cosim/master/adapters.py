@@ -265,8 +265,11 @@ class GenericAdapter(InstanceAdapter):
 
 
 class CoSimulation3Adapter(GenericAdapter):
-    """An FMI 3.0 co-simulation instance: fmi3DoStep without event mode or early return (the
-    FMU handles its events inside the step); terminateSimulation or an early return stop the run."""
+    """An FMI 3.0 co-simulation instance: instantiated with ``eventModeUsed = false`` and
+    ``earlyReturnAllowed = false``, so the FMU handles its events inside the step (FMI 3.0
+    section 4.2: allowed, and what an FMU with ``hasEventMode`` does then) and steps to the end
+    of every step; terminateSimulation ends the run with its rows, and an early return anyway
+    (which FMI 3.0 does not allow then) stops it with one line naming the FMU."""
 
     def instantiate_options(self) -> dict:
         return {"eventModeUsed": False, "earlyReturnAllowed": False}
@@ -279,7 +282,11 @@ class CoSimulation3Adapter(GenericAdapter):
             if terminate:
                 raise self.stop("the FMU asked to terminate the simulation (fmi3DoStep)", last, terminated=True)
             if early:
-                raise self.stop("fmi3DoStep returned early, which was not allowed", last)
+                self.current[1] = "fmi3DoStep"
+                raise StopRun(f"{self.inst.fmu.name}: fmi3DoStep from t = {t:.9g} s to "
+                              f"{t + h:.9g} s returned early at {last:.9g} s although the master "
+                              f"instantiated it with earlyReturnAllowed = false (early returns "
+                              f"are not run); report it to the FMU's exporter", False, last)
             return 0
 
         return _deferred(step)

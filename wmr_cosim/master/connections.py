@@ -74,3 +74,34 @@ class ConnectionChecker:
 
     def fed_twice(self, c, first) -> Exception:
         raise NotImplementedError
+
+
+def in_step_cycle_message(system, cycle: list, marked: list) -> str:
+    """The one-line error for connections passed within the macro step that form a cycle of
+    instances (``cycle``: ``[(a, b), ...]`` edges; ``marked``: the in-step connections): each
+    connection of it with why it is passed within the step (written ``=>``, or its output
+    depends on the producer's inputs at the same instant, as its FMU's ModelStructure declares),
+    and what to do."""
+    from wmr_cosim.fmi import feedthrough
+
+    parts, written = [], False
+    for a, b in cycle:
+        for c in (c for c in marked if c.src_instance == a and c.dst_instance == b):
+            if c.same_step:
+                written = True
+                parts.append(f"{c} (written '=>')")
+                continue
+            inputs = [i for i, outs in feedthrough(system.instances[a].model_description).items()
+                      if c.src_variable in outs]
+            parts.append(f"{c} ('{c.src_variable}' depends on {a}'s input"
+                         f"{'s' if len(inputs) > 1 else ''} {', '.join(inputs)} at the same "
+                         f"instant: the FMU's ModelStructure)")
+    chain = " => ".join([a for a, _ in cycle] + [cycle[0][0]])
+    advice = ["write '->' (the value at t_k) on a '=>' of it"] if written else []
+    if system.sampling == "sampled":
+        advice.append("use --sampling newest ([system] sampling = \"newest\": each input takes "
+                      "the newest value when its instance steps)")
+    advice.append("put a block with state in the cycle")
+    return (f"{system.path}: with sampling = \"{system.sampling}\" these connections pass their "
+            f"value within the macro step and form a cycle {chain}, so no instance can step "
+            f"first: {'; '.join(parts)}; {', or '.join(advice)}")

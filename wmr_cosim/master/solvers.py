@@ -54,6 +54,16 @@ class SolverSettings:
         return f"{self.method} (step {self.step:g} s)" if self.step else f"{self.method} (macro step)"
 
 
+def solver_table(settings: SolverSettings | None) -> dict:
+    """The ``[instances.NAME.solver]`` table of ``settings``: its keys that differ from the
+    defaults (empty for the defaults or None), so that it reads back as the same settings."""
+    if settings is None:
+        return {}
+    default = SolverSettings()
+    return {k: getattr(settings, k) for k in SolverSettings.__dataclass_fields__
+            if getattr(settings, k) != getattr(default, k)}
+
+
 _FLOATS = {"relative_tolerance": (0.0, 1.0), "max_step": (0.0, math.inf), "step": (0.0, math.inf),
            "event_tolerance": (0.0, math.inf)}
 

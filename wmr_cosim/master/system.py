@@ -114,7 +114,7 @@ from typing import Any, Iterable
 from wmr_cosim.fmi import INTERFACES, feedthrough, feedthrough_outputs, read_fmu, transfer_type, variable_unit
 
 from .algorithms import ALGORITHMS  # the names a system file may give
-from .connections import ConnectionChecker
+from .connections import ConnectionChecker, in_step_cycle_message
 from .toml_files import name_in, read_toml, section, unknown_keys
 from .errors import SystemWarning, UserError
 
@@ -359,7 +359,7 @@ class System:
 
 
 def load_system(path: str | Path, *, values: dict[str, Any] | None = None,
-                fmu_dirs: Iterable[str | Path] = ()) -> System:
+                fmu_dirs: Iterable[str | Path] = (), sampling: str | None = None) -> System:
     """Read, resolve and validate a TOML system file.
 
     Parameters
@@ -370,6 +370,8 @@ def load_system(path: str | Path, *, values: dict[str, Any] | None = None,
         Extra ``{"instance.variable": value}`` settings, as with ``--set``.
     fmu_dirs : folders, optional
         Looked in first for each FMU, by its file name (``--fmus DIR``); see :func:`resolve_fmu`.
+    sampling : str, optional
+        Instead of the file's ``[system] sampling`` (``--sampling``), before the checks.
 
     Raises
     ------
@@ -378,6 +380,8 @@ def load_system(path: str | Path, *, values: dict[str, Any] | None = None,
     """
     path = Path(path)
     doc = read_toml(path, "system file")
+    if sampling is not None and isinstance(doc.get("system"), dict):   # before the checks
+        doc = {**doc, "system": {**doc["system"], "sampling": sampling}}
     system = _build(path, doc, [Path(d) for d in fmu_dirs])
     if values:
         system = system.with_values(values)
@@ -670,10 +674,7 @@ def _check_in_step(system: System) -> None:
     except nx.NetworkXNoCycle:
         cycle = None
     if cycle:
-        chain = " => ".join([a for a, _ in cycle] + [cycle[0][0]])
-        raise UserError(f"{path}: connections passed within the macro step ('=>' or direct "
-                        f"feedthrough) form a cycle {chain}; no instance can step first: write '->' "
-                        f"(the value at t_k) on one of them")
+        raise UserError(in_step_cycle_message(system, cycle, marked))
     if system.order is not None and system.sampling == "sampled":
         pos = {n: i for i, n in enumerate(system.order)}
         for c in marked:
@@ -904,18 +905,26 @@ def _number(path: Path, table: dict, key: str, default):
 
 def system_to_dict(system: System) -> dict:
     """The engine-neutral dict of :mod:`wmr_cosim.master.ssp`: instances (fmu, parameters,
-    decimation), connections as ``("a.x", "b.x")`` pairs, start, stop, step."""
+    decimation, interface, solver), connections as ``("a.x", "b.x")`` pairs (``same_step``: those
+    written ``=>``), start, stop, step, sampling, algorithm, order."""
+    from .solvers import solver_table
+
     return {
         "instances": {
             n: {"fmu": str(i.fmu), "parameters": dict(i.parameters),
                 **({"decimation": i.decimation} if i.decimation != 1 else {}),
                 **({"interface": i.kind.interface} if i.kind is not None and i.kind.model_exchange
-                   else {})}
+                   else {}),
+                **({"solver": solver_table(i.solver)} if solver_table(i.solver) else {})}
             for n, i in system.instances.items()
         },
         "connections": [(f"{c.src_instance}.{c.src_variable}", f"{c.dst_instance}.{c.dst_variable}")
                         for c in system.connections],
+        "same_step": [(f"{c.src_instance}.{c.src_variable}", f"{c.dst_instance}.{c.dst_variable}")
+                      for c in system.connections if c.same_step],
         "start": system.start, "stop": system.stop, "step": system.step,
+        "sampling": system.sampling, "algorithm": system.algorithm,
+        **({"order": list(system.order)} if system.order is not None else {}),
     }
 
 
@@ -935,9 +944,12 @@ def write_system_toml(spec: dict, path: str | Path, *, name: str | None = None,
     if name:
         system["name"] = name
     system.update(start=float(spec.get("start", 0.0)), stop=float(spec["stop"]), step=float(spec["step"]))
-    if algorithm:
+    algorithm = algorithm or spec.get("algorithm")
+    if algorithm and algorithm != "gauss-seidel":
         system["algorithm"] = algorithm
-    if spec.get("sampling"):
+    if spec.get("order"):
+        system["order"] = list(spec["order"])
+    if spec.get("sampling") and spec["sampling"] != "sampled":
         system["sampling"] = spec["sampling"]
     instances: dict[str, Any] = {}
     for inst, ispec in spec["instances"].items():
@@ -956,7 +968,9 @@ def write_system_toml(spec: dict, path: str | Path, *, name: str | None = None,
         if ispec.get("parameters"):
             entry["parameters"] = dict(ispec["parameters"])
         instances[inst] = entry
-    doc = {"connections": [f"{a} -> {b}" for a, b in spec.get("connections", [])],
+    same = {tuple(c) for c in spec.get("same_step") or ()}
+    doc = {"connections": [f"{a} {'=>' if (a, b) in same else '->'} {b}"
+                           for a, b in spec.get("connections", [])],
            "system": system, "instances": instances}
     path.write_text("# Co-simulation system file (schema: wmr_cosim.master.system).\n\n"
                     + tomli_w.dumps(doc, multiline_strings=False))

@@ -20,6 +20,8 @@ The system is a plain, engine-neutral dict::
 - ``model.py``: what an import has read (the hierarchy's nodes and edges) and its shared state;
 - ``fmus.py``: the FMUs, read through :mod:`wmr_cosim.fmi`, and checked against components;
 - ``linear_transformation.py``: the built-in FMU carrying a connection's transformation;
+- ``timing.py``: our timing annotation (``=>``, sampling), OMSimulator's fixed-step master, and
+  the note on what other hosts do with the timing;
 - ``names.py``: SSP names as identifiers and back; ``common.py``: the error, namespaces, XML helpers.
 
 What the import honours and refuses, feature by feature, is in ``docs/interop.md``. Only the

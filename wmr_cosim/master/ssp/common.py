@@ -1,7 +1,8 @@
 """What every file of the SSP package shares: its error, SSP's namespaces and media types, and
 helpers for reading SSP's XML (qualified tags, typed attributes, SSP types as FMI types).
 
-The SSD we write uses the literal prefixes ``ssd:``, ``ssc:``, ``ssv:`` and ``osp:``: both
+The SSD we write uses the literal prefixes ``ssd:``, ``ssc:``, ``ssv:``, ``osp:`` (and ``oms:``,
+``wmr:`` in the annotations): both
 libcosim (boost::property_tree) and ecos (pugixml) match element names textually, prefix
 included. Registering them here, once, makes ElementTree write them.
 """
@@ -15,6 +16,9 @@ NS = {
     "ssc": "http://ssp-standard.org/SSP1/SystemStructureCommon",
     "ssv": "http://ssp-standard.org/SSP1/SystemStructureParameterValues",
     "osp": "http://opensimulationplatform.com/SSP/OSPAnnotations",
+    # OMSimulator's annotations (its fixed-step master) and ours (the timing: .timing)
+    "oms": "https://raw.githubusercontent.com/OpenModelica/OMSimulator/master/schema/oms.xsd",
+    "wmr": "https://github.com/wmr-cosim/wmr-cosim/ssp-annotations/1",
 }
 #: Namespaces only read (never written, so not registered as prefixes).
 NS_READ = {
@@ -23,6 +27,7 @@ NS_READ = {
 }
 OSP_ANNOTATION_TYPE = "com.opensimulationplatform"
 OMS_ANNOTATION_TYPE = "org.openmodelica"
+WMR_ANNOTATION_TYPE = "org.wmr-cosim"
 PARAMETER_SET_NAME = "initialValues"
 SSD_NAME = "SystemStructure.ssd"
 #: Stop time [s] of an archive whose DefaultExperiment has no stopTime (FMI's default too).

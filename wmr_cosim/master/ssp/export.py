@@ -20,7 +20,10 @@ The archive (``.ssp``) is a zip holding ``SystemStructure.ssd`` and the FMUs und
   ``ssd:DefaultExperiment/ssd:Annotations/ssc:Annotation[@type="com.opensimulationplatform"]
   /osp:Algorithm/osp:FixedStepAlgorithm@baseStepSize``; ecos takes it as an API argument. An
   instance's ``decimation`` is written as the ``osp:StepSizeHint`` annotation (``n * step``
-  seconds).
+  seconds);
+* the master's own timing (``=>`` connections, sampling, algorithm, order, solver settings)
+  in our ``org.wmr-cosim`` annotation, and OMSimulator's ``oms:FixedStepMaster`` (without which
+  OMSimulator refuses the archive), on the root ``ssd:System`` (:mod:`.timing`).
 
 Instance names are written decoded (:func:`.names.ssp_name`). An instance of the built-in
 transformation FMU that the importer inserted for a connection is folded back into that
@@ -41,6 +44,7 @@ from .common import FMU_TYPE, OSP_ANNOTATION_TYPE, PARAMETER_SET_NAME, SSD_NAME,
 from .fmus import fmu_interface
 from .linear_transformation import is_linear_transformation
 from .names import ssp_name
+from .timing import write_annotations
 
 #: The causalities written as connectors (their SSP kind).
 _KINDS = {"input": "input", "output": "output", "parameter": "parameter",
@@ -100,6 +104,7 @@ def export_ssp(system: dict, out_path: str | os.PathLike, *, name: str = "system
         _parameters(out_path, comp, inst, spec, fmus.variables[inst])
         _step_size_hint(out_path, comp, inst, spec, step)
     _connections(sysel, connections, names)
+    write_annotations(sysel, system, names, step)
     _enumerations(root, enumerations)
     _experiment(root, start, stop, step)
     ET.indent(root)

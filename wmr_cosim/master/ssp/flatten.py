@@ -58,7 +58,9 @@ def decimate(state: ImportState, s: System, top: System, step: float, inherited:
                                         f"multiple of the base step {step:g} s")
     if s is not top and s.oms_solver:
         state.notes.append(f"{state.path}: {s.where} is an OMSimulator strongly coupled system "
-                           f"(solver {s.oms_solver}); its FMUs run as co-simulation FMUs")
+                           f"(solver {s.oms_solver}); here its FMUs are coupled at the macro step "
+                           f"(inputs held over it), a Model Exchange FMU integrated alone by "
+                           f"the master's solver")
     for e in s.elements.values():
         if isinstance(e, System):
             decimate(state, e, top, step, dec)

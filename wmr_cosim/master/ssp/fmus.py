@@ -69,6 +69,10 @@ def read_component_fmus(state) -> None:
 
 def _check_connectors(state, comp) -> None:
     for c in comp.connectors.values():
+        if c.type == "Binary":   # unconnected (a connected one is refused): nothing to pass
+            state.notes.append(f"{state.path}: {c.where}: ssc:Binary connector skipped "
+                               f"(wmr-cosim does not exchange Binary values; it is unconnected)")
+            continue
         v = comp.variables.get(c.name)
         if v is None:
             raise state.refuse(c.where, f"{comp.member} has no variable {c.name!r}")

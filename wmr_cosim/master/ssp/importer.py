@@ -15,6 +15,10 @@ The experiment:
 - **start/stop**: ``ssd:DefaultExperiment`` ``startTime`` (default 0) and ``stopTime``;
   ``stop_time`` (``--stop-time``) wins; without either, :data:`DEFAULT_STOP_TIME` (a note says
   so). ``stop - start`` must be a whole number of steps.
+
+An archive we exported carries our timing (``=>`` connections, sampling, algorithm, order,
+solver settings) in its ``org.wmr-cosim`` annotation, which is read back (:mod:`.timing`), so
+export then import gives the same system.
 """
 from __future__ import annotations
 
@@ -30,6 +34,7 @@ from .fmus import read_component_fmus
 from .model import ImportState, System
 from .parameters import apply_bindings
 from .ssd import parse_ssd, system
+from .timing import read_annotation
 
 
 def import_ssp(ssp_path: str | os.PathLike, out_dir: str | os.PathLike, *,
@@ -94,7 +99,9 @@ def _import(state: ImportState, out_dir: Path, step_arg, stop_arg, default_step)
     start, stop, step = _experiment(state, root, top, step_arg, stop_arg, default_step)
     decimate(state, top, top, step)
     apply_bindings(state, top)
-    return flat_system(state, Flow(state), out_dir, start, stop, step)
+    spec = flat_system(state, Flow(state), out_dir, start, stop, step)
+    read_annotation(state, sysel, spec)   # our own timing, when we wrote the archive
+    return spec
 
 
 def _experiment(state: ImportState, root: ET.Element, top: System, step_arg, stop_arg,

@@ -5,7 +5,8 @@ Reads what other tools write (OMSimulator, libcosim, our own export) into the hi
 ``application/x-ssp-definition``, an SSD of their own) are read in place. Refused, each with
 its own message: SSD versions other than 1.x/2.x (drafts); component types other than FMUs and
 SSDs (``application/x-ssp-package``, anything else); components without ``source``; signal dictionaries; array connectors and
-``startIndices``/``endIndices``; clocks; binary connectors; connector kinds other than input,
+``startIndices``/``endIndices``; clocks; connected binary connectors (an unconnected
+``ssc:Binary`` connector is skipped with a note); connector kinds other than input,
 output, parameter and calculatedParameter; transformations other than
 ``ssc:LinearTransformation`` on connections; inputs fed twice; OMSimulator's TLM systems and
 connections (``oms:TlmMaster``, ``oms:Connection`` with a delay or impedance); and any element
@@ -139,7 +140,9 @@ def connector(state: ImportState, el: ET.Element, where: str) -> Connector:
         uri, local_ = split_tag(c.tag)
         if uri == NS["ssc"] and ssp_type(local_):
             typ, unit = ssp_type(local_), c.get("unit")
-        elif uri == NS["ssc"] and local_ in ("Binary", "Clock"):
+        elif uri == NS["ssc"] and local_ == "Binary":
+            typ = "Binary"   # kept so an unconnected one is skipped; connected: _end refuses
+        elif uri == NS["ssc"] and local_ == "Clock":
             raise state.refuse(cwhere, f"ssc:{local_} connectors are not supported")
         elif local_ == "Dimension":
             raise state.refuse(cwhere, "array connectors (Dimension) are not supported")
@@ -228,6 +231,12 @@ def connection(state: ImportState, el: ET.Element, s: System, swhere: str) -> No
     linear = _linear_transformation(state, el, where)
     (r1, k1, c1), (r2, k2, c2) = (_end(state, s, elem, conn, where)
                                   for elem, conn in ((a, av), (b, bv)))
+    for elem, c in ((a, c1), (b, c2)):
+        if c.type == "Binary":
+            raise state.refuse(where, f"connector {c.name!r} of {elem or s.name!r} is an "
+                                      "ssc:Binary connector; wmr-cosim does not exchange Binary "
+                                      "values: remove the connection (an unconnected Binary "
+                                      "connector is skipped)")
     if r1 == r2:
         raise state.refuse(where, f"both ends are {r1}s of values ({c1.kind} and {c2.kind}); "
                                   "a connection goes from an output (or a system's input) to "
