@@ -141,3 +141,23 @@ def test_a_failed_run_says_so_in_its_figures(make_system, algorithm, mode):
     r = s.run(values={"f.mode": 0}, out=False, progress=False)
     assert s.stats.stopped_by is None and s.stats.ended() == "completed"
     assert r["f.y"][-1] == pytest.approx(2.0, abs=1e-12)
+
+
+@pytest.mark.parametrize("mode, fatal", [(3, False), (4, True)])
+def test_an_fmu_that_returned_fatal_is_freed_without_further_calls(make_system, monkeypatch, mode, fatal):
+    # FMI 2.0: after fmi2Fatal no call but freeing the library is allowed (no fmi2Terminate,
+    # no fmi2FreeInstance); after discard the instance is terminated and freed as usual.
+    from wmr_cosim.master import instance
+
+    freed = {}
+    original = instance.InstanceAdapter.free
+
+    def free(self):
+        freed[self.name] = self.fatal
+        original(self)
+
+    monkeypatch.setattr(instance.InstanceAdapter, "free", free)
+    s = load_system(make_system(FAULTY.format(algorithm="gauss-seidel", mode=mode, fmus="{fmus}")))
+    with pytest.raises(SimulationError):
+        s.run(out=False, progress=False)
+    assert freed == {"f": fatal, "g": False}
