@@ -71,6 +71,15 @@ def import_and_run(ssp: Path, tmp_path: Path, *args: str, step: str = "1e-3",
 
 # -- dcmotor: three Dymola FMUs, all implementation="ModelExchange" -------------------------
 
+def test_dcmotor_has_no_step_and_validate_says_which_option_gives_it(oms_resources, tmp_path,
+                                                                     capsys):
+    ssp = zip_folder(oms_resources / "dcmotor", tmp_path / "dcmotor.ssp")
+    assert main(["validate", str(ssp)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()[-1]
+    assert err.startswith(f"wmr-cosim: error: {ssp}: no step size in the archive")
+    assert "pass --step H" in err
+
+
 def dc_motor_closed_form(t: np.ndarray) -> np.ndarray:
     """[i, w] of the monolithic motor: L di/dt = U - R i - k w, J dw/dt = k i - d w + M_load,
     with the archive's values (U = 12 V from t = 0, M_load = -0.5 N.m)."""
@@ -83,6 +92,7 @@ def dc_motor_closed_form(t: np.ndarray) -> np.ndarray:
 @pytest.mark.parametrize("step, tol_w, tol_i", [("1e-3", 0.65, 0.23), ("1e-4", 0.065, 0.023)])
 def test_dcmotor_matches_the_monolithic_solution(oms_resources, tmp_path, step, tol_w, tol_i):
     ssp = zip_folder(oms_resources / "dcmotor", tmp_path / "dcmotor.ssp")
+    assert main(["validate", str(ssp), "--step", step]) == 0      # the archive, checked as is
     r = import_and_run(ssp, tmp_path, step=step)
     exact = dc_motor_closed_form(r["time"])
     # The electrical time constant L/R is 2 ms: coupling at 1 ms holds the motor's speed one

@@ -76,6 +76,9 @@ def register(sub) -> None:
                         "would write it)")
     v.add_argument("--sampling", choices=("sampled", "newest"), default=None,
                    help="check with this timing instead of the system file's (as run --sampling)")
+    v.add_argument("--step", type=float, metavar="H",
+                   help="base communication step [s] (as run --step; for an archive without "
+                        "one, as import-ssp --step)")
     add_fmus(v)
     add_debug(v)
     v.set_defaults(handler=_cmd_validate)
@@ -220,6 +223,8 @@ def _cmd_validate(args) -> int:
 
         return validate_archive(args, _cmd_validate)
     system = load(args.system, fmu_dirs=args.fmus, sampling=args.sampling)
+    if args.step is not None:
+        system = system.with_times(step=args.step)
     order = " -> ".join(system.execution_order())
     print(f"{args.system}: OK, {len(system.instances)} instances, {len(system.connections)} "
           f"connections, {system.n_steps} steps of {system.step:g} s, {system.algorithm} "

@@ -84,9 +84,11 @@ def validate_archive(args, validate) -> int:
     import tempfile
 
     with tempfile.TemporaryDirectory(prefix="wmr-cosim-validate-") as tmp:
-        toml = _imported(args.system, Path(tmp) / (args.system.stem + ".toml"))
-        out = io.StringIO()
-        with contextlib.redirect_stdout(out):
-            status = validate(argparse.Namespace(**{**vars(args), "system": toml}))
-        print(out.getvalue().replace(str(toml), str(args.system)), end="")
-        return status
+        toml = _imported(args.system, Path(tmp) / (args.system.stem + ".toml"), step=args.step)
+        out, err = io.StringIO(), io.StringIO()
+        try:
+            with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+                return validate(argparse.Namespace(**{**vars(args), "system": toml}))
+        finally:   # what it said, under the archive's name (the temporary file is gone)
+            print(err.getvalue().replace(str(toml), str(args.system)), end="", file=sys.stderr)
+            print(out.getvalue().replace(str(toml), str(args.system)), end="")
