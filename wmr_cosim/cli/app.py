@@ -28,7 +28,7 @@ EXAMPLES = {
   wmr-cosim info build/fmus/WmrPlant.fmu
   wmr-cosim COMMAND --help""",
     "validate": "example:\n  wmr-cosim validate systems/iafc_circle.toml --fmus build/fmus",
-    "build": "examples:\n  wmr-cosim build\n  wmr-cosim build --out my_fmus\n  wmr-cosim build --fmi-version 3   (into build/fmus3)",
+    "build": "examples:\n  wmr-cosim build\n  wmr-cosim build --out my_fmus\n  wmr-cosim build --fmi-version 3",
     "examples": "example:\n  wmr-cosim examples my_study     # then: wmr-cosim run my_study/systems/iafc_circle.toml",
     "host-env": ("example:\n  wmr-cosim host-env > fmu_host.env && . ./fmu_host.env   "
                  "# then start the C/C++ FMI host in this shell"),
