@@ -340,3 +340,16 @@ def test_do_step_writes_terminate_simulation(built3):
         assert last.value == (1e-3 if ok else -1.0) or not ok
     assert "current communication point must be finite" in run.logs[-1][1]
     run.close()
+
+
+def test_the_cli_builds_fmi3_into_its_own_folder(tmp_path):
+    """`wmr-cosim build --fmi-version 3` from a folder: build/fmus3/, never build/fmus/."""
+    p = subprocess.run([sys.executable, "-m", "wmr_cosim.cli", "build", "--fmi-version", "3"], cwd=tmp_path,
+                       capture_output=True, text=True, timeout=600)
+    assert p.returncode == 0, p.stderr
+    assert sorted(f.stem for f in (tmp_path / "build" / "fmus3").glob("*.fmu")) == sorted(REGISTRY)
+    assert not (tmp_path / "build" / "fmus").exists()
+    assert p.stdout.split() == [str(Path("build") / "fmus3" / f"{n}.fmu") for n in REGISTRY]
+    p = subprocess.run([sys.executable, "-m", "wmr_cosim.cli", "build", "--fmi-version", "4"], cwd=tmp_path,
+                       capture_output=True, text=True, timeout=120)
+    assert p.returncode == 2 and "invalid choice" in p.stderr
