@@ -353,3 +353,14 @@ def test_the_cli_builds_fmi3_into_its_own_folder(tmp_path):
     p = subprocess.run([sys.executable, "-m", "wmr_cosim.cli", "build", "--fmi-version", "4"], cwd=tmp_path,
                        capture_output=True, text=True, timeout=120)
     assert p.returncode == 2 and "invalid choice" in p.stderr
+
+
+def test_the_fmi3_build_is_reproducible_and_differs_from_fmi2(tmp_path):
+    import zipfile
+
+    (a,), (b,) = (build_all(tmp_path / d, ["Trajectory"], fmi_version=3) for d in ("a", "b"))
+    assert a.read_bytes() == b.read_bytes()
+    (c,) = build_all(tmp_path / "c", ["Trajectory"])
+    token = read_model_description(str(a)).guid
+    assert token != read_model_description(str(c)).guid
+    assert "generationDateAndTime" not in zipfile.ZipFile(a).read("modelDescription.xml").decode()

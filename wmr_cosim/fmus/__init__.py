@@ -1,10 +1,14 @@
-"""The blocks as FMI 2.0 co-simulation FMUs, built with pythonfmu over ``components/``.
+"""The blocks as FMI 2.0 co-simulation FMUs, built with pythonfmu over ``components/`` (and the
+same blocks as FMI 3.0 with pythonfmu3: ``fmi3_base.py``, ``build --fmi-version 3``).
 
 - ``base.py``: :class:`~wmr_cosim.fmus.base.ComponentSlave`, the FMI side shared by every block
   (variables registered from the component's parameter dataclass and name tuples, units,
   hidden-state save/restore, errors that name the variable and never crash the host).
 - ``plant_fmu.py``, ``trajectory_fmu.py``, ``disturbance_fmu.py``: one thin slave class each.
-- ``build.py``: ``build_all`` / ``python -m wmr_cosim.fmus.build``, with ``REGISTRY`` (FMU name -> module).
+- ``fmi3_base.py``: ``Fmi3Block``, in front of a slave class for FMI 3.0: pythonfmu3's calls onto the
+  FMI 2.0 slave's, and the FMI 3.0 model description rendered from the same registration.
+- ``build.py``: ``build_all`` / ``python -m wmr_cosim.fmus.build [--fmi-version 3]``, with ``REGISTRY``
+  (FMU name -> module).
 
 Adding an FMU (e.g. a controller): write ``fmus/<block>_fmu.py`` with a ``ComponentSlave``
 subclass named like the FMU (set ``params_class``, ``input_names``/``input_units``,

@@ -1,5 +1,10 @@
 """Build the wmr-cosim FMUs with pythonfmu: ``python -m wmr_cosim.fmus.build [--out DIR] [NAME ...]``.
 
+``--fmi-version 3`` builds the same blocks as FMI 3.0 co-simulation FMUs with pythonfmu3 instead
+(into ``build/fmus3`` by default): the slave script is ``SCRIPT_TEMPLATE3`` (the class statement
+pythonfmu3 looks for, over ``fmus/fmi3_base.py``), the bundle also holds ``fmi3_base.py`` and
+pythonfmu's Python modules (the slave classes' variables), everything else below is the same.
+
 ``REGISTRY`` maps each FMU name to the module in ``fmus/`` that defines the slave class of
 that name; adding an FMU is one entry there. Every FMU bundles, under ``resources/``:
 
