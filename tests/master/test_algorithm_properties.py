@@ -161,3 +161,34 @@ def test_an_fmu_that_returned_fatal_is_freed_without_further_calls(make_system, 
     with pytest.raises(SimulationError):
         s.run(out=False, progress=False)
     assert freed == {"f": fatal, "g": False}
+
+
+REVERSED_CHAIN = """
+    connections = ["a.x -> g1.u", "g1.y -> g2.u"]
+    [system]
+    stop = 0.3
+    step = 0.1
+    algorithm = "{algorithm}"
+    sampling = "{sampling}"
+    [instances.g2]
+    fmu = "{fmus}/MsTestGain.fmu"
+    parameters = {{ k = 3.0 }}
+    [instances.g1]
+    fmu = "{fmus}/MsTestGain.fmu"
+    parameters = {{ k = 5.0 }}
+    [instances.a]
+    fmu = "{fmus}/MsTestDahlquist.fmu"
+    parameters = {{ k = 1.0, x0 = 2.0, u = 0.0 }}
+"""
+
+
+@pytest.mark.parametrize("algorithm", ["gauss-seidel", "jacobi"])
+@pytest.mark.parametrize("sampling", ["sampled", "newest"])
+def test_the_row_at_t0_is_consistent_whatever_order_the_file_declares(make_system, algorithm, sampling):
+    # Two direct-feedthrough gains after a Dahlquist block, declared consumer first: the initial
+    # exchange runs in execution order (a, g1, g2) under every algorithm, so the row at t0 is
+    # g1.y = 5 a.x and g2.y = 3 g1.y, not a mix with the start value of a.x (g2.y = 15 under
+    # Jacobi, which steps in file order with sampling = "newest"; issue 30).
+    p = make_system(REVERSED_CHAIN.format(algorithm=algorithm, sampling=sampling, fmus="{fmus}"))
+    r = load_system(p).run(out=False, progress=False)
+    assert (r["a.x"][0], r["g1.y"][0], r["g2.y"][0]) == (2.0, 10.0, 30.0)

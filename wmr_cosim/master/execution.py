@@ -129,9 +129,10 @@ class Execution:
 
     def _initialize(self) -> None:
         """The initial exchange, exitInitializationMode, and the row at t0."""
-        current, adapters, order = self.current, self.adapters, self.order
-        # In execution order: each instance sees the outputs of the ones before it (start
-        # values of those after it).
+        # In execution order, whatever order the algorithm steps in (Jacobi with "newest": the
+        # file's): each instance sees the outputs of the ones before it (start values of those
+        # after it), so a chain of direct feedthroughs is consistent in the row at t0.
+        current, adapters, order = self.current, self.adapters, self.system.execution_order()
         # (Connections read at t_k take the held copy: refreshed before each transfer here,
         # so every instance sees the newest values, as in the rows recorded at t0.)
         hold = self.layout.hold
