@@ -35,6 +35,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import partial
 from typing import NamedTuple
 
 from .fuzzy import FuzzyInertia, FuzzyInertiaParams
@@ -146,7 +147,9 @@ class ControlOutput(NamedTuple):
 
 
 CONTROL_OUTPUTS = ControlOutput._fields
-_make_output = ControlOutput._make   # from one tuple: cheaper than 11 arguments, every step
+# From one tuple, every step: tuple.__new__ without the named tuple's Python-level _make (or
+# __new__ with its 11 arguments).
+_make_output = partial(tuple.__new__, ControlOutput)
 CONTROL_UNITS = {"tau_r": "N.m", "tau_l": "N.m", "IN_r": "kg.m2", "IN_l": "kg.m2", "tau_dstar_r": "N.m",
                  "tau_dstar_l": "N.m", "e_x": "m", "e_y": "m", "e_phi": "rad", "saturated": "1",
                  "time_saturated": "s"}

@@ -30,6 +30,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import partial
 from typing import NamedTuple
 
 import numpy as np
@@ -214,7 +215,7 @@ def kinetic_energy(p: WmrParams, u: np.ndarray) -> float:
 # The integrating plant
 # ---------------------------------------------------------------------------------------------
 
-_make_outputs = PlantOutputs._make
+_make_outputs = partial(tuple.__new__, PlantOutputs)   # no Python-level _make: every step
 
 
 class WmrPlant:

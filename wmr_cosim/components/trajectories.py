@@ -54,6 +54,11 @@ REFERENCE_UNITS = {"x_r": "m", "y_r": "m", "phi_r": "rad", "dx_r": "m/s", "dy_r"
                    "v_r": "m/s", "omega_r": "rad/s"}
 
 
+#: A Reference from one tuple of its 11 values, without the named tuple's Python-level __new__
+#: (which parses 11 arguments): the references are built at every control step.
+_new_reference = tuple.__new__
+
+
 def reference_from_path(p, dp, ddp, dddp) -> Reference:
     """Tangent heading and its derivatives from a path point and its first three derivatives."""
     x, y = p
@@ -68,13 +73,13 @@ def reference_from_path(p, dp, ddp, dddp) -> Reference:
     ddphi = ((dx * dddy - dy * dddx) * s2 - cross * 2.0 * (dx * ddx + dy * ddy)) / (s2 * s2)
     phi = math.atan2(dy, dx)
     v = math.sqrt(s2)
-    return Reference(x, y, phi, dx, dy, dphi, ddx, ddy, ddphi, v, dphi)
+    return _new_reference(Reference, (x, y, phi, dx, dy, dphi, ddx, ddy, ddphi, v, dphi))
 
 
 def reference_with_heading(p, dp, ddp, phi: float, dphi: float, ddphi: float) -> Reference:
     """Reference from a path point and a given heading (with its derivatives)."""
     v = dp[0] * math.cos(phi) + dp[1] * math.sin(phi)
-    return Reference(p[0], p[1], _wrap(phi), dp[0], dp[1], dphi, ddp[0], ddp[1], ddphi, v, dphi)
+    return _new_reference(Reference, (p[0], p[1], _wrap(phi), dp[0], dp[1], dphi, ddp[0], ddp[1], ddphi, v, dphi))
 
 
 def _wrap(a: float) -> float:
@@ -195,8 +200,8 @@ class Circle(Trajectory):
         dx, dy = -R * w * s, R * w * c
         phi = a + self._quarter_turn + self.offset
         v = dx * math.cos(phi) + dy * math.sin(phi)
-        return Reference(self.cx + R * c, self.cy + R * s, _wrap(phi), dx, dy, w,
-                         -R * w * w * c, -R * w * w * s, 0.0, v, w)
+        return _new_reference(Reference, (self.cx + R * c, self.cy + R * s, _wrap(phi), dx, dy, w,
+                                          -R * w * w * c, -R * w * w * s, 0.0, v, w))
 
     def path(self, t):
         R, w = self.radius, self.rate
