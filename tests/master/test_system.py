@@ -117,7 +117,32 @@ def test_unknown_variable(make_system):
                     '[instances.a]\nfmu = "{fmus}/MsTestDahlquist.fmu"\n'
                     '[instances.b]\nfmu = "{fmus}/MsTestDahlquist.fmu"\n')
     _error(p, r"instance 'a', variable 'xx' in connection a\.xx -> b\.u but "
-              r"MsTestDahlquist\.fmu has no such variable; its inputs are u and its outputs x")
+              r"MsTestDahlquist\.fmu has no such variable; did you mean 'x'\? "
+              r"\(`wmr-cosim info MsTestDahlquist\.fmu` lists its variables\)$")
+
+
+@pytest.mark.parametrize("connection, message", [
+    # A source is an output: the input u is not suggested for 'uu' as a source.
+    ("a.uu -> b.u", r"variable 'uu' in connection a\.uu -> b\.u but MsTestDahlquist\.fmu has no such "
+                    r"variable; its inputs are u and its outputs x "),
+    ("a.x -> b.uu", r"variable 'uu' in connection a\.x -> b\.uu but MsTestDahlquist\.fmu has no such "
+                    r"variable; did you mean 'u'\? "),
+])
+def test_unknown_variable_suggests_names_of_its_role(make_system, connection, message):
+    p = make_system(f'connections = ["{connection}"]\n' + BASE +
+                    '[instances.a]\nfmu = "{fmus}/MsTestDahlquist.fmu"\n'
+                    '[instances.b]\nfmu = "{fmus}/MsTestDahlquist.fmu"\n')
+    _error(p, message)
+
+
+def test_unknown_record_and_value_names_say_what_the_fmu_has(make_system):
+    p = make_system(BASE + '[instances.a]\nfmu = "{fmus}/MsTestDahlquist.fmu"\nrecord = ["xs"]\n')
+    _error(p, r"instance 'a', variable 'xs' is listed in record but MsTestDahlquist\.fmu has no such "
+              r"variable; did you mean 'x'\?")
+    p = make_system(BASE + '[instances.a]\nfmu = "{fmus}/MsTestDahlquist.fmu"\n'
+                    'parameters = { zzz = 1.0 }\n')
+    _error(p, r"variable 'zzz' is given a value but MsTestDahlquist\.fmu has no such variable; its inputs "
+              r"are u and its outputs x \(parameters: k, x0\) \(`wmr-cosim info")
 
 
 def test_unknown_variable_suggests_case(make_system):

@@ -6,7 +6,7 @@ from __future__ import annotations
 import difflib
 
 #: What a name was used for -> the causalities of the variables it could have meant.
-ROLES = {"value": ("parameter", "input"), "output": ("output",), "any": None}
+ROLES = {"value": ("parameter", "input"), "input": ("input",), "output": ("output",), "any": None}
 
 
 def near_names(name: str, variables, role: str = "any", n: int = 4) -> list[str]:

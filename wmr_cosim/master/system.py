@@ -688,7 +688,7 @@ def _check_value(path: Path, inst: Instance, var: str, value: Any, connected: se
                  *, from_text: bool) -> Any:
     """Check that ``value`` may be set on ``inst.var``, convert it to its type and check it
     against the variable's FMI ``min``/``max`` (and that a Real is finite)."""
-    sv = _get_variable(path, inst, var, "is given a value")
+    sv = _get_variable(path, inst, var, "is given a value", "value")
     value = _converted_value(path, inst, var, sv, value, connected, from_text=from_text)
     if transfer_type(sv) in ("Real", "Integer", "Integer64") and not isinstance(value, bool):
         _check_range(path, inst, sv, value)
@@ -867,8 +867,8 @@ def _parse_connections(path: Path, entries: Any, instances: dict[str, Instance])
         conn = Connection(s_inst, s_var, d_inst, d_var, same_step)   # str(conn) == label
         # Each end's causality is checked as it is read (before the next lookup), so a file
         # with several problems reports the first one written; _check_connections checks again.
-        rules.check_source(conn, _get_variable(path, s, s_var, f"in connection {label}"))
-        rules.check_target(conn, _get_variable(path, d, d_var, f"in connection {label}"))
+        rules.check_source(conn, _get_variable(path, s, s_var, f"in connection {label}", "output"))
+        rules.check_target(conn, _get_variable(path, d, d_var, f"in connection {label}", "input"))
         result.append(conn)
     return result
 
@@ -880,15 +880,25 @@ def _get_instance(path: Path, instances: dict[str, Instance], name: str, context
     return instances[name]
 
 
-def _get_variable(path: Path, inst: Instance, var: str, context: str):
+def _get_variable(path: Path, inst: Instance, var: str, context: str, role: str = "any"):
+    """``inst``'s variable ``var``, or a UserError naming the file, instance and variable, with the
+    near names of the ``role`` it was used for (see :mod:`near_names`) or what the FMU has."""
     variables = inst.variables
     if var not in variables:
-        close = [n for n in variables if n.lower() == var.lower()]
-        hint = (f"did you mean '{close[0]}'?" if close else
-                f"its inputs are {', '.join(inst.inputs) or 'none'} and its outputs "
-                f"{', '.join(inst.outputs) or 'none'}")
+        from .near_names import did_you_mean, near_names
+
+        near = near_names(var, variables, role)
+        if near:
+            hint = did_you_mean(near)
+        else:
+            hint = (f"its inputs are {', '.join(inst.inputs) or 'none'} and its outputs "
+                    f"{', '.join(inst.outputs) or 'none'}")
+            if role == "value":
+                params = [n for n, v in variables.items() if v.causality == "parameter"]
+                hint += f" (parameters: {', '.join(params) or 'none'})"
         raise UserError(f"{path}: instance '{inst.name}', variable '{var}' {context} but "
-                        f"{inst.fmu.name} has no such variable; {hint}")
+                        f"{inst.fmu.name} has no such variable; {hint} (`wmr-cosim info "
+                        f"{inst.fmu.name}` lists its variables)")
     return variables[var]
 
 
