@@ -91,6 +91,22 @@ def test_without_rclpy_a_ros2_link_fails_with_one_line_saying_what_to_install(mo
     assert "pip install 'wmr-cosim[ros2]'" in text
 
 
+def test_without_rclpy_the_fmu_refuses_its_first_step_with_that_line(hil_fmus, tmp_path):
+    """In the master's loop: the RemotePlant FMU with transport = "ros2" in a Python without
+    rclpy (hidden here) stops the run before its first step, with the line saying what to install."""
+    from tests.hil.conftest import system_file
+
+    path = system_file(tmp_path, hil_fmus, "iafc_circle_hil.toml", out="none.csv", stop=0.01,
+                       plant={"transport": "ros2"})
+    code = ("import sys; sys.modules['rclpy'] = None\n"
+            "from wmr_cosim.master.system import load_system\n"
+            f"load_system({str(path)!r}).run(progress=False)\n")
+    out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=300)
+    assert out.returncode != 0
+    assert "transport = 'ros2' needs ROS 2's rclpy" in out.stderr
+    assert "pip install 'wmr-cosim[ros2]'" in out.stderr
+
+
 @pytest.mark.parametrize("kw,words", [(dict(transport="ros"), "transport"), (dict(ros_qos="fast"), "ros_qos"),
                                       (dict(ros_pose_type="tf"), "ros_pose_type"),
                                       (dict(ros_joints="only_one"), "ros_joints"),

@@ -75,6 +75,7 @@ def test_lockstep_over_ros2_follows_the_all_fmu_run(hil_fmus, tmp_path, ros_robo
     assert max(worst[n] for n in POSE_AND_WHEELS) < 1e-4
     assert max(worst.values()) < 1e-3   # the AFC's torques, through the derived accelerations
     assert link["counters"]["replies"] == 5001 and link["counters"]["stale"] == 0
+    assert link["endpoint"] == f"ros2://{robot.domain}/{robot.namespace.strip('/')}"
     assert "commands 5003," in robot.stop()
 
 

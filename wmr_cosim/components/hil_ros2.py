@@ -25,6 +25,7 @@ from __future__ import annotations
 import math
 import os
 import struct
+import sys
 import tempfile
 import time
 from typing import NamedTuple
@@ -32,8 +33,7 @@ from typing import NamedTuple
 from .hil_link import HardwareLink, HardwareLinkLost, HilParams
 
 #: what to install for transport = "ros2" (the pip extra and its packages)
-INSTALL_HINT = ("pip install 'wmr-cosim[ros2]' (ros-jazzy-rclpy, ros-jazzy-std-msgs, ros-jazzy-sensor-msgs, "
-                "ros-jazzy-nav-msgs, ros-jazzy-geometry-msgs, ros-jazzy-rmw-fastrtps-cpp)")
+INSTALL_HINT = "pip install 'wmr-cosim[ros2]' (ROS 2 Jazzy's ros-jazzy-* wheels)"
 RMW = "rmw_fastrtps_cpp"
 #: DDS discovery of the robot's endpoints on loopback takes 0.1-1 s; the wait for the first
 #: measurement at start-up is this plus ``link_timeout`` [s]
@@ -134,8 +134,9 @@ def import_rclpy(what: str):
     try:
         import rclpy
     except ImportError as e:
-        raise ValueError(f"{what}: transport = 'ros2' needs ROS 2's rclpy, which is not installed in "
-                         f"this Python ({e}); {INSTALL_HINT}") from None
+        # short: the master keeps 300 characters of an FMU's message
+        raise ValueError(f"{what}: transport = 'ros2' needs ROS 2's rclpy, not installed in this Python "
+                         f"({sys.executable}): {INSTALL_HINT}") from None
     import warnings
 
     with warnings.catch_warnings():

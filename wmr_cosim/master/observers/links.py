@@ -64,7 +64,9 @@ class LinkCounters(Observer):
             return None if sv is None else sv.start
 
         host, port, mode = value("host"), value("port"), value("mode")
-        if host is not None and port is not None:
+        if value("transport") == "ros2":   # RemotePlant on ROS 2 topics: its domain and namespace
+            link["endpoint"] = f"ros2://{value('ros_domain_id')}/{str(value('ros_namespace') or '').strip('/')}"
+        elif host is not None and port is not None:
             link["endpoint"] = f"udp://{host}:{port}"
         if mode is not None:
             link["mode"] = str(mode)
