@@ -275,9 +275,10 @@ def test_two_robots_in_separate_domains_at_once(ros_robot):
             link.close()
 
 
-def test_realtime_takes_the_newest_state_and_counts_old_ones_stale(ros_robot):
+@pytest.mark.parametrize("qos", ["sensor_data", "reliable"])
+def test_realtime_takes_the_newest_state_at_1khz(ros_robot, qos):
     robot = ros_robot()   # real time, period 1 ms
-    link = _link(robot, mode="realtime", realtime_wait=3e-4)
+    link = _link(robot, mode="realtime", realtime_wait=3e-4, ros_qos=qos)
     try:
         link.connect(0.0)
         start = time.perf_counter()
@@ -336,3 +337,48 @@ def test_the_cdr_codec_agrees_with_rclpys_serialisation(seed):
         assert (q.position.x, q.position.y, q.orientation.z, q.orientation.w) == (pose7[0], pose7[1], pose7[5], pose7[6])
         if odometry:
             assert back.child_frame_id == msg.child_frame_id and back.twist.twist.angular.z == 6.0
+
+
+def test_a_state_older_than_ros_max_age_counts_stale(tmp_path):
+    """A robot whose states come on time but stamped 50 ms in the past (its clock behind, or
+    the messages queued): every step has a new JointState, and every step counts stale."""
+    from std_msgs.msg import Float64MultiArray
+
+    from tests.hil.ros2_fixtures import new_namespace as fresh
+
+    ns = fresh()
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx, domain_id=DOMAIN)
+    node = rclpy.create_node("old_robot", context=ctx)
+    from nav_msgs.msg import Odometry
+    from sensor_msgs.msg import JointState
+
+    _, state_qos = r2.qos_profiles("reliable", True)
+    pub_js = node.create_publisher(JointState, f"{ns}/joint_states", state_qos)
+    pub_pose = node.create_publisher(Odometry, f"{ns}/odom", state_qos)
+    node.create_subscription(Float64MultiArray, f"{ns}/effort_controller/commands", lambda m: None,
+                             r2.qos_profiles("reliable", False)[0])
+    link = hil.open_link(hil.HilParams(transport="ros2", ros_domain_id=DOMAIN, ros_namespace=ns, mode="realtime",
+                                       realtime_wait=2e-3, ros_max_age=0.005), INIT)
+
+    def publish():
+        stamp = time.time_ns() - 50_000_000
+        pub_js.publish(r2.write_joint_state(stamp, ["right_wheel_joint", "left_wheel_joint"], (0.0, 0.0),
+                                            (0.0, 0.0), ()))
+        pub_pose.publish(r2.write_pose(stamp, "odom", (1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0), child="base_link"))
+
+    try:
+        deadline = time.monotonic() + 10
+        while link.pub.get_subscription_count() == 0 or pub_js.get_subscription_count() == 0:
+            assert time.monotonic() < deadline, "no discovery"
+            time.sleep(0.01)
+        publish()
+        link.connect(0.0)
+        for k in range(20):
+            publish()
+            link.step(k * 1e-3, 1e-3, (0.0, 0.0, 0.0, 0.0))
+        assert link.counts["stale"] == 20 and link.counts["replies"] >= 15
+    finally:
+        link.close()
+        node.destroy_node()
+        rclpy.shutdown(context=ctx)
