@@ -1,7 +1,8 @@
 """Benchmark of the co-simulation master: the paper's closed loop at h = 1 ms for 20 s.
 
 Prints the wall time of ``System.run()`` (set-up, stepping loop and finish: what a user
-waits for), the real-time factor, the master's own overhead per macro step (loop time minus
+waits for), its CPU time (``time.process_time``: on a shared machine the number that depends
+least on the neighbours) and the CSV writer process's, the real-time factor, the master's own overhead per macro step (loop time minus
 the time inside FMU calls, which the engine samples on one call in eight) and the ratio to the
 in-process component loop (wmr_cosim.components.closed_loop.simulate). Each of ``--repeat`` runs (default
 5) is a fresh process, a user's cold start; the median is the number to quote, as this VM's
@@ -64,12 +65,17 @@ def run_child(path: Path) -> None:
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", master.SystemWarning)
         system = master.load_system(path)
-    t = time.perf_counter()
+    import resource
+
+    t, cpu = time.perf_counter(), time.process_time()
     r = system.run(progress=False)
-    total = time.perf_counter() - t
+    total, cpu = time.perf_counter() - t, time.process_time() - cpu
+    # the CSV writer process (results.py), waited for when the run closes its CSV
+    writer = resource.getrusage(resource.RUSAGE_CHILDREN)
+    writer_cpu = writer.ru_utime + writer.ru_stime
     st = system.stats
     print(json.dumps({
-        "total": total, "setup": st.setup_time, "loop": st.loop_time, "finish": st.finish_time,
+        "total": total, "cpu": cpu, "writer_cpu": writer_cpu, "setup": st.setup_time, "loop": st.loop_time, "finish": st.finish_time,
         "steps": st.steps, "fmu": st.fmu_time, "fmu_by": st.fmu_time_by_instance,
         "overhead_us": st.overhead_per_step_us, "overhead_frac": st.overhead / st.loop_time,
         "record_us": 1e6 * st.record_time / st.steps, "columns": len(r.dtype.names) - 1,
@@ -127,7 +133,8 @@ def main() -> None:
     dev = max(abs(r["final"][c] - ref[c][-1]) for r in runs for c in ("x", "y", "phi"))
 
     med = {k: statistics.median(r[k] for r in runs) for k in
-           ("total", "setup", "loop", "finish", "fmu", "overhead_us", "overhead_frac", "record_us")}
+           ("total", "cpu", "writer_cpu", "setup", "loop", "finish", "fmu", "overhead_us", "overhead_frac",
+            "record_us")}
     n = runs[0]["steps"]
     T = args.stop_time
     print(f"closed loop {args.controller}, h = 1 ms, {T:g} s simulated, {n} macro steps, "
@@ -135,6 +142,8 @@ def main() -> None:
     print("  run() wall time per run    " + " ".join(f"{r['total']:.3f}" for r in runs) + " s")
     print(f"  run() wall time, median  {med['total']:8.3f} s (set-up {med['setup']:.3f} s, loop "
           f"{med['loop']:.3f} s, finish {med['finish']:.3f} s)")
+    print(f"  CPU time of run()        {med['cpu']:8.3f} s median = {1e6 * med['cpu'] / n:.1f} us/step "
+          f"({T / med['cpu']:.1f} x real time; the CSV writer process {med['writer_cpu']:.3f} s more)")
     print(f"  faster than real time    {T / med['total']:8.1f} x median (worst run {T / max(r['total'] for r in runs):.1f} x, "
           f"best {T / min(r['total'] for r in runs):.1f} x; loop only {T / med['loop']:.1f} x)")
     by = {k: statistics.median(r["fmu_by"][k] for r in runs) for k in runs[0]["fmu_by"]}
