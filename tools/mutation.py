@@ -69,7 +69,8 @@ RUNS = {
                "sweep/table.py", "sweep/run_ids.py", "sweep/metrics.py"], ["sweep"]),
     # the slave classes' own tests: a built FMU bundles its own copy of base.py, which the
     # tests of built FMUs would run (mutmut's trampolines inside an FMU's resources)
-    "fmus": (["fmus/base.py"], ["fmus/test_slaves.py", "fmus/test_state_properties.py"]),
+    "fmus": (["fmus/base.py"], ["fmus/test_slaves.py", "fmus/test_state_properties.py",
+                                "fmus/test_slave_description.py"]),
     # the HIL link's host side and its wire format, against the link's tests (the real-time
     # and C-robot tests are slow-marked and left out like every slow test)
     "hil": (["components/hil.py", "components/hil_wire.py"],
