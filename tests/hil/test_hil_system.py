@@ -200,7 +200,7 @@ def test_no_hardware_makes_the_first_step_fail_with_a_clear_message(hil_fmus, tm
     port = free.getsockname()[1]
     free.close()
     path = system_file(tmp_path, hil_fmus, "iafc_circle_hil.toml", out="none.csv", stop=1.0,
-                       plant={"port": port, "link_timeout": 0.1})
+                       plant={"port": port, "link_timeout": 0.1, "connect_timeout": 0.5})
     with pytest.raises(SimulationError, match=f"no reply from hardware at udp://127.0.0.1:{port}.*emulate-hardware"):
         load_system(path).run(progress=False)
 

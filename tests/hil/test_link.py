@@ -62,14 +62,49 @@ def test_no_hardware_fails_fast_with_a_clear_message():
     free.bind(("127.0.0.1", 0))
     port = free.getsockname()[1]
     free.close()  # nobody listens there now
-    link = link_to(port, link_timeout=0.2, reply_timeout=0.02)
+    link = link_to(port, link_timeout=0.2, reply_timeout=0.02, connect_timeout=0.2)
     t0 = time.perf_counter()
-    with pytest.raises(hil.HardwareLinkLost, match=f"no reply from hardware at udp://127.0.0.1:{port}"):
+    with pytest.raises(hil.HardwareLinkLost, match=f"no reply from hardware at udp://127.0.0.1:{port} "
+                                                   r"within connect_timeout = 0\.2 s at start-up"):
         link.connect(0.0)
     assert time.perf_counter() - t0 < 1.0
     with pytest.raises(hil.HardwareLinkLost):  # and every later step fails the same way
         link.step(0.0, H, (0.0,) * 4)
     link.close()
+
+
+def test_a_robot_that_starts_after_the_host_is_waited_for_up_to_connect_timeout():
+    """`emulate-hardware ... & wmr-cosim run ...` (docs/master.md): the emulator binds its port
+    a second or more after the run began on a loaded machine; the start-up waits for it."""
+    import threading
+
+    from wmr_cosim.hil.emulator import HardwareEmulator
+
+    free = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    free.bind(("127.0.0.1", 0))
+    port = free.getsockname()[1]
+    free.close()
+    started: list = []
+
+    def start_late():
+        time.sleep(0.8)
+        emu = HardwareEmulator(host="127.0.0.1", port=port, lockstep=True)
+        started.append(emu)
+        emu.start_thread()
+
+    late = threading.Thread(target=start_late)
+    late.start()
+    link = link_to(port, link_timeout=0.2, reply_timeout=0.02, connect_timeout=10.0)
+    try:
+        link.connect(0.0)
+        assert link.step(0.0, H, (0.0,) * 4) is not None
+    finally:
+        link.close()
+        late.join()
+        for emu in started:
+            emu.stop()
+            emu.join(5.0)
+            emu.close()
 
 
 class FakeRobot:

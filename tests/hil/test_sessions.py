@@ -199,8 +199,10 @@ def test_a_second_sender_cannot_affect_a_lockstep_run(hil_fmus, tmp_path, emulat
     assert worst == 0.0                                    # not a bit changed
     assert attacker.sent > 100
     # (after the host's STOP the robot is free, and the attacker's HELLO may open a session then;
-    # its commands would step the plant: 1000 steps are the host's)
-    assert st.foreign > 50 and st.busy > 5 and st.sessions in (1, 2) and st.refused == 0 and st.steps == 1000
+    # its commands would step the plant: 1000 steps are the host's. That session's commands may be
+    # refused, as seen at load 10: so no refusal only while the host's session was the one)
+    assert st.foreign > 50 and st.busy > 5 and st.sessions in (1, 2) and st.steps == 1000
+    assert st.refused == 0 or st.sessions == 2
     assert link["foreign"] > 5 and link["replies"] == 1001 and link["lost"] == link["out_of_order"] == 0
 
 

@@ -128,6 +128,8 @@ class HilParams(Params):
                                  "the last one before holding it", ge=0.0)
     link_timeout: float = param(0.5, "s", "no valid measurement for this long: the link is lost, zero torque "
                                 "is commanded and the step fails", gt=0.0)
+    connect_timeout: float = param(5.0, "s", "start-up: wait this long for the hardware's first reply (a robot "
+                                   "or emulator started just before the run may still be starting up)", gt=0.0)
     warn_every: float = param(1.0, "s", "after the first 10 warnings, at most one summary warning per this "
                               "much simulation time", gt=0.0)
     key_file: str = param("", "", "file holding the key shared with the robot (at least 16 bytes): every "

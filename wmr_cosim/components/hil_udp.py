@@ -126,6 +126,8 @@ class HilLink(HardwareLink):
         deadline = start + p.link_timeout
         self._exchange(pack(HELLO, self.session, 0, t0, (h,), flags=flags, key=self.key), deadline,
                        want=WELCOME, t0=t0)
+        # A robot that came up late (within connect_timeout) gets link_timeout from its WELCOME.
+        deadline = max(deadline, time.perf_counter() + p.link_timeout)
         query = pack(QUERY, self.session, 0, t0, flags=flags & FLAG_LOCKSTEP, key=self.key)
         self._exchange(query, deadline, want=MEASUREMENT, t0=t0)
         self.messages.append(("info", f"connected to {self.where} ({p.mode}, session {self.session:08x}) in "
@@ -137,6 +139,7 @@ class HilLink(HardwareLink):
         between tries, a protocol-1 QUERY probe names a v1 robot (a v2 robot drops it)."""
         p = self.params
         tries = 0
+        silent_deadline = deadline - p.link_timeout + max(p.connect_timeout, p.link_timeout)
         while True:
             self._send(data)
             got = self._wait(min(p.reply_timeout, max(deadline - time.perf_counter(), 0.0)), ack=None, want=want)
@@ -148,13 +151,18 @@ class HilLink(HardwareLink):
             tries += 1
             if tries == 1 and want == WELCOME:
                 self._send(pack_v1_query(t0))
-            if time.perf_counter() >= deadline:
+            now = time.perf_counter()
+            # A silent peer gets connect_timeout, one that answers (busy, a wrong key, ...)
+            # link_timeout: `emulate-hardware ... & wmr-cosim run ...` (docs/master.md) races the
+            # emulator's start-up, which takes seconds on a loaded machine.
+            if now >= deadline and (self._heard_from_peer() or now >= silent_deadline):
                 if self._busy is not None:
                     self._fail(self._busy)
                 what = "WELCOME to the HELLO" if want == WELCOME else "measurement after the WELCOME"
                 drops = self._drops_text()
-                self._fail(f"no reply from {self.where} within link_timeout = {p.link_timeout:g} s at "
-                           f"start-up (no {what}{'; ' + drops if drops else ''}); is the hardware (or "
+                waited = (f"link_timeout = {p.link_timeout:g} s" if self._heard_from_peer() else
+                          f"connect_timeout = {max(p.connect_timeout, p.link_timeout):g} s")
+                self._fail(f"no reply from {self.where} within {waited} at start-up (no {what}{'; ' + drops if drops else ''}); is the hardware (or "
                            f"`wmr-cosim emulate-hardware --port {self.peer[1]}"
                            f"{' --lockstep' if self.lockstep else ''}`) running, speaking protocol "
                            f"{VERSION}{', with the same key' if self.key else ''}?")
@@ -211,6 +219,11 @@ class HilLink(HardwareLink):
         return False
 
     # -- internals -----------------------------------------------------------------------------
+    def _heard_from_peer(self) -> bool:
+        """Whether anything came from the robot's address since the last valid measurement."""
+        return self._busy is not None or any(self.counts[k] != self._drops_at_valid[k] for k in _DROP_COUNTERS
+                                             if k != "foreign")
+
     def _drops_text(self) -> str:
         """The drop counters that moved since the last valid measurement, in words."""
         moved = {k: self.counts[k] - self._drops_at_valid[k] for k in _DROP_COUNTERS}
