@@ -116,6 +116,14 @@ def test_ros2_parameters_are_checked(kw, words):
         hil.HilParams(**kw)
 
 
+def test_the_udp_emulator_still_needs_its_port(capsys):
+    from wmr_cosim.cli import main
+
+    assert main(["emulate-hardware", "--duration", "0"]) != 0
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err[-1].endswith("emulate-hardware: give --port P (0: any free port) for --transport udp")
+
+
 def test_topic_names():
     assert r2.topic_name("", "joint_states") == "/joint_states"
     assert r2.topic_name("/robot1/", "effort_controller/commands") == "/robot1/effort_controller/commands"
@@ -258,10 +266,14 @@ def test_the_robot_killed_mid_run_stops_the_link_naming_the_topic_and_time(ros_r
     assert [7.0, 7.0] in heard and heard[-1] == [0.0, 0.0]
 
 
-def test_two_robots_in_separate_domains_at_once(ros_robot):
-    ns = new_namespace()   # the same names in both: only the domain separates them
+@pytest.mark.parametrize("apart", ["domain", "namespace"])
+def test_two_robots_in_separate_domains_or_namespaces_at_once(ros_robot, apart):
+    ns = new_namespace()   # by domain: the same names in both, only the domain separates them
     a = ros_robot("--lockstep", "--set", "x0=1.0", namespace=ns, domain=DOMAIN)
-    b = ros_robot("--lockstep", "--set", "x0=5.0", namespace=ns, domain=DOMAIN % 100 + 1)
+    if apart == "domain":
+        b = ros_robot("--lockstep", "--set", "x0=5.0", namespace=ns, domain=DOMAIN % 100 + 1)
+    else:
+        b = ros_robot("--lockstep", "--set", "x0=5.0", namespace=new_namespace(), domain=DOMAIN)
     links = [_link(a), _link(b)]
     try:
         for link in links:
