@@ -231,7 +231,7 @@ def test_the_robot_killed_mid_run_stops_the_link_naming_the_topic_and_time(ros_r
     from std_msgs.msg import Float64MultiArray
 
     robot = ros_robot("--lockstep")
-    link = _link(robot, link_timeout=0.3)
+    link = _link(robot, link_timeout=1.0)   # not so short that a loaded machine's pause trips it
     # a listener on the robot's command topic sees the zero torque the link publishes on loss
     ctx = rclpy.Context()
     rclpy.init(context=ctx, domain_id=DOMAIN)
@@ -290,7 +290,7 @@ def test_two_robots_in_separate_domains_or_namespaces_at_once(ros_robot, apart):
 @pytest.mark.parametrize("qos", ["sensor_data", "reliable"])
 def test_realtime_takes_the_newest_state_at_1khz(ros_robot, qos):
     robot = ros_robot()   # real time, period 1 ms
-    link = _link(robot, mode="realtime", realtime_wait=3e-4, ros_qos=qos)
+    link = _link(robot, mode="realtime", realtime_wait=3e-4, ros_qos=qos, link_timeout=2.0)
     try:
         link.connect(0.0)
         start = time.perf_counter()

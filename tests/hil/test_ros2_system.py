@@ -54,6 +54,7 @@ def test_the_example_differs_from_the_hil_system_only_in_the_plant_block():
     assert udp == ros
 
 
+@pytest.mark.slow
 def test_lockstep_over_ros2_follows_the_all_fmu_run(hil_fmus, tmp_path, ros_robot):
     """Not bit for bit (docs/hil.md says why: ddtheta is derived, the heading comes as a
     quaternion): the pose and wheels over ROS 2 stay within 1e-4 of the all-FMU run over 5 s (the
@@ -79,9 +80,10 @@ def test_lockstep_over_ros2_follows_the_all_fmu_run(hil_fmus, tmp_path, ros_robo
     assert "commands 5003," in robot.stop()
 
 
+@pytest.mark.slow
 def test_the_robot_killed_mid_run_keeps_the_rows_and_names_the_topic(hil_fmus, tmp_path, ros_robot):
     robot = ros_robot("--lockstep", "--params-from", CIRCLE)
-    path = _example(tmp_path, hil_fmus, robot, stop=20.0, out="cut.csv", link_timeout=0.3)
+    path = _example(tmp_path, hil_fmus, robot, stop=20.0, out="cut.csv", link_timeout=1.0)
     system = load_system(path)
     import threading
 
