@@ -152,13 +152,16 @@ def test_the_master_and_ssp_pages_work_as_written(tmp_path):
     written, in one bash script from a folder laid out like a checkout (``wmr-cosim examples``
     and ``.venv`` the project's). Two substitutions, both for what the reader supplies: the SSP
     archive ``model.ssp`` is the one master.md exported, and the emulator's port 47600 one the
-    OS has free (tests use no fixed port)."""
+    OS has free (tests use no fixed port), in the emulator's command and the HIL system file alike."""
     work = tmp_path / "checkout"
     made = subprocess.run([sys.executable, "-m", "wmr_cosim.cli", "examples", str(work)],
                           capture_output=True, text=True, timeout=600)
     assert made.returncode == 0, made.stderr
     (work / ".venv").symlink_to(Path(sys.prefix))
     port = str(_free_port())
+    hil_system = work / "systems" / "iafc_circle_hil.toml"
+    assert "port = 47600" in hil_system.read_text()
+    hil_system.write_text(hil_system.read_text().replace("port = 47600", f"port = {port}"))
     blocks = [_block_after("master.md", "## Commands, exit status and errors"),
               _block_after("master.md", "Try it against the emulator").replace("47600", port),
               "cp iafc.ssp model.ssp\n" + _block_after("ssp.md", "import-ssp")]
