@@ -175,7 +175,7 @@ def test_lockstep_steps_the_robot_once_per_command(ros_robot):
 
 def test_a_silent_topic_at_start_fails_after_link_timeout_naming_what_is_missing():
     link = hil.open_link(hil.HilParams(transport="ros2", ros_domain_id=DOMAIN, ros_namespace=new_namespace(),
-                                       link_timeout=0.3), INIT)
+                                       link_timeout=0.3, connect_timeout=1.5), INIT)
     t0 = time.perf_counter()
     with pytest.raises(hil.HardwareLinkLost) as e:
         link.connect(0.0)
@@ -185,7 +185,7 @@ def test_a_silent_topic_at_start_fails_after_link_timeout_naming_what_is_missing
     assert "\n" not in text and text.startswith("no reply from robot at ros2://")
     assert "no subscriber of /wmr_test_" in text and "no JointState on /wmr_test_" in text
     assert f"--ros-domain-id {DOMAIN}" in text
-    assert waited >= r2.DISCOVERY_ALLOWANCE + 0.3
+    assert waited >= 1.5
 
 
 def test_joint_names_that_do_not_match_fail_with_one_line(ros_robot):
@@ -202,7 +202,7 @@ def test_joint_names_that_do_not_match_fail_with_one_line(ros_robot):
 
 def test_a_pose_of_the_wrong_type_is_named(ros_robot):
     robot = ros_robot("--lockstep", "--ros-pose-type", "pose_stamped")
-    link = _link(robot, link_timeout=0.3)   # expects nav_msgs/Odometry
+    link = _link(robot, connect_timeout=2.0)   # expects nav_msgs/Odometry
     with pytest.raises(hil.HardwareLinkLost) as e:
         link.connect(0.0)
     link.close()

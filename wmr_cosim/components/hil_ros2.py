@@ -35,9 +35,6 @@ from .hil_link import HardwareLink, HardwareLinkLost, HilParams
 #: what to install for transport = "ros2" (the pip extra and its packages)
 INSTALL_HINT = "pip install 'wmr-cosim[ros2]' (ROS 2 Jazzy's ros-jazzy-* wheels)"
 RMW = "rmw_fastrtps_cpp"
-#: DDS discovery of the robot's endpoints on loopback takes 0.1-1 s; the wait for the first
-#: measurement at start-up is this plus ``link_timeout`` [s]
-DISCOVERY_ALLOWANCE = 3.0
 #: Stopping: wait at most this long for the robot to acknowledge the zero-torque commands [s].
 ZERO_ACK_WAIT = 0.2
 #: Lockstep and the start-up wait: block in the wait set at most this long before checking [s].
@@ -647,10 +644,11 @@ class Ros2Link(HardwareLink):
     # -- life cycle ----------------------------------------------------------------------------
     def connect(self, t0: float, h: float = 0.0) -> None:
         """Wait for the robot: its command subscription matched and a first JointState and pose
-        (for DISCOVERY_ALLOWANCE + ``link_timeout``); they are the outputs at ``t0``."""
+        (for ``connect_timeout``, at least ``link_timeout``: DDS discovery on loopback takes
+        0.1-1 s, a robot started just before the run longer); they are the outputs at ``t0``."""
         p = self.params
         start = time.perf_counter()
-        deadline = start + DISCOVERY_ALLOWANCE + p.link_timeout
+        deadline = start + max(p.connect_timeout, p.link_timeout)
         while time.perf_counter() < deadline:
             self._spin(_SPIN_SLICE)
             self._raise_problem()
