@@ -29,7 +29,8 @@ EXAMPLES = {
   wmr-cosim COMMAND --help""",
     "validate": "example:\n  wmr-cosim validate systems/iafc_circle.toml --fmus build/fmus",
     "build": "examples:\n  wmr-cosim build\n  wmr-cosim build --out my_fmus\n  wmr-cosim build --fmi-version 3",
-    "examples": "example:\n  wmr-cosim examples my_study     # then: wmr-cosim run my_study/systems/iafc_circle.toml",
+    "examples": ("examples:\n  wmr-cosim examples my_study     # then: wmr-cosim run my_study/systems/iafc_circle.toml\n"
+                 "  wmr-cosim examples my_study3 --fmi-version 3     # the same with FMI 3.0 FMUs"),
     "host-env": ("example:\n  wmr-cosim host-env > fmu_host.env && . ./fmu_host.env   "
                  "# then start the C/C++ FMI host in this shell"),
     "export-ssp": "example:\n  wmr-cosim export-ssp systems/iafc_circle.toml iafc.ssp",

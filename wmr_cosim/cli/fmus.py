@@ -24,8 +24,12 @@ def register(sub) -> None:
                         "build their FMUs there")
     ex.add_argument("dir", type=Path, metavar="DIR", help="the folder to copy systems/, studies/ and build/fmus/ into")
     ex.add_argument("--no-build", action="store_true", help="copy only; build later with "
-                    "`wmr-cosim build --out DIR/build/fmus`")
+                    "`wmr-cosim build --out DIR/build/fmus` (with --fmi-version 3: "
+                    "`wmr-cosim build --fmi-version 3 --out DIR/build/fmus3`)")
     ex.add_argument("--force", action="store_true", help="overwrite files that exist")
+    ex.add_argument("--fmi-version", type=int, choices=(2, 3), default=2, metavar="{2,3}",
+                    help="build FMI 2.0 FMUs into DIR/build/fmus (the default), or FMI 3.0 ones "
+                         "(pythonfmu3) into DIR/build/fmus3, where the copied systems then point")
     add_debug(ex)
     ex.set_defaults(handler=_cmd_examples)
 
@@ -34,16 +38,22 @@ def register(sub) -> None:
     h.set_defaults(handler=_cmd_host_env)
 
 
-def _cmd_build(args) -> int:
+def _require_pythonfmu3(command: str) -> None:
     import importlib.util
 
     from wmr_cosim.errors import UserError
-    from wmr_cosim.fmus.build import build_all
 
-    if args.fmi_version == 3 and importlib.util.find_spec("pythonfmu3") is None:
-        raise UserError(f"wmr-cosim build --fmi-version 3: pythonfmu3 is not installed in {sys.executable}; "
+    if importlib.util.find_spec("pythonfmu3") is None:
+        raise UserError(f"wmr-cosim {command} --fmi-version 3: pythonfmu3 is not installed in {sys.executable}; "
                         f"install it with `{sys.executable} -m pip install \"pythonfmu3>=0.3.4\"` "
                         f"(or the wmr-cosim[interop] extra)")
+
+
+def _cmd_build(args) -> int:
+    from wmr_cosim.fmus.build import build_all
+
+    if args.fmi_version == 3:
+        _require_pythonfmu3("build")
     for p in build_all(args.out, fmi_version=args.fmi_version):
         print(p)
     return 0
@@ -52,7 +62,10 @@ def _cmd_build(args) -> int:
 def _cmd_examples(args) -> int:
     from wmr_cosim.master.examples import copy_examples
 
-    for p in copy_examples(args.dir, force=args.force, build=not args.no_build):
+    if args.fmi_version == 3 and not args.no_build:
+        _require_pythonfmu3("examples")
+    for p in copy_examples(args.dir, force=args.force, build=not args.no_build,
+                           fmi_version=args.fmi_version):
         print(p)
     print(f"next: wmr-cosim run {args.dir / 'systems' / 'iafc_circle.toml'}", file=sys.stderr)
     return 0

@@ -4,7 +4,8 @@ They are package data (``wmr_cosim.systems``, ``wmr_cosim.studies``), so they ar
 same way in a checkout and in a wheel install. ``copy_examples`` puts editable copies into a
 folder of the user's with the checkout's layout: ``DIR/systems``, ``DIR/studies`` and the FMUs
 in ``DIR/build/fmus``, where the files' relative ``fmu = "../build/fmus/X.fmu"`` paths point,
-and results in ``DIR/results`` (the files' ``output``).
+and results in ``DIR/results`` (the files' ``output``). With ``fmi_version=3`` the FMUs are built
+as FMI 3.0 into ``DIR/build/fmus3`` and the copied system files point there instead.
 """
 from __future__ import annotations
 
@@ -58,9 +59,25 @@ def shipped_doc(name: str) -> Path:
     return _shipped("docs", name, "documentation page")
 
 
-def copy_examples(dest: Path, *, force: bool = False, build: bool = True, log=None) -> list[Path]:
+#: where the shipped system files' relative FMU paths point, and where they point in copies
+#: made with ``fmi_version=3`` (``fmus/build.py``'s default folders, relative to ``systems/``)
+FMU_PREFIX = {2: '"../build/fmus/', 3: '"../build/fmus3/'}
+
+
+def examples_fmu_dir(dest: Path, fmi_version: int = 2) -> Path:
+    """Where ``copy_examples(dest, fmi_version=...)`` builds the FMUs."""
+    return Path(dest) / "build" / ("fmus3" if fmi_version == 3 else "fmus")
+
+
+def copy_examples(dest: Path, *, force: bool = False, build: bool = True, log=None,
+                  fmi_version: int = 2) -> list[Path]:
     """Copy the shipped systems and studies into ``dest`` and (``build``) build the FMUs into
-    ``dest/build/fmus``; returns the files written. Existing files are kept unless ``force``."""
+    ``dest/build/fmus``; returns the files written. Existing files are kept unless ``force``.
+
+    ``fmi_version=3``: the FMUs are FMI 3.0 ones (pythonfmu3) in ``dest/build/fmus3``, and the
+    copied system files' ``fmu = "../build/fmus/X.fmu"`` read ``"../build/fmus3/X.fmu"``."""
+    if fmi_version not in FMU_PREFIX:
+        raise ValueError(f"FMI version {fmi_version!r}: the examples' FMUs are FMI 2 or 3")
     dest = Path(dest)
     plan = [(src, dest / kind / src.name) for kind in KINDS for src in shipped_files(kind)]
     clash = [str(d) for _, d in plan if d.exists()]
@@ -70,10 +87,14 @@ def copy_examples(dest: Path, *, force: bool = False, build: bool = True, log=No
     written = []
     for src, dst in plan:
         dst.parent.mkdir(parents=True, exist_ok=True)
-        shutil.copyfile(src, dst)
+        if fmi_version == 2 or dst.parent.name != "systems":
+            shutil.copyfile(src, dst)
+        else:
+            text = src.read_text(encoding="utf-8").replace(FMU_PREFIX[2], FMU_PREFIX[fmi_version])
+            dst.write_text(text, encoding="utf-8")
         written.append(dst)
     if build:
         from wmr_cosim.fmus.build import build_all
 
-        written += build_all(dest / "build" / "fmus", log=log)
+        written += build_all(examples_fmu_dir(dest, fmi_version), log=log, fmi_version=fmi_version)
     return written
