@@ -4,7 +4,9 @@ as ``test_exits.py`` checks the FMI 2.0 ones in ``host.c``: the values equal fmp
 exits 0, and a probe reads each library's static ``std::shared_ptr<PyState>`` after the static
 destructors: empty, i.e. the slave script's exit fix ran for pythonfmu3's library too and its
 destructor function releases nothing a second time (docs/interop.md, "FMI 3.0 FMUs"). With
-several FMUs and several instances of each in one process, freed and instantiated again.
+several FMUs and several instances of each in one process, freed and instantiated again. The
+control (strict xfail): an FMU built by pythonfmu3's own builder, without our exit fix, still has
+its shared_ptr set; and valgrind (slow) sees that FMU's second release, and none for ours.
 """
 from __future__ import annotations
 
@@ -120,3 +122,31 @@ def test_pythonfmu3_fmu_without_our_exit_fix_releases_pystate_once_only(host3_ex
     assert (p.returncode, "freed" in p.stdout) == (0, True), p.stderr[-2000:]
     assert host3.parse_host3(p.stdout, [fmu]) == {(0, 0, 0): {"n": 5.0}}
     assert host3.PROBE_EMPTY.format(0) in p.stderr, p.stderr[-2000:]
+
+
+@pytest.mark.slow  # valgrind: about 15 s per run
+@pytest.mark.parametrize("ours", [True, False], ids=["WmrPlant", "pythonfmu3-built"])
+def test_valgrind_sees_the_second_release_only_without_our_exit_fix(host3_exe, fmus3, tmp_path, ours):
+    """What the probe stands for, seen directly: valgrind finds the freed control block read again
+    in the library's destructor function (finalizePythonInterpreter) for the FMU without our exit
+    fix, and no invalid access there for ours (docs/interop.md, reproduction 7 with host3)."""
+    import shutil
+
+    valgrind = shutil.which("valgrind")
+    if valgrind is None:
+        pytest.skip("needs valgrind")
+    if ours:
+        fmu = fmus3["WmrPlant"]
+    else:
+        src = Path(__file__).parent / "fmus_src" / "interop_tiny3.py"
+        subprocess.run([sys.executable, "-m", "pythonfmu3", "build", "-f", str(src), "-d", str(tmp_path)],
+                       capture_output=True, check=True, timeout=300)
+        fmu = host3.Fmu3(c_host.unpack(tmp_path / "InteropTiny3.fmu", tmp_path / "tiny"))
+    p = host3.run_host3(host3_exe, [fmu], [{}], step=STEP, n_steps=5, probe=False, wrapper=(valgrind,),
+                        extra_env={"PYTHONMALLOC": "malloc"}, timeout=900)
+    assert p.returncode == 0 and "freed" in p.stdout, p.stderr[-3000:]
+    # a valgrind report: "Invalid read ...", the stack of the access ("at"/"by" lines), then
+    # "Address ..." and the stacks of the block's allocation and release: the access's stack only
+    stacks = [r.split("Address", 1)[0] for r in p.stderr.split("Invalid ")[1:]]
+    in_fini = [s for s in stacks if "finalizePythonInterpreter" in s]
+    assert bool(in_fini) is not ours, p.stderr[-3000:]

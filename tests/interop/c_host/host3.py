@@ -44,19 +44,20 @@ class Fmu3:
 
 
 def run_host3(exe: Path, fmus: list[Fmu3], inputs: list[dict[str, float]], *, step: float, n_steps: int,
-              instances: int = 1, rounds: int = 1, probe: bool = True,
-              timeout: float = 300.0) -> subprocess.CompletedProcess:
+              instances: int = 1, rounds: int = 1, probe: bool = True, wrapper: tuple[str, ...] = (),
+              extra_env: dict[str, str] | None = None, timeout: float = 300.0) -> subprocess.CompletedProcess:
     """host3 on ``fmus`` (every Float64 output read), ``inputs[k]`` ({input name: value}) set on
-    FMU k; ``probe``: report each library's pyState at exit (ValueError if a library has none)."""
+    FMU k; ``probe``: report each library's pyState at exit (ValueError if a library has none);
+    ``wrapper``: a command that runs host3 (valgrind), with ``extra_env`` added to the environment."""
     from wmr_cosim.hosts.env import host_env
 
-    args = [str(exe), "-n", str(instances), "-r", str(rounds)]
+    args = [*wrapper, str(exe), "-n", str(instances), "-r", str(rounds)]
     for k, (fmu, values) in enumerate(zip(fmus, inputs)):
         args += [f"-i{k}:{fmu.inputs[name]}={float(x)!r}" for name, x in values.items()]
     args += [repr(step), str(n_steps)]
     for fmu in fmus:
         args += [str(fmu.dir), fmu.model, fmu.token, ",".join(map(str, fmu.outputs.values()))]
-    env = dict(host_env())
+    env = dict(host_env(), **(extra_env or {}))
     if probe:
         offsets = [pystate_offset(f.library) for f in fmus]
         if None in offsets:
