@@ -71,9 +71,10 @@ RUNS = {
     # tests of built FMUs would run (mutmut's trampolines inside an FMU's resources)
     "fmus": (["fmus/base.py"], ["fmus/test_slaves.py", "fmus/test_state_properties.py",
                                 "fmus/test_slave_description.py"]),
-    # the HIL link's host side and its wire format, against the link's tests (the real-time
-    # and C-robot tests are slow-marked and left out like every slow test)
-    "hil": (["components/hil.py", "components/hil_wire.py"],
+    # the HIL link's host side (the transport interface and the UDP transport) and its wire
+    # format, against the link's tests (the real-time and C-robot tests are slow-marked and left
+    # out like every slow test; the ROS 2 transport needs rclpy and its own tests)
+    "hil": (["components/hil_link.py", "components/hil_udp.py", "components/hil_wire.py"],
             ["hil/test_protocol.py", "hil/test_link.py", "hil/test_sessions.py", "hil/test_fuzz.py"]),
 }
 #: read by those tests relative to the checkout root (test_docs, test_paper_systems, test_study_files)
