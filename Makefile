@@ -6,13 +6,13 @@ STAMP  := $(VENV)/.installed
 
 .PHONY: setup paper test test-fast bench mutation clean
 
+# ROS 2's rosidl-parser needs lark-parser 0.12, which installs into the same lark/ folder as
+# fmpy's lark 1.x and may overwrite it (then importing lark warns: sre_parse is deprecated).
+# lark 1.x parses rosidl's grammar too: its files win (the last install line).
 $(STAMP): pyproject.toml
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
 	$(PY) -m pip install --quiet -e '.[test,interop,parquet,ros2]'
-	# ROS 2's rosidl-parser needs lark-parser 0.12, which installs into the same lark/ folder as
-	# fmpy's lark 1.x and may overwrite it (then importing lark warns: sre_parse is deprecated).
-	# lark 1.x parses rosidl's grammar too: its files win.
 	$(PY) -m pip install --quiet --force-reinstall --no-deps 'lark>=1.1.9'
 	touch $(STAMP)
 
