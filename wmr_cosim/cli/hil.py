@@ -107,8 +107,6 @@ def _port(text: str) -> int:
 
 
 def _cmd_emulate_hardware(args) -> int:
-    import signal
-
     from wmr_cosim.hil.emulator import HardwareEmulator, make_params, plant_params_from
 
     values = plant_params_from(args.params_from) if args.params_from else {}
@@ -130,38 +128,20 @@ def _cmd_emulate_hardware(args) -> int:
         raise UserError(f"emulate-hardware: cannot bind udp://{args.host}:{args.port} ({e.strerror or e})") from None
     except ValueError as e:
         raise UserError(f"emulate-hardware: {e}") from None
-    why = ["duration"] if args.duration is not None else ["stop"]
-
-    def on_sigterm(signum, frame):
-        why[0] = "SIGTERM"
-        emu.stop()
-
-    old_term = signal.signal(signal.SIGTERM, on_sigterm)
-    try:
-        with emu:
-            try:
-                _say(f"wmr-cosim: {emu.describe()}; Ctrl-C stops")
-                _say(f"wmr-cosim: emulator timing: {emu.realtime_setup()}")
-                emu.serve(duration=args.duration)
-            except KeyboardInterrupt:
-                why[0] = "Ctrl-C"
-    finally:
-        signal.signal(signal.SIGTERM, old_term)
+    why = _serve_until_stopped(emu, args.duration, emu.realtime_setup)
     if args.summary is not None:
         try:
-            emu.write_summary(args.summary, stopped_by=why[0])
+            emu.write_summary(args.summary, stopped_by=why)
         except OSError as e:
             print(f"wmr-cosim: warning: cannot write the summary {args.summary} ({e.strerror or e})",
                   file=sys.stderr)
-    _say(f"wmr-cosim: emulator stopped ({why[0]}): {emu.stats.summary()}")
+    _say(f"wmr-cosim: emulator stopped ({why}): {emu.stats.summary()}")
     return 0
 
 
 def _serve_ros2(args, params) -> int:
     """emulate-hardware --transport ros2: the node of wmr_cosim.hil.emulator_ros2 until SIGTERM,
     Ctrl-C or --duration; its counters on the last line."""
-    import signal
-
     from wmr_cosim.components.hil_link import HilParams
     from wmr_cosim.hil.emulator_ros2 import Ros2Emulator
 
@@ -174,7 +154,17 @@ def _serve_ros2(args, params) -> int:
                            priority=args.priority, cpu=args.cpu)
     except ValueError as e:
         raise UserError(f"emulate-hardware --transport ros2: {e}") from None
-    why = ["duration"] if args.duration is not None else ["stop"]
+    why = _serve_until_stopped(emu, args.duration, emu.realtime_text)
+    _say(f"wmr-cosim: emulator stopped ({why}): {emu.stats.summary()}")
+    return 0
+
+
+def _serve_until_stopped(emu, duration, timing) -> str:
+    """Serve ``emu`` (UDP or ROS 2) after its two start lines until ``duration``, SIGTERM or
+    Ctrl-C; returns which of them ended it ("duration", "SIGTERM", "Ctrl-C" or "stop")."""
+    import signal
+
+    why = ["duration"] if duration is not None else ["stop"]
 
     def on_sigterm(signum, frame):
         why[0] = "SIGTERM"
@@ -183,16 +173,15 @@ def _serve_ros2(args, params) -> int:
     old_term = signal.signal(signal.SIGTERM, on_sigterm)
     try:
         with emu:
-            _say(f"wmr-cosim: {emu.describe()}; Ctrl-C stops")
-            _say(f"wmr-cosim: emulator timing: {emu.realtime_text()}")
             try:
-                emu.serve(duration=args.duration)
+                _say(f"wmr-cosim: {emu.describe()}; Ctrl-C stops")
+                _say(f"wmr-cosim: emulator timing: {timing()}")
+                emu.serve(duration=duration)
             except KeyboardInterrupt:
                 why[0] = "Ctrl-C"
     finally:
         signal.signal(signal.SIGTERM, old_term)
-    _say(f"wmr-cosim: emulator stopped ({why[0]}): {emu.stats.summary()}")
-    return 0
+    return why[0]
 
 
 def _say(line: str) -> None:
