@@ -411,7 +411,7 @@ def ssp_case(id, culprit, edit=None, drop=(), extra=()):
          culprit)
 
 
-ssp_case("no-step", r"case\.ssp.*(step|--step)", edit=lambda s: re.sub(r"<ssd:Annotations>.*</ssd:Annotations>", "",
+ssp_case("no-step", r"case\.ssp.*(step|--step)", edit=lambda s: re.sub(r"<ssd:Annotations>.*?</ssd:Annotations>", "",
                                                                        s, flags=re.S))
 ssp_case("no-ssd", r"case\.ssp", drop=("SystemStructure.ssd",))
 ssp_case("malformed-xml", r"case\.ssp", edit=lambda s: s[: len(s) // 2])
