@@ -118,20 +118,24 @@ def _register_exit_fix(ct=_ctypes):
     if not sys.platform.startswith("linux"):
         return  # Windows calls DllMain (the reset) before the static destructors
     done = ct.__dict__.setdefault("_pythonfmu_exit_fix_libraries", set())  # one set per process
-    libc = ct.PyDLL(None)  # keeps the GIL: dl_iterate_phdr holds the loader's lock meanwhile
-    dl = libc if hasattr(libc, "dlopen") else ct.PyDLL("libdl.so.2")
+    # The loaded libraries from /proc/self/maps, not dl_iterate_phdr with a Python callback: that
+    # runs Python (which may hand the GIL to another thread) while holding the loader's lock, and a
+    # thread of a native host instantiating another FMU then waits for that lock holding the GIL
+    # (a deadlock seen in tests/interop/test_native_threads.py, 3 threads). CDLL: no call below
+    # holds the GIL while it waits for the loader's lock.
+    libc = ct.CDLL(None)
+    dl = libc if hasattr(libc, "dlopen") else ct.CDLL("libdl.so.2")
     dl.dlopen.restype = dl.dlsym.restype = ct.c_void_p
     dl.dlopen.argtypes, dl.dlsym.argtypes = (ct.c_char_p, ct.c_int), (ct.c_void_p, ct.c_char_p)
     dl.dlclose.argtypes = (ct.c_void_p,)
     libc.__cxa_atexit.argtypes = (ct.c_void_p, ct.c_void_p, ct.c_void_p)
     names = []
-
-    class Info(ct.Structure):
-        _fields_ = [("addr", ct.c_void_p), ("name", ct.c_char_p)]
-
-    seen = ct.CFUNCTYPE(ct.c_int, ct.POINTER(Info), ct.c_size_t, ct.c_void_p)(
-        lambda info, size, data: names.append(info[0].name) or 0)
-    libc.dl_iterate_phdr(seen, None)
+    with open("/proc/self/maps", "rb") as maps:
+        for line in maps:
+            fields = line.split(None, 5)
+            name = fields[5].rstrip() if len(fields) == 6 else b""
+            if name.startswith(b"/") and name not in names:
+                names.append(name)
     for name in names:
         if not name or name in done or b"/binaries/{binaries}/" not in name:
             continue
