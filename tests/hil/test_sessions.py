@@ -63,7 +63,9 @@ def test_a_step_mismatch_is_refused_by_the_first_command(emulator):
             link.step(k * H, H, (1.0, 1.0, 0.0, 0.0))
             time.sleep(H)
     link.close()
-    assert emu.stats.refused == 1 and emu.plant.inputs[:2] == (0.0, 0.0)   # never applied
+    # In real time a second command may leave before the first one's refusal arrives (2 refused,
+    # seen in CI): what matters is that none was applied.
+    assert emu.stats.refused >= 1 and emu.plant.inputs[:2] == (0.0, 0.0)   # never applied
     # and told in the HELLO, it is refused there
     link = link_to(emu.address[1], mode="realtime")
     with pytest.raises(hil.HardwareLinkLost, match="refused the step: .* period of 2 ms"):
@@ -357,8 +359,10 @@ def test_a_flood_from_a_second_sender_cannot_affect_a_realtime_run(hil_fmus, tmp
     assert path.max() < 0.05 and err.max() < 0.05
     # Stale steps also come from the load: a real-time link on a busy machine holds the last
     # measurement whenever the emulator or this loop waits for a CPU (11.2 % at load 10, no
-    # attack needed; issue 30), so the bound is the one that separates the STOP flood (82.7 %).
-    assert link["stale_fraction"] < 0.5 and link["counters"]["other_session"] == 0
+    # attack needed; issue 30), and a flood takes CPU from the emulator on 2 cores (50.2 % with
+    # 13,000 datagrams in CI, the path still within 34 mm). No application stops a flood from
+    # taking CPU: what this bounds is the STOP flood (82.7 %); the path bounds above are the test.
+    assert link["stale_fraction"] < 0.75 and link["counters"]["other_session"] == 0
 
 
 # -- the shared key -------------------------------------------------------------------------------
