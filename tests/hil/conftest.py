@@ -72,6 +72,21 @@ def emulator():
         emu.close()
 
 
+def first_line_with(proc, marker: str, seconds: float) -> str | None:
+    """The first line of ``proc``'s stdout containing ``marker`` within ``seconds``, else None."""
+    deadline = time.monotonic() + seconds
+    while time.monotonic() < deadline:
+        ready, _, _ = select.select([proc.stdout], [], [], max(deadline - time.monotonic(), 0.0))
+        if not ready:
+            return None
+        line = proc.stdout.readline()
+        if not line:
+            return None
+        if marker in line:
+            return line
+    return None
+
+
 @pytest.fixture
 def emulator_process():
     """Factory of `wmr-cosim emulate-hardware --port 0 ...` processes; returns (process, port)."""
@@ -83,16 +98,9 @@ def emulator_process():
         proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                                 env={**os.environ, "PYTHONPATH": str(ROOT)})
         procs.append(proc)
-        deadline = time.monotonic() + 20.0
-        while time.monotonic() < deadline:
-            ready, _, _ = select.select([proc.stdout], [], [], max(deadline - time.monotonic(), 0.0))
-            if not ready:
-                break
-            line = proc.stdout.readline()
-            if not line:
-                break
-            if "udp://127.0.0.1:" in line:
-                return proc, int(line.split("udp://127.0.0.1:")[1].split()[0].rstrip(";"))
+        line = first_line_with(proc, "udp://127.0.0.1:", 20.0)
+        if line is not None:
+            return proc, int(line.split("udp://127.0.0.1:")[1].split()[0].rstrip(";"))
         proc.kill()
         raise AssertionError(f"the emulator did not start: {proc.stderr.read()}")
 

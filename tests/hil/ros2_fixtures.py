@@ -12,14 +12,12 @@ from __future__ import annotations
 import itertools
 import os
 import random
-import select
 import subprocess
 import sys
-import time
 
 import pytest
 
-from tests.hil.conftest import ROOT
+from tests.hil.conftest import ROOT, first_line_with
 
 rclpy = pytest.importorskip("rclpy", reason="needs ROS 2's rclpy: pip install 'wmr-cosim[ros2]'")
 
@@ -78,19 +76,12 @@ def ros_robot():
         env = {k: v for k, v in os.environ.items() if not k.startswith(("ROS_", "RMW_", "FASTRTPS_", "FASTDDS_"))}
         proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                                 env={**env, "PYTHONPATH": str(ROOT)})
-        deadline = time.monotonic() + 30.0
-        while time.monotonic() < deadline:
-            ready, _, _ = select.select([proc.stdout], [], [], max(deadline - time.monotonic(), 0.0))
-            if not ready:
-                break
-            line = proc.stdout.readline()
-            if not line:
-                break
-            if "ROS 2 robot emulator at" in line:
-                robot = Robot(proc, ns, domain, line)
-                made.append(robot)
-                check_loopback(proc.pid)
-                return robot
+        line = first_line_with(proc, "ROS 2 robot emulator at", 30.0)
+        if line is not None:
+            robot = Robot(proc, ns, domain, line)
+            made.append(robot)
+            check_loopback(proc.pid)
+            return robot
         proc.kill()
         raise AssertionError(f"the ROS 2 emulator did not start: {proc.stderr.read()}")
 
