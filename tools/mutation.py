@@ -77,8 +77,9 @@ RUNS = {
     "hil": (["components/hil_link.py", "components/hil_udp.py", "components/hil_wire.py"],
             ["hil/test_protocol.py", "hil/test_link.py", "hil/test_sessions.py", "hil/test_fuzz.py"]),
 }
-#: read by those tests relative to the checkout root (test_docs, test_paper_systems, test_study_files)
-ROOT_FILES = ["systems", "studies", "docs/parameters.md"]
+#: read by those tests relative to the checkout root (test_docs, test_paper_systems, test_study_files,
+#: the hil part's test_docs_parameter_table_is_current)
+ROOT_FILES = ["systems", "studies", "docs/parameters.md", "docs/hil.md"]
 #: the modules with the 90 % target (issue 30 set it for every part); others are reported
 TARGET = sorted({m for modules, _ in RUNS.values() for m in modules if "*" not in m}
                 | {"master/algorithms/base.py", "master/algorithms/gauss_seidel.py",
