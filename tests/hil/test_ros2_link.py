@@ -32,6 +32,7 @@ def _messages(plant: WmrPlant, stamp: int, effort: bool = True):
 def test_derived_outputs_follow_the_stated_method():
     """Measured outputs come back to rounding; v, omega, dx, dy, dphi by the plant's kinematics;
     ddtheta the backward difference of the velocities over the stamps; tau_meas = effort + tau_d
+    (to the bit: tau + (effort - (tau - tau_d)))
     (the disturbance injected through the motors) or, without effort, the commanded torques."""
     p = hil.HilParams(transport="ros2")
     plant = WmrPlant(WmrParams(x0=1.0, y0=0.0, phi0=1.5408))
@@ -53,10 +54,22 @@ def test_derived_outputs_follow_the_stated_method():
             assert out["ddtheta_l"] == pytest.approx((ref["dtheta_l"] - before.dtheta_l) / h, rel=1e-9)
         else:
             assert out["ddtheta_r"] == out["ddtheta_l"] == 0.0
-        assert (out["tau_meas_r"], out["tau_meas_l"]) == pytest.approx(tau[:2], abs=1e-12)
+        # effort = tau - tau_d as applied: tau + (effort - (tau - tau_d)) is tau to the bit
+        assert (out["tau_meas_r"], out["tau_meas_l"]) == tau[:2]
+        exact = r2.sim_state_values(r2.SIM_STATE_OUTPUTS, tuple(ref[n] for n in r2.SIM_STATE_OUTPUTS))
+        with_sim = dict(zip(PLANT_OUTPUTS, r2.derive_outputs(p, wheels, pose, phi, previous, tau, exact)))
+        assert with_sim == {**ref, "tau_meas_r": tau[0], "tau_meas_l": tau[1]}   # every output to the bit
         previous, phi = wheels, out["phi"]
     bare = dict(zip(PLANT_OUTPUTS, r2.derive_outputs(p, wheels._replace(effort=None), pose, phi, None, tau)))
     assert (bare["tau_meas_r"], bare["tau_meas_l"]) == (tau[0], tau[1])
+
+
+def test_a_sim_state_names_outputs_with_finite_values():
+    assert r2.sim_state_values(("phi", "x"), (1.5, 2.0)) == {PLANT_OUTPUTS.index("phi"): 1.5,
+                                                             PLANT_OUTPUTS.index("x"): 2.0}
+    assert r2.sim_state_values(("phi", "heading"), (1.5, 2.0)) is None   # not an output
+    assert r2.sim_state_values(("phi",), (math.nan,)) is None
+    assert r2.sim_state_values(("phi", "x"), (1.5,)) is None             # a value missing
 
 
 def test_the_heading_is_unwrapped_as_the_plants():
@@ -87,7 +100,8 @@ def test_without_rclpy_a_ros2_link_fails_with_one_line_saying_what_to_install(mo
         hil.open_link(hil.HilParams(transport="ros2"), INIT)
     text = str(e.value)
     assert "\n" not in text
-    assert text.startswith("HilParams.transport: transport = 'ros2' needs ROS 2's rclpy")
+    assert isinstance(e.value, hil.RequirementMissing)
+    assert text.startswith("transport = 'ros2' needs ROS 2's rclpy, not installed in this Python")
     assert "pip install 'wmr-cosim[ros2]'" in text
 
 
@@ -103,8 +117,11 @@ def test_without_rclpy_the_fmu_refuses_its_first_step_with_that_line(hil_fmus, t
             f"load_system({str(path)!r}).run(progress=False)\n")
     out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=300)
     assert out.returncode != 0
-    assert "transport = 'ros2' needs ROS 2's rclpy" in out.stderr
+    print(out.stderr.splitlines()[-1])
+    assert "(RemotePlant FMU (instance 'plant'): cannot step: transport = 'ros2' needs ROS 2's rclpy, not " \
+           "installed in this Python" in out.stderr
     assert "pip install 'wmr-cosim[ros2]'" in out.stderr
+    assert "bad parameter" not in out.stderr and "nan" not in out.stderr   # refused, not a NaN output
 
 
 @pytest.mark.parametrize("kw,words", [(dict(transport="ros"), "transport"), (dict(ros_qos="fast"), "ros_qos"),

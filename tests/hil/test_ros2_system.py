@@ -54,30 +54,52 @@ def test_the_example_differs_from_the_hil_system_only_in_the_plant_block():
     assert udp == ros
 
 
-@pytest.mark.slow
-def test_lockstep_over_ros2_follows_the_all_fmu_run(hil_fmus, tmp_path, ros_robot):
-    """Not bit for bit (docs/hil.md says why: ddtheta is derived, the heading comes as a
-    quaternion): the pose and wheels over ROS 2 stay within 1e-4 of the all-FMU run over 5 s (the
-    backward-difference accelerations feed the AFC); every step answered, none stale."""
-    robot = ros_robot("--lockstep", "--params-from", CIRCLE)
-    stop = 5.0
+def _lockstep_run(hil_fmus, tmp_path, robot, out: str, stop: float, **plant):
+    """(the all-FMU run, the run over ROS 2 against ``robot``, the link's summary, wall time)."""
     ref = load_system(system_file(tmp_path, hil_fmus, "iafc_circle.toml", out="fmu.csv", stop=stop)).run(
         progress=False)
     t0 = time.perf_counter()
-    system = load_system(_example(tmp_path, hil_fmus, robot, stop=stop, out="ros.csv"))
+    system = load_system(_example(tmp_path, hil_fmus, robot, stop=stop, out=out, **plant))
     res = system.run(progress=False)
-    wall = time.perf_counter() - t0
-    link = system.stats.to_dict()["links"]["plant"]
+    return ref, res, system.stats.to_dict()["links"]["plant"], time.perf_counter() - t0
+
+
+@pytest.mark.slow
+def test_lockstep_over_ros2_equals_the_all_fmu_run(hil_fmus, tmp_path, ros_robot):
+    """Bit for bit, as the UDP lockstep: the emulator publishes the exact heading, position and
+    wheel accelerations on ros_sim_state_topic beside the standard messages (docs/hil.md)."""
+    robot = ros_robot("--lockstep", "--params-from", CIRCLE)
+    stop = 5.0
+    ref, res, link, wall = _lockstep_run(hil_fmus, tmp_path, robot, "ros.csv", stop)
     assert len(res) == len(ref) == 5001
     worst = {n: float(np.max(np.abs(res[n] - ref[n]))) for n in ref.dtype.names}
-    top = sorted(worst.items(), key=lambda kv: -kv[1])[:4]
-    print(f"lockstep over ROS 2 vs all-FMU, {stop:g} s at 1 ms: max |difference| {top} ({wall:.2f} s wall); "
-          f"link {link['counters']}, round trip {link.get('rtt')}")
-    assert max(worst[n] for n in POSE_AND_WHEELS) < 1e-4
-    assert max(worst.values()) < 1e-3   # the AFC's torques, through the derived accelerations
+    print(f"lockstep over ROS 2 (sim state) vs all-FMU, {stop:g} s at 1 ms: max |difference| "
+          f"{max(worst.values()):.3g} ({wall:.2f} s wall); round trip {link.get('rtt')}")
+    for name in ref.dtype.names:
+        np.testing.assert_array_equal(res[name], ref[name], err_msg=name)
     assert link["counters"]["replies"] == 5001 and link["counters"]["stale"] == 0
     assert link["endpoint"] == f"ros2://{robot.domain}/{robot.namespace.strip('/')}"
     assert "commands 5003," in robot.stop()
+
+
+@pytest.mark.slow
+def test_lockstep_over_the_standard_messages_follows_the_all_fmu_run(hil_fmus, tmp_path, ros_robot):
+    """What a real robot publishes (the host ignores the sim state): not bit for bit (docs/hil.md
+    says why: ddtheta is derived, the heading comes as a quaternion): the pose and wheels stay
+    within 1e-4 of the all-FMU run over 5 s (the backward-difference accelerations feed the AFC);
+    every step answered, none stale."""
+    robot = ros_robot("--lockstep", "--params-from", CIRCLE)
+    stop = 5.0
+    ref, res, link, wall = _lockstep_run(hil_fmus, tmp_path, robot, "std.csv", stop, ros_sim_state_topic="")
+    assert len(res) == len(ref) == 5001
+    worst = {n: float(np.max(np.abs(res[n] - ref[n]))) for n in ref.dtype.names}
+    top = sorted(worst.items(), key=lambda kv: -kv[1])[:4]
+    print(f"lockstep over ROS 2 (standard messages) vs all-FMU, {stop:g} s at 1 ms: max |difference| {top} "
+          f"({wall:.2f} s wall); round trip {link.get('rtt')}")
+    assert max(worst[n] for n in POSE_AND_WHEELS) < 1e-4
+    assert max(worst.values()) < 1e-3   # the AFC's torques, through the derived accelerations
+    assert 0.0 < max(worst.values())    # derived, not the sim state
+    assert link["counters"]["replies"] == 5001 and link["counters"]["stale"] == 0
 
 
 @pytest.mark.slow

@@ -75,7 +75,7 @@ def add_ros2_options(p) -> None:
     g.add_argument("--step", type=float, default=1e-3, metavar="S",
                    help="lockstep: the plant's step per command [s] (the system's step; default 0.001)")
     for name in ("ros_domain_id", "ros_namespace", "ros_command_topic", "ros_joint_state_topic",
-                 "ros_pose_topic", "ros_pose_type", "ros_joints", "ros_profile"):
+                 "ros_pose_topic", "ros_pose_type", "ros_joints", "ros_profile", "ros_sim_state_topic"):
         g.add_argument("--" + name.replace("_", "-"), type=type(getattr(d, name)), default=getattr(d, name),
                        metavar="X", help=f"as RemotePlant's {name} (default {getattr(d, name)!r})")
     g.add_argument("--no-effort", action="store_true",
@@ -148,7 +148,7 @@ def _serve_ros2(args, params) -> int:
     try:
         topics = HilParams(transport="ros2", **{n: getattr(args, n) for n in (
             "ros_domain_id", "ros_namespace", "ros_command_topic", "ros_joint_state_topic", "ros_pose_topic",
-            "ros_pose_type", "ros_joints", "ros_profile")})
+            "ros_pose_type", "ros_joints", "ros_profile", "ros_sim_state_topic")})
         emu = Ros2Emulator(params, lockstep=args.lockstep, period=args.period, step=args.step, topics=topics,
                            effort=not args.no_effort, tau_max=args.tau_max, watchdog=args.watchdog,
                            priority=args.priority, cpu=args.cpu)

@@ -12,7 +12,8 @@ from __future__ import annotations
 
 from . import hil_ros2
 from .hil_link import (COUNTER_DESCRIPTIONS, COUNTERS, MODES, TRANSPORTS, HardwareLink,  # noqa: F401
-                       HardwareLinkLost, HilParams, LatencyHistogram, format_us, is_loopback, read_key)
+                       HardwareLinkLost, HilParams, LatencyHistogram, RequirementMissing, format_us, is_loopback,
+                       read_key)
 from .hil_udp import REPLY_SPIN, HilLink, new_session_id  # noqa: F401
 from .hil_wire import (COMMAND, FLAG_AUTH, FLAG_LOCKSTEP, FLAG_RESET, HELLO, KIND_NAMES,  # noqa: F401
                        MAX_SIZE, MEASUREMENT, MEASUREMENT_VALUES, COMMAND_VALUES, OK, QUERY, REFUSALS,

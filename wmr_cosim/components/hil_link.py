@@ -154,6 +154,10 @@ class HilParams(Params):
     ros_max_age: float = param(0.005, "s", "ros2, realtime: a measurement whose header.stamp is older than "
                                "this is counted stale", gt=0.0)
     ros_profile: str = param("", "", "ros2: Fast DDS XML profile (empty: wmr-cosim's loopback-only profile)")
+    ros_sim_state_topic: str = param("wmr_cosim/sim_state", "", "ros2, lockstep: sensor_msgs/JointState topic "
+                                     "of a simulator's or test rig's exact values of outputs ROS does not carry "
+                                     "exactly (name: output names, position: values; docs/hil.md), used when "
+                                     "the robot publishes it; empty: never")
     wheel_radius: float = param(0.15, "m", "ros2: the robot's wheel radius (v and omega from the wheel speeds)",
                                 gt=0.0)
     wheel_separation: float = param(1.5, "m", "ros2: distance between the wheels (twice WmrPlant's b)", gt=0.0)
@@ -171,6 +175,11 @@ class HilParams(Params):
         if len([j for j in self.ros_joints.split(",") if j.strip()]) != 2:
             raise ValueError(f"HilParams.ros_joints: give the right and the left wheel's joint names, "
                              f"comma-separated, got {self.ros_joints!r}")
+
+
+class RequirementMissing(ValueError):
+    """A transport's Python package is not installed (one line saying what to install): the
+    RemotePlant FMU reports it as it is, not as a bad parameter."""
 
 
 class HardwareLinkLost(RuntimeError):

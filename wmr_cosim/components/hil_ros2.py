@@ -10,7 +10,10 @@ place that says which outputs are measured and how the others are derived (docs/
 
 Lockstep: the robot steps once per command and publishes its state stamped with its simulation
 clock; the step ends when a JointState and a pose stamped later than the last ones have come
-(command-counted steps, stamped replies; docs/hil.md says why not ``/clock``). Real time: one
+(command-counted steps, stamped replies; docs/hil.md says why not ``/clock``). A simulator or
+test rig may also publish, with the same stamp, the exact values of the outputs the standard
+messages round or derive (``ros_sim_state_topic``): then lockstep equals the all-FMU run bit for
+bit. Real time: one
 command per step, the newest state is taken; one whose ``header.stamp`` is older than
 ``ros_max_age`` counts as stale.
 
@@ -30,7 +33,8 @@ import tempfile
 import time
 from typing import NamedTuple
 
-from .hil_link import HardwareLink, HardwareLinkLost, HilParams
+from .hil_link import HardwareLink, HardwareLinkLost, HilParams, RequirementMissing
+from .plant import PLANT_OUTPUTS
 
 #: what to install for transport = "ros2" (the pip extra and its packages)
 INSTALL_HINT = "pip install 'wmr-cosim[ros2]' (ROS 2 Jazzy's ros-jazzy-* wheels)"
@@ -127,13 +131,14 @@ def configure_dds(profile: str = "") -> str:
 
 
 def import_rclpy(what: str):
-    """rclpy, or ValueError with one line naming ``what`` and what to install."""
+    """rclpy, or :class:`RequirementMissing` with one line: ``what`` needs rclpy, and what to
+    install."""
     try:
         import rclpy
-    except ImportError as e:
+    except ImportError:
         # short: the master keeps 300 characters of an FMU's message
-        raise ValueError(f"{what}: transport = 'ros2' needs ROS 2's rclpy, not installed in this Python "
-                         f"({sys.executable}): {INSTALL_HINT}") from None
+        raise RequirementMissing(f"{what} needs ROS 2's rclpy, not installed in this Python "
+                                 f"({sys.executable}): {INSTALL_HINT}") from None
     import warnings
 
     with warnings.catch_warnings():
@@ -436,8 +441,30 @@ def unwrap(previous: float, angle: float) -> float:
     return previous + math.remainder(angle - previous, 2.0 * math.pi)
 
 
+#: what the emulator publishes on ``ros_sim_state_topic`` in lockstep: the outputs the standard
+#: messages cannot carry bit for bit (docs/hil.md, "Lockstep bit for bit")
+SIM_STATE_OUTPUTS = ("x", "y", "phi", "ddtheta_r", "ddtheta_l")
+_OUTPUT_INDEX = {name: i for i, name in enumerate(PLANT_OUTPUTS)}
+_PHI = _OUTPUT_INDEX["phi"]
+
+
+def sim_state_values(names, values) -> dict[int, float] | None:
+    """{index in PLANT_OUTPUTS: value} of a sim-state message (None: a name that is not an
+    output, a missing or non-finite value)."""
+    if len(values) < len(names):
+        return None
+    out = {}
+    for name, value in zip(names, values):
+        i = _OUTPUT_INDEX.get(name)
+        if i is None or not math.isfinite(value):
+            return None
+        out[i] = value
+    return out
+
+
 def derive_outputs(p: HilParams, wheels: Wheels, pose: Pose, phi_previous: float | None,
-                   previous: Wheels | None, commanded: tuple[float, float, float, float]) -> tuple[float, ...]:
+                   previous: Wheels | None, commanded: tuple[float, float, float, float],
+                   exact: dict[int, float] | None = None) -> tuple[float, ...]:
     """The 16 PLANT_OUTPUTS from one JointState and one pose (docs/hil.md, "which outputs are
     measured"). Measured: ``theta_*``, ``dtheta_*`` (JointState position, velocity), the pose's
     position and heading. Derived:
@@ -450,10 +477,18 @@ def derive_outputs(p: HilParams, wheels: Wheels, pose: Pose, phi_previous: float
     * ``ddtheta_*``: the backward difference of the wheel velocities over the two JointStates'
       stamps (0 for the first): the mean acceleration over the last step;
     * ``tau_meas_*``: the JointState's efforts plus the commanded disturbance torques (the
-      disturbance is injected through the motors: the robot applied tau - tau_d); a robot that
+      disturbance is injected through the motors: the robot applied tau - tau_d), computed as
+      ``tau + (effort - (tau - tau_d))``, the commanded torque plus what the robot measured
+      beyond what it was sent (exactly ``tau`` when it reports what it applied); a robot that
       publishes no effort: the commanded motor torques ``tau_r``, ``tau_l``.
+
+    ``exact`` ({index in PLANT_OUTPUTS: value}, from ``ros_sim_state_topic``) replaces those
+    outputs; an exact ``phi`` is also the heading the others are derived with.
     """
-    phi = pose.yaw if phi_previous is None else unwrap(phi_previous, pose.yaw)
+    if exact is not None and _PHI in exact:
+        phi = exact[_PHI]
+    else:
+        phi = pose.yaw if phi_previous is None else unwrap(phi_previous, pose.yaw)
     d = p.pose_offset
     cp, sp = math.cos(phi), math.sin(phi)
     wr, wl = wheels.dtheta_r, wheels.dtheta_l
@@ -465,11 +500,19 @@ def derive_outputs(p: HilParams, wheels: Wheels, pose: Pose, phi_previous: float
     else:
         ar = al = 0.0
     if wheels.effort is not None:
-        tr, tl = wheels.effort[0] + commanded[2], wheels.effort[1] + commanded[3]
+        tau_r, tau_l, td_r, td_l = commanded
+        tr = tau_r + (wheels.effort[0] - (tau_r - td_r))
+        tl = tau_l + (wheels.effort[1] - (tau_l - td_l))
     else:
         tr, tl = commanded[0], commanded[1]
-    return (pose.x + d * cp, pose.y + d * sp, phi, v * cp - d * om * sp, v * sp + d * om * cp, om, v, om,
-            wheels.theta_r, wheels.theta_l, wr, wl, ar, al, tr, tl)
+    out = (pose.x + d * cp, pose.y + d * sp, phi, v * cp - d * om * sp, v * sp + d * om * cp, om, v, om,
+           wheels.theta_r, wheels.theta_l, wr, wl, ar, al, tr, tl)
+    if not exact:
+        return out
+    out = list(out)
+    for i, value in exact.items():
+        out[i] = value
+    return tuple(out)
 
 
 def joint_indices(names, joints: tuple[str, str]) -> tuple[int, int] | None:
@@ -528,7 +571,7 @@ class Ros2Link(HardwareLink):
     def __init__(self, params: HilParams, initial):
         self._init_link(params, initial)
         self.node = None
-        rclpy = import_rclpy("HilParams.transport")
+        rclpy = import_rclpy("transport = 'ros2'")
         configure_dds(params.ros_profile)
         from sensor_msgs.msg import JointState
         from std_msgs.msg import Float64MultiArray
@@ -539,6 +582,8 @@ class Ros2Link(HardwareLink):
         self.topics = {"commands": topic_name(ns, params.ros_command_topic),
                        "joint_states": topic_name(ns, params.ros_joint_state_topic),
                        "pose": topic_name(ns, params.ros_pose_topic)}
+        if self.lockstep and params.ros_sim_state_topic:
+            self.topics["sim_state"] = topic_name(ns, params.ros_sim_state_topic)
         before = socket_inodes()
         tids = _thread_ids()
         self.context = rclpy.Context()
@@ -553,6 +598,9 @@ class Ros2Link(HardwareLink):
                 self.node.create_subscription(JointState, self.topics["joint_states"], self._on_joint_state, meas_qos,
                                               raw=True),
                 self.node.create_subscription(pose_type, self.topics["pose"], self._on_pose, meas_qos, raw=True)]
+            if "sim_state" in self.topics:
+                self._subs.append(self.node.create_subscription(JointState, self.topics["sim_state"],
+                                                                self._on_sim_state, meas_qos, raw=True))
             self._odometry = params.ros_pose_type == "odometry"
             self._pose_type_name = f"{pose_type.__module__.split('.')[0]}/msg/{pose_type.__name__}"
             self.waiter = Waiter(self.context, self._subs)
@@ -566,6 +614,8 @@ class Ros2Link(HardwareLink):
         self.local_port = 0
         self.wheels: Wheels | None = None      # the newest JointState taken
         self.pose: Pose | None = None
+        self.sim: tuple[int, dict[int, float]] | None = None   # the newest sim state: stamp, values
+        self.sim_in_use = False   # lockstep: the robot publishes ros_sim_state_topic (seen at connect)
         self._used: tuple[int, int] = (-1, -1)   # stamps of the JointState and pose last used
         self._previous: Wheels | None = None   # the JointState before the one in the outputs
         self._phi: float | None = None
@@ -641,6 +691,19 @@ class Ros2Link(HardwareLink):
             return
         self.pose = Pose(stamp, px, py, yaw_of(qx, qy, qz, qw))
 
+    def _on_sim_state(self, data: bytes) -> None:
+        try:
+            stamp, names, values, _, _ = read_joint_state(data)
+        except (ValueError, struct.error, IndexError):
+            self.counts["malformed"] += 1
+            return
+        exact = sim_state_values(names, values)
+        if exact is None:
+            self.counts["malformed"] += 1
+            return
+        if self.sim is None or stamp > self.sim[0]:
+            self.sim = (stamp, exact)
+
     # -- life cycle ----------------------------------------------------------------------------
     def connect(self, t0: float, h: float = 0.0) -> None:
         """Wait for the robot: its command subscription matched and a first JointState and pose
@@ -652,14 +715,24 @@ class Ros2Link(HardwareLink):
         while time.perf_counter() < deadline:
             self._spin(_SPIN_SLICE)
             self._raise_problem()
-            if self.wheels is not None and self.pose is not None and self.pub.get_subscription_count() > 0:
+            if self.wheels is not None and self.pose is not None and self.pub.get_subscription_count() > 0 \
+                    and self._sim_ready():
                 break
         else:
             self._fail(self._silent_text(time.perf_counter() - start))
+        self.sim_in_use = self.sim is not None
         self._take()
         self.messages.append(("info", f"connected to {self.where} ({p.mode}; commands {self.topics['commands']}, "
                               f"state {self.topics['joint_states']}, pose {self.topics['pose']}) in "
                               f"{1e3 * (time.perf_counter() - start):.1f} ms, hardware time {self.hw_time:.6g} s"))
+
+    def _sim_ready(self) -> bool:
+        """No sim-state topic wanted, none published, or its first message came. The emulator
+        creates that publisher before the others, and Fast DDS announces a participant's
+        endpoints in order on a reliable channel: a host that matched the JointState's
+        publisher knows of the sim-state one already."""
+        topic = self.topics.get("sim_state")
+        return topic is None or self.sim is not None or self.node.count_publishers(topic) == 0
 
     def _silent_text(self, waited: float) -> str:
         """Why start-up failed: which endpoint never showed, naming a topic of another type."""
@@ -796,8 +869,8 @@ class Ros2Link(HardwareLink):
         w, q = self.wheels, self.pose
         if w is None or q is None or w.stamp <= self._used[0]:
             return False
-        if self.lockstep:   # the step's JointState and pose: both stamped after the last step's
-            return q.stamp >= w.stamp
+        if self.lockstep:   # the step's JointState and pose (and sim state): stamped after the last step's
+            return q.stamp >= w.stamp and (not self.sim_in_use or self.sim[0] >= w.stamp)
         return True
 
     def _wait_fresh(self, timeout: float) -> bool:
@@ -828,7 +901,8 @@ class Ros2Link(HardwareLink):
                 self._fail(f"{self.where} stepped {stepped:.6g} s for the command at t = {self.t_sent:.9g} s, "
                            f"but the system's step is {self._h:g} s: give the robot the same step (e.g. "
                            f"`wmr-cosim emulate-hardware --transport ros2 --lockstep --step {self._h:g}`)")
-        self.measurement = derive_outputs(self.params, w, q, self._phi, self._previous, self._commanded)
+        exact = self.sim[1] if self.sim_in_use and self.sim[0] == w.stamp else None
+        self.measurement = derive_outputs(self.params, w, q, self._phi, self._previous, self._commanded, exact)
         self._phi = self.measurement[2]
         if self.lockstep and self._previous is not None:
             self._add_rtt(time.perf_counter() - self._sent_at)

@@ -92,14 +92,24 @@ class RemotePlant(ComponentSlave):
         old = getattr(self, "component", None)
         if isinstance(old, hil.HardwareLink):
             old.close(self._time)
+        self._missing = None
         if not self._initialized:
             # Instantiation only: no socket, outputs at WmrPlant's defaults (the model
             # description's start values).
             return _Offline()
-        return hil.open_link(params, _Offline.OUTPUTS)
+        try:
+            return hil.open_link(params, _Offline.OUTPUTS)
+        except hil.RequirementMissing as e:   # not a bad parameter: the line says what to install
+            self._missing = str(e)
+            return _Offline()
 
     def exit_initialization_mode(self):
         super().exit_initialization_mode()
+        if self._failed is None and getattr(self, "_missing", None):
+            # outputs stay finite (WmrPlant's defaults): the first doStep is refused with the line
+            self._failed = self._missing
+            self.log(f"{self._where()}: {self._missing}", Fmi2Status.error)
+            return
         if self._failed is None and self._online():
             try:
                 self.component.connect(self._start_time)

@@ -13,7 +13,10 @@ motion-capture system publishes), with the twist (v, omega) in ``base_link``.
 * **lockstep** (``--lockstep``): every command steps the plant once by ``step`` seconds with its
   torques and publishes the state stamped with the plant's clock (simulation time, from 0);
   while no command comes for 0.1 s it republishes the state unchanged (same stamp), so a host
-  that starts later gets its first state.
+  that starts later gets its first state. Beside the standard messages it publishes, with the
+  same stamp, the outputs they cannot carry bit for bit (``SIM_STATE_OUTPUTS``: the heading, P_c
+  and the wheel accelerations) on ``ros_sim_state_topic``, a ``sensor_msgs/JointState`` whose
+  names are output names (wmr-cosim's test-rig extension; docs/hil.md, "Lockstep bit for bit").
 * **real time** (default): the plant steps every ``period`` seconds of the wall clock with the
   newest torques and publishes the state after every step, stamped with the system clock
   (ROS time); no command for ``watchdog`` seconds -> zero torque.
@@ -105,6 +108,12 @@ class Ros2Emulator:
         _, state_qos = r2.qos_profiles("reliable", True)
         self._pose_type = self._make_pose_type(p.ros_pose_type)
         self._odometry = p.ros_pose_type == "odometry"
+        # lockstep: the exact values the standard messages round (docs/hil.md), published first
+        # (created before the others: a host that matched them knows of this one, Ros2Link._sim_ready)
+        self.pub_sim = None
+        if self.lockstep and p.ros_sim_state_topic:
+            self.names["sim_state"] = r2.topic_name(p.ros_namespace, p.ros_sim_state_topic)
+            self.pub_sim = self.node.create_publisher(JointState, self.names["sim_state"], state_qos)
         self.pub_js = self.node.create_publisher(JointState, self.names["joint_states"], state_qos)
         self.pub_pose = self.node.create_publisher(self._pose_type, self.names["pose"], state_qos)
         self.sub = self.node.create_subscription(Float64MultiArray, self.names["commands"], self._on_command,
@@ -155,6 +164,9 @@ class Ros2Emulator:
         """The state as joint_state_broadcaster and an odometry source publish it, packed here
         (r2.write_*: rclpy's message objects cost ~160 us per step to fill and convert)."""
         o = self.plant.outputs()
+        if self.pub_sim is not None:
+            self.pub_sim.publish(r2.write_joint_state(stamp, r2.SIM_STATE_OUTPUTS,
+                                                      tuple(getattr(o, n) for n in r2.SIM_STATE_OUTPUTS), (), ()))
         effort = (o.tau_meas_r, o.tau_meas_l) if self.effort else ()
         self.pub_js.publish(r2.write_joint_state(stamp, self.joints, (o.theta_r, o.theta_l),
                                                  (o.dtheta_r, o.dtheta_l), effort))
