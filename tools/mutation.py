@@ -89,11 +89,12 @@ TARGET = sorted({m for modules, _ in RUNS.values() for m in modules if "*" not i
 IGNORE = shutil.ignore_patterns("__pycache__", "*.pyc", "*.fmu")
 
 
-def mutmut_config(run: str) -> dict:
+def mutmut_config(run: str, only: list[str] | None = None) -> dict:
+    """The run's [tool.mutmut]; ``only`` narrows the mutated modules to those (``--modules``)."""
     modules, tests = RUNS[run]
     return {
         "source_paths": ["wmr_cosim"],
-        "only_mutate": [f"wmr_cosim/{m}" for m in modules],
+        "only_mutate": [f"wmr_cosim/{m}" for m in (only or modules)],
         # folders: mutmut copies a file only into a folder that exists already
         "also_copy": sorted({n.split("/")[0] for n in ROOT_FILES}) + ["mutation_order.py"],
         "pytest_add_cli_args_test_selection": [f"tests/{p}" for p in tests],
@@ -105,7 +106,7 @@ def mutmut_config(run: str) -> dict:
     }
 
 
-def stage(run: str, ignore_tests: list[str]) -> Path:
+def stage(run: str, ignore_tests: list[str], only: list[str] | None = None) -> Path:
     """A fresh tree for one run (without the test files matching ignore_tests); returns its folder."""
     tree = STAGE / run
     if tree.exists():
@@ -127,7 +128,7 @@ def stage(run: str, ignore_tests: list[str]) -> Path:
     shutil.copy2(ROOT / "tools" / "mutation_order.py", tree / "mutation_order.py")
     pytest_cfg = tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["pytest"]
     (tree / "pyproject.toml").write_text(tomli_w.dumps(
-        {"tool": {"pytest": pytest_cfg, "mutmut": mutmut_config(run)}}))
+        {"tool": {"pytest": pytest_cfg, "mutmut": mutmut_config(run, only)}}))
     return tree
 
 
@@ -174,6 +175,20 @@ def summary(res, seconds: dict[str, float]) -> str:
     return "\n".join(lines) + "\n"
 
 
+def _only_modules(ap, runs: list[str], modules: list[str]) -> list[str] | None:
+    """``--modules``, checked against the one part it narrows (None: the part's own list)."""
+    if not modules:
+        return None
+    if len(runs) != 1:
+        ap.error("--modules narrows one part: name exactly one (e.g. master-data)")
+    from fnmatch import fnmatch
+    known = RUNS[runs[0]][0]
+    for m in modules:
+        if not any(fnmatch(m, k) for k in known):
+            ap.error(f"--modules {m} is not a module of the {runs[0]} part ({', '.join(known)})")
+    return modules
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--max-children", type=int, default=2,
@@ -183,15 +198,19 @@ def main(argv=None) -> int:
     ap.add_argument("--ignore-tests", action="append", default=[], metavar="GLOB",
                     help="leave out the test files matching GLOB (e.g. 'test_mutants_*.py', "
                          "for the score without the tests written for mutation testing)")
+    ap.add_argument("--modules", action="append", default=[], metavar="PATH",
+                    help="mutate only these of the part's modules (e.g. master/layout.py; "
+                         "one part only): a shorter run, the same tests")
     ap.add_argument("runs", nargs="*", help=f"which runs (default all: {', '.join(RUNS)})")
     args = ap.parse_args(argv)
     runs = args.runs or list(RUNS)
     if set(runs) - set(RUNS):
         ap.error(f"unknown run(s) {sorted(set(runs) - set(RUNS))}; known: {', '.join(RUNS)}")
+    only = _only_modules(ap, runs, args.modules)
     seconds: dict[str, float] = {}
     if not args.summary_only:
         for run in runs:
-            tree = stage(run, args.ignore_tests)
+            tree = stage(run, args.ignore_tests, only)
             t0 = time.perf_counter()
             # mutmut reads [tool.mutmut] from the staged pyproject.toml in its working folder
             rc = subprocess.call([sys.executable, "-m", "mutmut", "run",
