@@ -2,6 +2,7 @@
 and the link against the emulator node in another process over DDS on loopback (no mocks)."""
 from __future__ import annotations
 
+import json
 import math
 import os
 import subprocess
@@ -190,6 +191,40 @@ def test_lockstep_steps_the_robot_once_per_command(ros_robot):
     assert "commands 503," in robot.stop()   # 500 commands and the three zero-torque commands at close
 
 
+def _session(robot, steps: int) -> tuple[tuple, list]:
+    """One host's lockstep run against ``robot``: its outputs at connect and after each step."""
+    link = _link(robot, mode="lockstep")
+    try:
+        link.connect(0.0)
+        first = link.measurement
+        outs = [link.step(k * 1e-3, 1e-3, (8.0, 6.0 - 0.01 * k, 1.0, 0.5)) for k in range(steps)]
+    finally:
+        link.close()
+    return first, outs
+
+
+def test_a_second_host_starts_from_the_initial_state_and_the_summary_counts_both(ros_robot, tmp_path):
+    """As the UDP emulator's sessions: the host of the first run leaves (its command publisher
+    is gone), the emulator resets the plant; the second run's outputs equal the first's bit for
+    bit. --summary FILE.json has the counters."""
+    js = tmp_path / "emu.json"
+    robot = ros_robot("--lockstep", "--summary", str(js))
+    first = _session(robot, 200)
+    time.sleep(0.5)   # the emulator sees the departure within IDLE_REPUBLISH (0.1 s) on loopback
+    second = _session(robot, 200)
+    assert second == first
+    assert first[0][PLANT_OUTPUTS.index("x")] == WmrPlant().outputs().x
+    last = robot.stop().strip().splitlines()[-1]
+    assert "sessions 2" in last and "lockstep turnaround p50" in last
+    s = json.loads(js.read_text())
+    assert s["format"] == "wmr-cosim-emulator-summary" and s["transport"] == "ros2" and s["mode"] == "lockstep"
+    assert s["stopped_by"] == "SIGTERM" and s["address"] == f"ros2://{robot.domain}/{robot.namespace.strip('/')}"
+    c = s["counters"]
+    assert c["sessions"] == 2 and c["commands"] == 2 * (200 + 3) and c["steps"] == c["commands"]   # + 3 zero torques
+    assert s["turnaround"]["n"] == c["steps"] and 0.0 < s["turnaround"]["p50"] <= s["turnaround"]["max"]
+    assert s["command_age"]["n"] == c["commands"]
+
+
 def test_a_silent_topic_at_start_fails_after_link_timeout_naming_what_is_missing():
     link = hil.open_link(hil.HilParams(transport="ros2", ros_domain_id=DOMAIN, ros_namespace=new_namespace(),
                                        link_timeout=0.3, connect_timeout=1.5), INIT)
@@ -366,6 +401,22 @@ def test_the_cdr_codec_agrees_with_rclpys_serialisation(seed):
         assert (q.position.x, q.position.y, q.orientation.z, q.orientation.w) == (pose7[0], pose7[1], pose7[5], pose7[6])
         if odometry:
             assert back.child_frame_id == msg.child_frame_id and back.twist.twist.angular.z == 6.0
+    _check_float64_array(rng, word)
+
+
+def _check_float64_array(rng, word) -> None:
+    """The commands (Float64MultiArray), written by the link and read by the emulator."""
+    from rclpy.serialization import deserialize_message, serialize_message
+    from std_msgs.msg import Float64MultiArray, MultiArrayDimension
+
+    values = [rng.uniform(-9, 9) for _ in range(rng.randint(0, 4))]
+    back = deserialize_message(r2.write_float64_array(values), Float64MultiArray)
+    assert list(back.data) == values and list(back.layout.dim) == []
+    msg = Float64MultiArray(data=values)
+    msg.layout.dim = [MultiArrayDimension(label=word(), size=rng.randint(0, 9), stride=2)
+                      for _ in range(rng.randint(0, 2))]
+    msg.layout.data_offset = rng.randint(0, 5)
+    assert r2.read_float64_array(serialize_message(msg)) == tuple(values)
 
 
 def test_a_state_older_than_ros_max_age_counts_stale(tmp_path):

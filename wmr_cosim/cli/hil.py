@@ -129,14 +129,19 @@ def _cmd_emulate_hardware(args) -> int:
     except ValueError as e:
         raise UserError(f"emulate-hardware: {e}") from None
     why = _serve_until_stopped(emu, args.duration, emu.realtime_setup)
-    if args.summary is not None:
-        try:
-            emu.write_summary(args.summary, stopped_by=why)
-        except OSError as e:
-            print(f"wmr-cosim: warning: cannot write the summary {args.summary} ({e.strerror or e})",
-                  file=sys.stderr)
+    _write_summary(emu, args.summary, why)
     _say(f"wmr-cosim: emulator stopped ({why}): {emu.stats.summary()}")
     return 0
+
+
+def _write_summary(emu, path, why: str) -> None:
+    """--summary FILE.json (UDP or ROS 2 emulator): its counters; a warning if it cannot."""
+    if path is None:
+        return
+    try:
+        emu.write_summary(path, stopped_by=why)
+    except OSError as e:
+        print(f"wmr-cosim: warning: cannot write the summary {path} ({e.strerror or e})", file=sys.stderr)
 
 
 def _serve_ros2(args, params) -> int:
@@ -155,6 +160,7 @@ def _serve_ros2(args, params) -> int:
     except ValueError as e:
         raise UserError(f"emulate-hardware --transport ros2: {e}") from None
     why = _serve_until_stopped(emu, args.duration, emu.realtime_text)
+    _write_summary(emu, args.summary, why)
     _say(f"wmr-cosim: emulator stopped ({why}): {emu.stats.summary()}")
     return 0
 

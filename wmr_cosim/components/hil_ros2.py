@@ -386,6 +386,27 @@ def read_pose(data: bytes, odometry: bool):
     return (stamp, *r.doubles(7))
 
 
+def read_float64_array(data: bytes) -> tuple[float, ...]:
+    """``data`` of a serialized std_msgs/Float64MultiArray (its layout skipped)."""
+    r = CdrReader(data)
+    for _ in range(r.u32()):                      # layout.dim: label, size, stride
+        r.string()
+        r.u32()
+        r.u32()
+    r.u32()                                       # layout.data_offset
+    return r.double_seq()
+
+
+def write_float64_array(values) -> bytes:
+    """A serialized std_msgs/Float64MultiArray of ``values`` (no layout dimensions, as
+    JointGroupEffortController takes it)."""
+    w = CdrWriter()
+    w.u32(0)
+    w.u32(0)
+    w.double_seq(values)
+    return w.bytes()
+
+
 def write_joint_state(stamp: int, names, position, velocity, effort) -> bytes:
     w = CdrWriter()
     w.stamp(stamp)
@@ -576,7 +597,6 @@ class Ros2Link(HardwareLink):
         from sensor_msgs.msg import JointState
         from std_msgs.msg import Float64MultiArray
 
-        self._Float64MultiArray = Float64MultiArray
         self.joints = tuple(j.strip() for j in params.ros_joints.split(",") if j.strip())
         ns = params.ros_namespace
         self.topics = {"commands": topic_name(ns, params.ros_command_topic),
@@ -794,10 +814,9 @@ class Ros2Link(HardwareLink):
 
     def _publish(self, inputs) -> None:
         tau_r, tau_l, td_r, td_l = inputs
-        msg = self._Float64MultiArray()
-        # the disturbance is injected through the motors: the robot drives tau - tau_d
-        msg.data = [float(tau_r) - float(td_r), float(tau_l) - float(td_l)]
-        self.pub.publish(msg)
+        # the disturbance is injected through the motors: the robot drives tau - tau_d; packed
+        # here (rclpy's message object costs ~30 us a step to fill and convert)
+        self.pub.publish(write_float64_array((float(tau_r) - float(td_r), float(tau_l) - float(td_l))))
 
     def _publish_zero(self) -> None:
         """Zero torque, three times, and wait (at most ZERO_ACK_WAIT) until the robot's reliable

@@ -30,12 +30,13 @@ from __future__ import annotations
 
 import math
 import os
+import struct
 import threading
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass, field, fields
 
 from wmr_cosim.components import hil_ros2 as r2
-from wmr_cosim.components.hil_link import HilParams
+from wmr_cosim.components.hil_link import HilParams, LatencyHistogram
 from wmr_cosim.components.plant import WmrParams, WmrPlant
 
 #: lockstep: republish the unchanged state after this long without a command [s]
@@ -49,7 +50,9 @@ COMMAND_POLL = 1.5e-3
 @dataclass
 class Ros2EmulatorStats:
     """What the node did: commands taken, ignored (wrong size or non-finite), beyond tau_max;
-    steps; states published; watchdog trips."""
+    steps; states published; watchdog trips; sessions (hosts served: a new host's publisher
+    restarts the plant from its initial state). Timing: ``turnaround`` (lockstep: a command
+    taken -> its state published), ``command_age`` (a command's source timestamp -> taken)."""
 
     commands: int = 0
     ignored: int = 0
@@ -57,9 +60,20 @@ class Ros2EmulatorStats:
     steps: int = 0
     published: int = 0
     watchdog: int = 0
+    sessions: int = 0
+    turnaround: LatencyHistogram = field(default_factory=LatencyHistogram, repr=False)
+    command_age: LatencyHistogram = field(default_factory=LatencyHistogram, repr=False)
+
+    def counters(self) -> dict[str, int]:
+        return {f.name: getattr(self, f.name) for f in fields(self) if f.type in (int, "int")}
 
     def summary(self) -> str:
-        return ", ".join(f"{k} {v}" for k, v in asdict(self).items())
+        text = ", ".join(f"{k} {v}" for k, v in self.counters().items())
+        if self.turnaround.n:
+            f = self.turnaround.figures()
+            text += (f"; lockstep turnaround p50 {1e6 * f['p50']:.0f}, p99 {1e6 * f['p99']:.0f}, "
+                     f"max {1e6 * f['max']:.0f} us")
+        return text
 
 
 class Ros2Emulator:
@@ -80,7 +94,10 @@ class Ros2Emulator:
         self.plant = WmrPlant(self.params)
         self.torques = (0.0, 0.0)
         self._last_command = -math.inf   # perf_counter of the last command taken
+        self._in_session = False         # a host's commands came since the start or the last reset
+        self._last_seq = 0               # the publication sequence number of the last command
         self._stop = threading.Event()
+        self._scheduling = None
         # Real-time settings first: the DDS threads the node starts (Fast DDS's receivers) inherit
         # them from this thread.
         from wmr_cosim.master.observers.pacing import RealtimeThread
@@ -116,8 +133,10 @@ class Ros2Emulator:
             self.pub_sim = self.node.create_publisher(JointState, self.names["sim_state"], state_qos)
         self.pub_js = self.node.create_publisher(JointState, self.names["joint_states"], state_qos)
         self.pub_pose = self.node.create_publisher(self._pose_type, self.names["pose"], state_qos)
+        # raw: the commands are read from their CDR here (rclpy's conversion costs ~40 us a step)
+        # and taken with their message info (the publisher's sequence number)
         self.sub = self.node.create_subscription(Float64MultiArray, self.names["commands"], self._on_command,
-                                                 cmd_qos)
+                                                 cmd_qos, raw=True)
         self.waiter = r2.Waiter(self.context, [self.sub])
         if not p.ros_profile:
             bad = r2.off_loopback(r2.bound_addresses(r2.socket_inodes() - before))
@@ -142,22 +161,67 @@ class Ros2Emulator:
                 f"{os.getpid()}): commands {self.names['commands']}, state {self.names['joint_states']}, pose "
                 f"{self.names['pose']} ({self._pose_type.__name__}), joints {', '.join(self.joints)}")
 
+    # -- sessions ------------------------------------------------------------------------------
+    def reset(self) -> None:
+        """The plant back to its initial state, torques zero (a new host starts from there)."""
+        self.plant = WmrPlant(self.params)
+        self.torques = (0.0, 0.0)
+        self._in_session = False
+        self._last_seq = 0
+
+    def _check_session(self) -> None:
+        """The host of the session left (no publisher of the commands any more): reset, and
+        publish the initial state at once (a lockstep host that connects next starts from it)."""
+        if self._in_session and self.sub.get_publisher_count() == 0:
+            self.reset()
+            if self.lockstep:
+                self._publish(int(round(self.plant.t * 1e9)))
+
     # -- commands ------------------------------------------------------------------------------
-    def _on_command(self, msg) -> None:
-        data = list(msg.data)
+    def _take_commands(self) -> int:
+        """Take every queued command (bounded); how many."""
+        take, kind = self.sub.handle.take_message, self.sub.msg_type
+        n = 0
+        for _ in range(1000):
+            got = take(kind, True)
+            if got is None:
+                break
+            self._on_command(*got)
+            n += 1
+        return n
+
+    def _on_command(self, raw: bytes, info: dict) -> None:
+        taken = time.perf_counter()
+        seq = info.get("publication_sequence_number") or 0
+        if seq and seq <= self._last_seq:
+            # a publisher numbering from 1 again: a new host whose arrival was not seen (it
+            # started before the last one's departure was): it starts from the initial state
+            self.reset()
+        self._last_seq = max(seq, self._last_seq)
+        source = info.get("source_timestamp") or 0
+        if source:
+            self.stats.command_age.add(max(time.time_ns() - source, 0) * 1e-9)
+        try:
+            data = r2.read_float64_array(raw)
+        except (ValueError, struct.error, IndexError):
+            data = ()
         if len(data) != 2 or not all(map(math.isfinite, data)):
             self.stats.ignored += 1
             return
+        if not self._in_session:
+            self._in_session = True
+            self.stats.sessions += 1
         self.stats.commands += 1
         if max(abs(data[0]), abs(data[1])) > self.tau_max:
             self.stats.over_limit += 1
-            data = [0.0, 0.0]
+            data = (0.0, 0.0)
         self.torques = (float(data[0]), float(data[1]))
-        self._last_command = time.perf_counter()
+        self._last_command = taken
         if self.lockstep:
             self.plant.step(self.plant.t, self.h, self.torques[0], self.torques[1], 0.0, 0.0)
             self.stats.steps += 1
             self._publish(int(round(self.plant.t * 1e9)))
+            self.stats.turnaround.add(time.perf_counter() - taken)
 
     # -- state ---------------------------------------------------------------------------------
     def _publish(self, stamp: int) -> None:
@@ -188,17 +252,19 @@ class Ros2Emulator:
         """Serve until :meth:`stop` or ``duration`` seconds of wall clock."""
         perf = time.perf_counter
         end = math.inf if duration is None else perf() + duration
-        take, wait = self.waiter.take, self.waiter.wait
+        take, wait = self._take_commands, self.waiter.wait
         next_tick = perf() + self.period
         last_idle = -math.inf
         while not self._stop.is_set():
             now = perf()
             if now >= end:
                 break
-            if self.lockstep:
-                if now - max(self._last_command, last_idle) >= IDLE_REPUBLISH:
+            if now - max(self._last_command, last_idle) >= IDLE_REPUBLISH:
+                self._check_session()
+                if self.lockstep:
                     self._publish(int(round(self.plant.t * 1e9)))
-                    last_idle = now
+                last_idle = now
+            if self.lockstep:
                 if not take() and now - self._last_command >= COMMAND_POLL:
                     wait(0.01)
                 continue
@@ -220,6 +286,27 @@ class Ros2Emulator:
         self.stats.steps += 1
         self._publish(time.time_ns())
 
+    def to_dict(self, stopped_by: str | None = None) -> dict:
+        """The counters and timing figures as plain JSON types (times in seconds), in the UDP
+        emulator's summary format."""
+        p, st = self.topics_from, self.stats
+        return {"format": "wmr-cosim-emulator-summary", "version": 1,
+                "address": f"ros2://{p.ros_domain_id}/{p.ros_namespace.strip('/')}", "transport": "ros2",
+                "mode": "lockstep" if self.lockstep else "realtime",
+                "period": self.h if self.lockstep else self.period, "stopped_by": stopped_by,
+                "counters": st.counters(), "turnaround": st.turnaround.figures(),
+                "command_age": st.command_age.figures(),
+                "scheduling": self.rt.describe() if self.rt is not None else self._scheduling}
+
+    def write_summary(self, path, stopped_by: str | None = None):
+        import json
+        from pathlib import Path
+
+        path = Path(path)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(json.dumps(self.to_dict(stopped_by), indent=2) + "\n")
+        return path
+
     def realtime_text(self) -> str:
         """The real-time settings it got, in words."""
         if self.rt is None:
@@ -230,6 +317,7 @@ class Ros2Emulator:
         import rclpy
 
         if self.rt is not None:
+            self._scheduling = self.rt.describe()   # for the summary written after close
             self.rt.restore()
             self.rt = None
 
