@@ -148,7 +148,7 @@ def results(runs) -> dict[str, dict]:
             continue
         out[rel] = Counter(status_by_exit_code[c] for c in codes.values())
         survivors[rel] = sorted(k for k, c in codes.items()
-                                if status_by_exit_code[c] not in ("killed", "timeout", "not checked"))
+                                if status_by_exit_code[c] not in ("killed", "timeout", "segfault", "not checked"))
     return {"counts": out, "survivors": survivors}
 
 
@@ -162,9 +162,10 @@ def summary(res, seconds: dict[str, float]) -> str:
         total = sum(c.values())
         # a part stopped before its end leaves mutants "not checked": the % is of those checked
         checked = total - c["not checked"]
-        # a mutant that hangs the tests (timeout) is caught too: the suite does not pass
-        killed = c["killed"] + c["timeout"]
-        other = {k: v for k, v in c.items() if k not in ("killed", "timeout", "survived") and v}
+        # a mutant that hangs the tests (timeout) or crashes their process (segfault: e.g. a
+        # NULL component handed to an FMU's C function) is caught too: the suite does not pass
+        killed = c["killed"] + c["timeout"] + c["segfault"]
+        other = {k: v for k, v in c.items() if k not in ("killed", "timeout", "segfault", "survived") and v}
         mark = " (target)" if rel in TARGET else ""
         pct = f"{100.0 * killed / checked:.1f}" if checked else "-"
         lines.append(f"| {rel}{mark} | {killed} | {checked} | {total} | {pct} | "
