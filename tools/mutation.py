@@ -47,8 +47,10 @@ PACKAGE_DIRS = {"systems": "systems", "studies": "studies"}
 #: Fixtures whose tests the runs leave out: test_controllers' ``runs`` simulates every controller
 #: for 20 s with and without disturbance (12 s under mutmut's trampolines, for every mutant of the
 #: plant or a controller that survives the cheaper tests); test_mutants_controllers.py checks the
-#: same tracking and disturbance claims on short runs.
-SKIP_FIXTURES = ["runs"]
+#: same tracking and disturbance claims on short runs. The sweep tests' ``cluster_venvs`` builds
+#: virtual environments from the checkout's pyproject.toml and sources (minutes, and impossible
+#: in a staged tree, whose pyproject holds only the pytest and mutmut settings).
+SKIP_FIXTURES = ["runs", "cluster_venvs"]
 #: Test files no run needs: test_docs_command checks that ``wmr-cosim docs`` prints the checkout's
 #: docs/ paths, which the staged package (its own wmr_cosim/docs) cannot; it reaches no mutated code.
 LEFT_OUT = ["tests/master/test_docs_command.py"]
