@@ -251,3 +251,18 @@ def test_the_state_round_trips_what_can_be_restored():
 
 def test_the_module_names_what_it_exports():
     assert hil_link.COUNTERS == tuple(hil_link.COUNTER_DESCRIPTIONS)
+
+
+def test_the_summary_gives_the_median_and_the_99th_percentile():
+    link = Bare()
+    for k in range(100):
+        link._add_rtt((k + 0.5) * US)        # bins 0..99
+    link._add_rtt(1.5e-3)
+    # 101 round trips: the median is the 51st (51 us), the 99th percentile the 100th (100 us)
+    assert link.summary().endswith(", round trip p50 51 us, p99 100 us, max 1.5 ms, mean 64 us")
+    two = Bare()
+    two._add_rtt(10.5 * US)
+    two._add_rtt(20.5 * US)
+    # two: the median is the first (its bin's edge 11 us), the 99th percentile the second (the max)
+    assert two.summary().endswith(f", round trip p50 11 us, p99 {format_us(20.5 * US)}, max {format_us(20.5 * US)}, "
+                                  f"mean {format_us(15.5 * US)}")

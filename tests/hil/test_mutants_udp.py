@@ -71,8 +71,9 @@ def robot():
     def make(key=None, connect=True, lockstep=True, t0=0.0, **kw):
         r = Robot(key)
         kw.setdefault("reply_timeout", 0.003)
-        kw.setdefault("connect_timeout", 0.05)
-        kw.setdefault("link_timeout", 0.05)
+        # long unless a test is about them: a loaded machine must not lose the link of a test
+        kw.setdefault("connect_timeout", 5.0)
+        kw.setdefault("link_timeout", 5.0)
         r.link = hil_udp.HilLink(HilParams(port=r.port, mode="lockstep" if lockstep else "realtime", **kw),
                                  INIT, key=key)
         made.append(r)
@@ -169,6 +170,7 @@ def test_a_chosen_local_port_is_used():
 def test_close_says_stop_once(robot):
     r = robot()
     link = r.link
+    r.measurement(2, 1)
     link.step(0.0, H, (1.0, 2.0, 0.0, 0.0))
     r.received()
     link.close(1.5)
@@ -346,12 +348,12 @@ def test_realtime_measurements_that_acknowledge_nothing_new_are_a_stall(robot):
 
 
 def test_a_realtime_link_acknowledged_in_time_is_no_stall(robot):
-    r = robot(lockstep=False, link_timeout=0.03)
+    r = robot(lockstep=False, link_timeout=0.2)
     link = r.link
-    for k in range(1, 6):
+    for k in range(1, 6):     # 5 x 0.06 s: longer than link_timeout, each step acknowledged
         r.measurement(k + 1, k)
         link.step((k - 1) * H, H, (0.0,) * 4)
-        time.sleep(0.01)
+        time.sleep(0.06)
     assert link.counts["replies"] == 6 and link.last_ack == 5 and link.rtt_n == 5
 
 
@@ -436,12 +438,12 @@ def test_a_robot_that_accepts_the_other_mode_is_refused_here(robot, robot_lockst
 
 
 def test_a_busy_robot_is_asked_again_until_link_timeout_then_named(robot):
-    r = robot(connect=False, link_timeout=0.03, connect_timeout=5.0)
+    r = robot(connect=False, link_timeout=0.2, connect_timeout=5.0)
     r.welcome(code=w.REFUSED_BUSY)
     with pytest.raises(HardwareLinkLost) as e:
         r.link.connect(0.0)
     assert str(e.value) == (f"hardware at udp://127.0.0.1:{r.port} is busy with another host's session (still "
-                            f"after link_timeout = 0.03 s): stop that run (or wait for the robot's session_timeout "
+                            f"after link_timeout = 0.2 s): stop that run (or wait for the robot's session_timeout "
                             f"of 2 s) and start again")
     hellos = [m for m in r.received() if isinstance(m, w.Message)]
     assert len(hellos) >= 2 and all(m.kind == w.HELLO for m in hellos)   # asked again
@@ -458,10 +460,10 @@ def test_a_busy_robot_that_frees_up_is_connected(robot):
 
 # -- start-up without an answer -------------------------------------------------------------------
 def test_a_silent_robot_gets_connect_timeout_and_a_v1_probe(robot):
-    r = robot(connect=False, link_timeout=0.01, connect_timeout=0.04, reply_timeout=0.005)
+    r = robot(connect=False, link_timeout=0.01, connect_timeout=0.2, reply_timeout=0.005)
     with pytest.raises(HardwareLinkLost) as e:
         r.link.connect(0.0)
-    assert str(e.value) == (f"no reply from hardware at udp://127.0.0.1:{r.port} within connect_timeout = 0.04 s "
+    assert str(e.value) == (f"no reply from hardware at udp://127.0.0.1:{r.port} within connect_timeout = 0.2 s "
                             f"at start-up (no WELCOME to the HELLO); is the hardware (or `wmr-cosim emulate-hardware "
                             f"--port {r.port} --lockstep`) running, speaking protocol 2?")
     sent = r.received()
@@ -485,7 +487,7 @@ def test_a_robot_that_answers_but_not_validly_gets_link_timeout(robot):
 
 
 def test_no_first_measurement_after_the_welcome_is_named(robot):
-    r = robot(connect=False, link_timeout=0.02, connect_timeout=0.02, reply_timeout=0.005)
+    r = robot(connect=False, link_timeout=0.2, connect_timeout=0.2, reply_timeout=0.005)
     r.welcome()
     with pytest.raises(HardwareLinkLost, match=r"at start-up \(no measurement after the WELCOME\); is the hardware"):
         r.link.connect(0.0)
@@ -591,3 +593,56 @@ def test_a_send_error_is_left_to_the_timeouts(robot):
         r.link._send(b"x")   # no exception
     finally:
         r.link.sock = real
+
+
+# -- what a lost link says it saw -----------------------------------------------------------------
+def test_a_foreign_sender_is_no_sign_of_the_robot_at_start_up(robot):
+    r = robot(connect=False, link_timeout=0.01, connect_timeout=0.04, reply_timeout=0.005)
+    other = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    other.bind(("127.0.0.1", 0))
+    try:
+        other.sendto(w.pack(w.WELCOME, r.link.session, 0, 0.0, WELCOME, flags=w.FLAG_LOCKSTEP),
+                     ("127.0.0.1", r.link.local_port))
+        with pytest.raises(HardwareLinkLost, match=r"within connect_timeout = 0\.04 s at start-up \(no WELCOME to the "
+                                                   r"HELLO; datagrams came but were dropped: foreign 1\); is the"):
+            r.link.connect(0.0)
+    finally:
+        other.close()
+    assert r.link.counts["foreign"] == 1
+
+
+def test_the_drops_named_are_those_since_the_last_valid_measurement(robot):
+    r = robot(retries=0, reply_timeout=0.002, link_timeout=0.02)
+    link = r.link
+    r.measurement(1, 0)                        # dropped before a valid one: not named
+    r.measurement(2, 1)
+    link.step(0.0, H, (0.0,) * 4)
+    time.sleep(0.03)
+    r.measurement(9, 1, session=link.session ^ 1)
+    r.measurement(2, 2)                        # not newer than seq 2
+    with pytest.raises(HardwareLinkLost) as e:
+        link.step(H, H, (0.0,) * 4)
+    assert "; datagrams came but were dropped: out_of_order 1, other_session 1; the hardware answers older commands" \
+        in str(e.value)
+    assert link.counts["out_of_order"] == 2
+
+
+def test_drops_of_other_kinds_do_not_say_the_robot_answers_older_commands(robot):
+    r = robot(retries=0, reply_timeout=0.002, link_timeout=0.02)
+    time.sleep(0.03)
+    r.measurement(9, 1, session=r.link.session ^ 1)
+    with pytest.raises(HardwareLinkLost) as e:
+        r.link.step(0.0, H, (0.0,) * 4)
+    assert str(e.value).endswith(" s (link_timeout 0.02 s); datagrams came but were dropped: other_session 1; zero "
+                                 "torque commanded; check the hardware and the network")
+
+
+def test_the_zero_torque_of_a_keyed_link_is_tagged(robot):
+    key = b"0123456789abcdef"
+    r = robot(key=key, retries=0, reply_timeout=0.002, link_timeout=0.02)
+    time.sleep(0.03)
+    with pytest.raises(HardwareLinkLost):
+        r.link.step(0.0, H, (5.0, 5.0, 0.0, 0.0))
+    sent = r.received()              # parsed with the key: a datagram without the tag would not be a Message
+    assert len(sent) == 4 and all(isinstance(m, w.Message) and m.flags & w.FLAG_AUTH for m in sent)
+    assert [m.values[1:] for m in sent[1:]] == [(0.0,) * 4] * 3
