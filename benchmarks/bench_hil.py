@@ -16,7 +16,9 @@ from the two summaries. Cases (``--cases``, default all):
 - ``ros2-lockstep``, ``ros2-lockstep-rt``, ``ros2-realtime-rt``: the three RemotePlant cases with
   ``transport = "ros2"`` against ``emulate-hardware --transport ros2`` (rclpy over Fast DDS, shared
   memory and UDP on loopback, wmr-cosim's profile), a ROS domain and namespace of this run's own;
-  the same figures, read from the run's summary (the ROS 2 emulator writes none);
+  the same figures, read from the run's summary and the ROS 2 emulator's (its lockstep turnaround,
+  and the age of a command when the robot takes it: in real time no command is acknowledged, so
+  the round trip is "n/a");
 - ``floor``: what the machine itself allows, in a fresh process with the master's real-time
   settings (SCHED_FIFO, timer slack, frozen collector) and no work at all: (1) the pacer's wait
   (sleep to 250 us before each 1 kHz release, then spin) with an empty step, its overruns counted
@@ -121,10 +123,11 @@ class Emulator:
 class Ros2Robot:
     """`emulate-hardware --transport ros2` in a process of its own, in this run's domain."""
 
-    def __init__(self, tag: str, lockstep: bool):
+    def __init__(self, tmp: Path, tag: str, lockstep: bool):
         self.namespace = f"/bench_{os.getpid()}_{tag.replace('-', '_')}"
+        self.summary = tmp / f"{tag}-ros2-emulator.json"
         cmd = CLI + ["emulate-hardware", "--transport", "ros2", "--duration", "900", "--ros-domain-id",
-                     str(ROS_DOMAIN), "--ros-namespace", self.namespace,
+                     str(ROS_DOMAIN), "--ros-namespace", self.namespace, "--summary", str(self.summary),
                      "--params-from", str(ROOT / "systems" / "iafc_circle.toml")] + (["--lockstep"] if lockstep else [])
         self.proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, text=True)
         line = self.proc.stdout.readline()
@@ -136,10 +139,11 @@ class Ros2Robot:
     def plant(self, mode: str) -> dict:
         return {"transport": "ros2", "ros_domain_id": ROS_DOMAIN, "ros_namespace": self.namespace, "mode": mode}
 
-    def stop(self) -> None:
+    def stop(self) -> dict | None:
         self.proc.terminate()
         out, _ = self.proc.communicate(timeout=20)
         self.lines += out.strip().splitlines()
+        return json.loads(self.summary.read_text()) if self.summary.exists() else None
 
 
 def run(tmp: Path, system: Path, tag: str, args, realtime: bool) -> dict:
@@ -372,7 +376,7 @@ def one_case(case: str, tmp: Path, fmus: Path, args, i: int) -> dict:
             s = run(tmp, write_system(tmp, fmus, "iafc_circle.toml", n, None, tag), tag, args, True)
         elif case.startswith("ros2-"):
             mode = "realtime" if case == "ros2-realtime-rt" else "lockstep"
-            emu = Ros2Robot(tag, mode == "lockstep")
+            emu = Ros2Robot(tmp, tag, mode == "lockstep")
             path = write_system(tmp, fmus, "iafc_circle_hil.toml", n, emu.plant(mode), tag)
             s = run(tmp, path, tag, args, case != "ros2-lockstep")
         else:
@@ -405,12 +409,20 @@ def one_case(case: str, tmp: Path, fmus: Path, args, i: int) -> dict:
     if links:
         link = links["plant"]
         c, rtt = link["counters"], link["rtt"]
-        res["rtt_p99"] = rtt["p99"]
-        res["rtt_p50"] = rtt["p50"]
         res["stale_pct"] = 100 * link["stale_fraction"]
-        line += (f"; round trip {figs(rtt)}; stale {c['stale']} ({100 * link['stale_fraction']:.2f} %), "
+        if rtt["max"] > 0.0:
+            res["rtt_p99"] = rtt["p99"]
+            res["rtt_p50"] = rtt["p50"]
+        # ROS 2 in real time acknowledges no command: no round trip (the emulator's command age says
+        # how long the commands took to reach it)
+        rtt_text = figs(rtt) if rtt["max"] > 0.0 else "n/a (no command acknowledged)"
+        line += (f"; round trip {rtt_text}; stale {c['stale']} ({100 * link['stale_fraction']:.2f} %), "
                  f"lost {c['lost']}, retries {c['retries']}")
-    if e is not None:
+    if e is not None and e.get("transport") == "ros2":
+        line += f"; emulator turnaround {figs(e['turnaround'])}" if e["mode"] == "lockstep" else ""
+        line += f"; command age at the robot {figs(e['command_age'])}"
+        res["command_age_p99"] = e["command_age"]["p99"]
+    elif e is not None:
         f = e["turnaround"] if e["mode"] == "lockstep" else e["tick_lateness"]
         what = "turnaround" if e["mode"] == "lockstep" else "tick lateness"
         line += (f"; emulator {what} {figs(f)}, caught spinning {e['counters']['caught_spinning']} of "

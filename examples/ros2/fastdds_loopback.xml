@@ -2,7 +2,8 @@
 <!-- wmr-cosim's Fast DDS profile: discovery and traffic confined to this machine.
      The built-in transports (UDPv4 on every interface, multicast discovery) are disabled; only
      shared memory and UDPv4 on 127.0.0.1 are declared; discovery is unicast to 127.0.0.1 only
-     (no multicast locator, localhost the only initial peer). RemotePlant (transport = "ros2")
+     (no multicast locator, localhost the only initial peer); the data between two processes
+     goes through shared memory. RemotePlant (transport = "ros2")
      and `wmr-cosim emulate-hardware` (transport ros2) load it unless ros_profile names another;
      docs/hil.md says how to widen it for a robot on the LAN. -->
 <dds xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
@@ -27,9 +28,6 @@
           <transport_id>wmr_shm</transport_id>
           <transport_id>wmr_udp_loopback</transport_id>
         </userTransports>
-        <defaultUnicastLocatorList>
-          <locator><udpv4><address>127.0.0.1</address></udpv4></locator>
-        </defaultUnicastLocatorList>
         <builtin>
           <metatrafficUnicastLocatorList>
             <locator><udpv4><address>127.0.0.1</address></udpv4></locator>

@@ -156,7 +156,7 @@ def _serve_ros2(args, params) -> int:
             "ros_pose_type", "ros_joints", "ros_profile", "ros_sim_state_topic")})
         emu = Ros2Emulator(params, lockstep=args.lockstep, period=args.period, step=args.step, topics=topics,
                            effort=not args.no_effort, tau_max=args.tau_max, watchdog=args.watchdog,
-                           priority=args.priority, cpu=args.cpu)
+                           priority=args.priority, cpu=args.cpu, spin=args.spin)
     except ValueError as e:
         raise UserError(f"emulate-hardware --transport ros2: {e}") from None
     why = _serve_until_stopped(emu, args.duration, emu.realtime_text)

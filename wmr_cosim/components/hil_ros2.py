@@ -50,13 +50,18 @@ REPLY_POLL = 0.0
 
 #: wmr-cosim's Fast DDS profile (also shipped as examples/ros2/fastdds_loopback.xml; a test keeps
 #: the two equal): the built-in transports off, only shared memory and UDPv4 on 127.0.0.1, unicast
-#: discovery with 127.0.0.1 the only initial peer, no multicast locator.
+#: discovery with 127.0.0.1 the only initial peer, no multicast locator. No default unicast
+#: locator list: the transports' own locators are announced, so the data between two processes
+#: on this machine goes through shared memory (a UDP-only list made it go through loopback UDP and
+#: a receive thread: lockstep round trip p50 1.5-1.9 ms against 0.45-0.52 ms with shared memory,
+#: measured in one session at load 11, docs/hil.md).
 LOOPBACK_PROFILE = """\
 <?xml version="1.0" encoding="UTF-8" ?>
 <!-- wmr-cosim's Fast DDS profile: discovery and traffic confined to this machine.
      The built-in transports (UDPv4 on every interface, multicast discovery) are disabled; only
      shared memory and UDPv4 on 127.0.0.1 are declared; discovery is unicast to 127.0.0.1 only
-     (no multicast locator, localhost the only initial peer). RemotePlant (transport = "ros2")
+     (no multicast locator, localhost the only initial peer); the data between two processes
+     goes through shared memory. RemotePlant (transport = "ros2")
      and `wmr-cosim emulate-hardware` (transport ros2) load it unless ros_profile names another;
      docs/hil.md says how to widen it for a robot on the LAN. -->
 <dds xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
@@ -81,9 +86,6 @@ LOOPBACK_PROFILE = """\
           <transport_id>wmr_shm</transport_id>
           <transport_id>wmr_udp_loopback</transport_id>
         </userTransports>
-        <defaultUnicastLocatorList>
-          <locator><udpv4><address>127.0.0.1</address></udpv4></locator>
-        </defaultUnicastLocatorList>
         <builtin>
           <metatrafficUnicastLocatorList>
             <locator><udpv4><address>127.0.0.1</address></udpv4></locator>
@@ -888,8 +890,13 @@ class Ros2Link(HardwareLink):
         w, q = self.wheels, self.pose
         if w is None or q is None or w.stamp <= self._used[0]:
             return False
-        if self.lockstep:   # the step's JointState and pose (and sim state): stamped after the last step's
-            return q.stamp >= w.stamp and (not self.sim_in_use or self.sim[0] >= w.stamp)
+        if self.lockstep:
+            # the step's JointState and pose, stamped after the last step's; with a sim state,
+            # the JointState and the sim state (it carries the pose's outputs exactly: the host
+            # does not wait for the pose, which the emulator publishes last)
+            if self.sim_in_use:
+                return self.sim[0] >= w.stamp
+            return q.stamp >= w.stamp
         return True
 
     def _wait_fresh(self, timeout: float) -> bool:

@@ -42,9 +42,10 @@ from wmr_cosim.components.plant import WmrParams, WmrPlant
 #: lockstep: republish the unchanged state after this long without a command [s]
 IDLE_REPUBLISH = 0.1
 #: lockstep: after a command, take the next from the subscription directly (polling) for this
-#: long before blocking in the wait set [s]: a host stepping at 1 kHz sends its next command
-#: within this, and a process woken from a blocking wait is late by 50-100 us on a VM
-COMMAND_POLL = 1.5e-3
+#: long before blocking in the wait set [s] (``spin``, the CLI's --spin, as the UDP emulator's):
+#: an unpaced host sends its next command within this; one paced at 1 kHz does not, and a 1.5 ms
+#: poll kept a core busy that the DDS threads of both processes needed on a 2-core machine
+COMMAND_POLL = 2.5e-4
 
 
 @dataclass
@@ -83,13 +84,15 @@ class Ros2Emulator:
 
     def __init__(self, params: WmrParams | None = None, *, lockstep: bool = False, period: float = 1e-3,
                  step: float = 1e-3, topics: HilParams | None = None, effort: bool = True,
-                 tau_max: float = 200.0, watchdog: float = 0.1, priority: int = 0, cpu: int | None = None):
+                 tau_max: float = 200.0, watchdog: float = 0.1, priority: int = 0, cpu: int | None = None,
+                 spin: float = COMMAND_POLL):
         if not (period > 0.0 and step > 0.0):
             raise ValueError(f"period and step must be > 0 s, got {period!r}, {step!r}")
         self.params = params if params is not None else WmrParams()
         self.topics_from = topics if topics is not None else HilParams(transport="ros2")
         self.lockstep, self.period, self.h = lockstep, period, step
         self.effort, self.tau_max, self.watchdog = effort, tau_max, watchdog
+        self.spin = max(float(spin), 0.0)
         self.stats = Ros2EmulatorStats()
         self.plant = WmrPlant(self.params)
         self.torques = (0.0, 0.0)
@@ -265,7 +268,7 @@ class Ros2Emulator:
                     self._publish(int(round(self.plant.t * 1e9)))
                 last_idle = now
             if self.lockstep:
-                if not take() and now - self._last_command >= COMMAND_POLL:
+                if not take() and now - self._last_command >= self.spin:
                     wait(0.01)
                 continue
             if now >= next_tick:
