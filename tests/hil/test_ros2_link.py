@@ -191,6 +191,43 @@ def test_lockstep_steps_the_robot_once_per_command(ros_robot):
     assert "commands 503," in robot.stop()   # 500 commands and the three zero-torque commands at close
 
 
+def _wakeups(pid, prefix: str) -> int:
+    """Voluntary context switches of the threads of ``pid`` whose name starts with ``prefix``
+    (a DDS receive thread switches once per wait for data)."""
+    n = 0
+    for tid in os.listdir(f"/proc/{pid}/task"):
+        try:
+            with open(f"/proc/{pid}/task/{tid}/comm") as f:
+                if not f.read().startswith(prefix):
+                    continue
+            with open(f"/proc/{pid}/task/{tid}/status") as f:
+                n += next(int(line.split()[1]) for line in f if line.startswith("voluntary_ctxt_switches"))
+        except (OSError, StopIteration):
+            pass
+    return n
+
+
+def test_the_data_goes_through_shared_memory(ros_robot):
+    """wmr-cosim's profile lists no default unicast locator, so Fast DDS delivers the data between
+    the two processes through shared memory: the host's shared-memory receive threads wake about
+    once per step, its UDP ones hardly (with UDP as the default locator it was the other way
+    round, and three times slower: docs/hil.md); still nothing is bound beyond loopback."""
+    robot = ros_robot("--lockstep")
+    link = _link(robot, mode="lockstep")
+    steps = 300
+    try:
+        link.connect(0.0)
+        shm, udp = _wakeups("self", "dds.shm."), _wakeups("self", "dds.udp.")
+        for k in range(steps):
+            link.step(k * 1e-3, 1e-3, (1.0, 1.0, 0.0, 0.0))
+        shm, udp = _wakeups("self", "dds.shm.") - shm, _wakeups("self", "dds.udp.") - udp
+        print(f"{steps} steps: shared-memory receive threads woke {shm} times, UDP ones {udp}")
+        assert shm >= steps // 2 and udp < steps // 10
+        check_loopback(os.getpid())
+    finally:
+        link.close()
+
+
 def _session(robot, steps: int) -> tuple[tuple, list]:
     """One host's lockstep run against ``robot``: its outputs at connect and after each step."""
     link = _link(robot, mode="lockstep")
