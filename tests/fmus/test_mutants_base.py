@@ -529,3 +529,53 @@ def test_a_time_function_block_outputs_its_function_at_the_steps_end():
 def test_the_components_come_from_the_package_outside_an_fmu():
     assert base.BUNDLED is False
     assert base.component_module("plant").__name__ == "wmr_cosim.components.plant"
+
+
+# -- survivors of the first fmus run --------------------------------------------------------------
+def test_the_default_step_advances_then_reads_the_outputs_at_the_steps_end():
+    s = tiny()
+    out = base.ComponentSlave.step_outputs(s, 0.25, 0.5, [3.0])
+    assert out == [0.0, 0.75] and type(out) is list and s.component["last"] == (0.25, 0.5, (3.0,))
+
+
+def test_an_input_without_a_unit_is_named_without_one():
+    class TwoInputs(Tiny):
+        input_names = ("u", "w")
+
+    s = TwoInputs(instance_name="two")
+    s.setup_experiment(0.0)
+    s.enter_initialization_mode()
+    s.exit_initialization_mode()
+    assert s._check_step(0.0, 1e-3, [0.0, math.nan]) == "input w must be finite, got nan"
+    assert s._check_step(0.0, 1e-3, [math.inf, 0.0]) == "input u must be finite, got inf N"
+
+
+def test_a_parameters_max_is_written_on_its_real_element():
+    root = tiny(init=False).to_xml()
+    gain = next(v for v in root.iter("ScalarVariable") if v.get("name") == "gain").find("Real")
+    assert (gain.get("min"), gain.get("max"), gain.get("unit")) == ("0.0", "10.0", "1")
+    offset = next(v for v in root.iter("ScalarVariable") if v.get("name") == "offset").find("Real")
+    assert (offset.get("min"), offset.get("max"), offset.get("unit")) == (None, None, "m")
+
+
+def test_the_message_on_stderr_is_flushed_at_once(monkeypatch):
+    class Recording:
+        def __init__(self):
+            self.text, self.flushes = "", 0
+
+        def write(self, s):
+            self.text += s
+
+        def flush(self):
+            self.flushes += 1
+
+    err = Recording()
+    monkeypatch.setattr(sys, "stderr", err)
+    base._to_stderr("the line")
+    assert err.text == "the line\n" and err.flushes >= 1
+
+
+def test_inside_an_fmu_the_components_come_from_its_own_package(monkeypatch):
+    monkeypatch.setattr(base, "BUNDLED", True)
+    monkeypatch.setattr(base, "__package__", "wmr_cosim")   # the bundle's package holds components/
+    assert base.component_module("kinematics").__name__ == "wmr_cosim.components.kinematics"
