@@ -20,6 +20,10 @@ and runs ``mutmut run`` there. mutmut puts ``mutants/`` first on ``sys.path``; s
 editable finder for the checkout sits at the end of ``sys.meta_path``, so the staged (mutated)
 package wins over the editable install. Every run starts from an empty ``mutants/`` so the result
 is that of the current sources (mutmut's cache would keep stale copies of unmutated files).
+``--modules`` mutates only some of a part's modules (the same tests, a shorter run);
+``--resume`` keeps a part's tree and its verdicts and copies the current tests in (refused if a
+mutated module changed since): mutmut reruns its stats for the new or changed tests and then
+the mutants they reach, minutes instead of a whole part.
 
 Afterwards it prints, and writes to build/mutation/summary.md, the killed/total per module and
 the surviving mutants' names; ``mutmut show <name>`` in build/mutation/<run>/ prints one's diff.
@@ -111,6 +115,8 @@ def mutmut_config(run: str, only: list[str] | None = None) -> dict:
 def stage(run: str, ignore_tests: list[str], only: list[str] | None = None) -> Path:
     """A fresh tree for one run (without the test files matching ignore_tests); returns its folder."""
     tree = STAGE / run
+    if busy(tree):
+        sys.exit(f"{tree}: processes {busy(tree)} are working there; wait for them to end")
     if tree.exists():
         shutil.rmtree(tree)
     tree.mkdir(parents=True)
@@ -131,6 +137,48 @@ def stage(run: str, ignore_tests: list[str], only: list[str] | None = None) -> P
     pytest_cfg = tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["pytest"]
     (tree / "pyproject.toml").write_text(tomli_w.dumps(
         {"tool": {"pytest": pytest_cfg, "mutmut": mutmut_config(run, only)}}))
+    return tree
+
+
+def busy(tree: Path) -> list[int]:
+    """The processes working in ``tree`` (their working folder inside it: a mutmut run of
+    this part, started by anyone): staging or resuming there would pull the tree from under
+    them. Linux (/proc); elsewhere nothing is found."""
+    pids = []
+    for proc in Path("/proc").glob("[0-9]*"):
+        try:
+            cwd = Path(os.readlink(proc / "cwd"))
+        except OSError:
+            continue
+        if cwd == tree or tree in cwd.parents:
+            pids.append(int(proc.name))
+    return pids
+
+
+def refresh_tests(run: str, ignore_tests: list[str]) -> Path:
+    """``--resume``: the run's tree as it is (its mutants and verdicts), with the current tests
+    copied in; mutmut then reruns its stats for the new or changed tests and the mutants they
+    reach. Refused if a mutated module changed since the tree was staged (the verdicts would
+    be of other code)."""
+    import filecmp
+
+    tree = STAGE / run
+    if not (tree / "mutants").is_dir():
+        sys.exit(f"{tree}: no run to resume; run without --resume")
+    if busy(tree):
+        sys.exit(f"{tree}: processes {busy(tree)} are working there; wait for them to end")
+    only = tomllib.loads((tree / "pyproject.toml").read_text())["tool"]["mutmut"]["only_mutate"]
+    for pattern in only:
+        staged, current = sorted(tree.glob(pattern)), sorted(ROOT.glob(pattern))
+        if ([f.relative_to(tree) for f in staged] != [f.relative_to(ROOT) for f in current]
+                or not all(filecmp.cmp(a, b, shallow=False) for a, b in zip(staged, current))):
+            sys.exit(f"{tree}: {pattern} changed since the run was staged; run without --resume")
+    sub = RUNS[run][1][0].split("/")[0]
+    shutil.rmtree(tree / "tests" / sub)
+    shutil.copytree(ROOT / "tests" / sub, tree / "tests" / sub,
+                    ignore=shutil.ignore_patterns("__pycache__", "*.pyc", "*.fmu", *ignore_tests))
+    for name in ("__init__.py", "conftest.py"):
+        shutil.copy2(ROOT / "tests" / name, tree / "tests" / name)
     return tree
 
 
@@ -204,6 +252,9 @@ def main(argv=None) -> int:
     ap.add_argument("--modules", action="append", default=[], metavar="PATH",
                     help="mutate only these of the part's modules (e.g. master/layout.py; "
                          "one part only): a shorter run, the same tests")
+    ap.add_argument("--resume", action="store_true",
+                    help="rerun a part's tree with the current tests only (the mutated modules "
+                         "unchanged): the mutants that new or changed tests reach")
     ap.add_argument("runs", nargs="*", help=f"which runs (default all: {', '.join(RUNS)})")
     args = ap.parse_args(argv)
     runs = args.runs or list(RUNS)
@@ -213,13 +264,18 @@ def main(argv=None) -> int:
     seconds: dict[str, float] = {}
     if not args.summary_only:
         for run in runs:
-            tree = stage(run, args.ignore_tests, only)
+            if args.resume:
+                tree = refresh_tests(run, args.ignore_tests)
+                before = float((tree / "seconds.txt").read_text()) if (tree / "seconds.txt").is_file() else 0.0
+            else:
+                tree, before = stage(run, args.ignore_tests, only), 0.0
             t0 = time.perf_counter()
             # mutmut reads [tool.mutmut] from the staged pyproject.toml in its working folder
             rc = subprocess.call([sys.executable, "-m", "mutmut", "run",
                                   "--max-children", str(args.max_children)], cwd=tree,
                                  env={**os.environ, "PYTHONDONTWRITEBYTECODE": "1"})
-            seconds[run] = time.perf_counter() - t0
+            # a resumed part's time adds to its first run's
+            seconds[run] = before + time.perf_counter() - t0
             (tree / "seconds.txt").write_text(f"{seconds[run]:.1f}\n")
             if rc != 0:
                 print(f"mutmut run ({run}) exited {rc}", file=sys.stderr)

@@ -348,3 +348,65 @@ def test_a_session_keeps_the_instances_of_a_completed_run_only(make_system, monk
         with pytest.raises(SimulationError):
             s.run(out=False, progress=False, session=session)
         assert not any(session._pool.values())
+
+
+# -- what a failure's message quotes ---------------------------------------------------------
+
+def test_a_nan_produced_in_the_failing_step_is_the_report(make_system, monkeypatch):
+    # f's output turns NaN in the step from 0.4 s, and g fails in the same macro step: the
+    # NaN (not yet in a recorded row) explains the failure and is what the message says.
+    after = [None]
+    _break(monkeypatch, "g", "do_step", after, 3)
+    _arm_at_first_step(monkeypatch, after, 4)
+    p = make_system("""
+        connections = ["f.y -> g.u"]
+        [system]
+        stop = 1.0
+        step = 0.1
+        [instances.f]
+        fmu = "{fmus}/MsTestFaulty.fmu"
+        parameters = { mode = 1, t_fail = 0.5 }
+        [instances.g]
+        fmu = "{fmus}/MsTestGain.fmu"
+    """)
+    s = load_system(p)
+    with pytest.raises(SimulationError, match=r"instance 'f'.* nan at t = 0\.5 s") as info:
+        s.run(out=False, progress=False)
+    assert info.value.instance == "f" and s.stats.stopped_by == "error"
+
+
+def _last_words(monkeypatch, text: str):
+    monkeypatch.setattr(instance_mod.InstanceAdapter, "last_log", lambda self: text if self.name == "g" else "")
+
+
+@pytest.mark.parametrize("outcome, what", [
+    (3, r"fmi2DoStep returned error in the step from t = 0\.2 s"),
+    (ValueError("broken"), r"fmi2DoStep failed in the master with ValueError: broken at t = 0\.2 s: .*"),
+    (StopRun("stopped at t = 0.2 s"), r"stopped at t = 0\.2 s"),
+])
+def test_a_failure_quotes_the_fmus_last_message(make_system, monkeypatch, outcome, what):
+    _last_words(monkeypatch, "the FMU's last words")
+    after = [None]
+    _break(monkeypatch, "g", "do_step", after, outcome)
+    _arm_at_first_step(monkeypatch, after, 2)
+    with pytest.raises(SimulationError, match=rf"instance 'g': {what} \(the FMU's last words\); "):
+        _chain(make_system, "gauss-seidel").run(out=False, progress=False)
+
+
+def test_a_failure_before_the_instance_is_set_up_quotes_nothing(make_system, monkeypatch):
+    # setupExperiment fails: the instance has no adapter in the run yet, so no FMU log to quote
+    from fmpy.fmi1 import FMICallException
+
+    _last_words(monkeypatch, "must not be quoted")
+
+    def setup(self, inst, current, t_start, t_stop):
+        current[1] = "fmi2SetupExperiment"
+        if self.name == "g":
+            raise FMICallException("fmi2SetupExperiment", 3)
+        self.initialized = True
+
+    monkeypatch.setattr(instance_mod.InstanceAdapter, "setup", setup)
+    with pytest.raises(SimulationError, match=r"instance 'g': fmi2SetupExperiment returned error at "
+                                              r"t = 0 s; the run stopped") as info:
+        _chain(make_system, "gauss-seidel").run(out=False, progress=False)
+    assert info.value.instance == "g"
