@@ -34,6 +34,12 @@ def test_each_duration_is_counted_in_its_bin(v, index):
     assert h.n == 1 and h.n_over == 0 and h.over == []
 
 
+@pytest.mark.parametrize("v, index", [(0.5 * US, 0), (500.5 * US, 500), (1234.0 * US, 1023), (15000.0 * US, 1950)])
+def test_durations_in_one_bin_add_up(v, index):
+    h = filled(v, v, v)
+    assert h.counts[index] == 3 and sum(h.counts) == 3 and h.n == 3
+
+
 @pytest.mark.parametrize("v", [0.1, 0.25, 3.0])
 def test_durations_from_100_ms_are_kept_exactly(v):
     h = filled(v)
