@@ -21,7 +21,8 @@ editable finder for the checkout sits at the end of ``sys.meta_path``, so the st
 package wins over the editable install. Every run starts from an empty ``mutants/`` so the result
 is that of the current sources (mutmut's cache would keep stale copies of unmutated files).
 ``--modules`` mutates only some of a part's modules (the same tests, a shorter run);
-``--resume`` keeps a part's tree and its verdicts and copies the current tests in (refused if a
+``--tests`` runs only some test files of the part (a lower bound of its score: more tests can
+only kill more); ``--resume`` keeps a part's tree and its verdicts and copies the current tests in (refused if a
 mutated module changed since): mutmut reruns its stats for the new or changed tests and then
 the mutants they reach, minutes instead of a whole part.
 
@@ -95,9 +96,11 @@ TARGET = sorted({m for modules, _ in RUNS.values() for m in modules if "*" not i
 IGNORE = shutil.ignore_patterns("__pycache__", "*.pyc", "*.fmu")
 
 
-def mutmut_config(run: str, only: list[str] | None = None) -> dict:
-    """The run's [tool.mutmut]; ``only`` narrows the mutated modules to those (``--modules``)."""
-    modules, tests = RUNS[run]
+def mutmut_config(run: str, only: list[str] | None = None, tests: list[str] | None = None) -> dict:
+    """The run's [tool.mutmut]; ``only`` narrows the mutated modules to those (``--modules``),
+    ``tests`` the tests to those files of the part's folder (``--tests``)."""
+    modules, own_tests = RUNS[run]
+    tests = tests or own_tests
     return {
         "source_paths": ["wmr_cosim"],
         "only_mutate": [f"wmr_cosim/{m}" for m in (only or modules)],
@@ -112,7 +115,8 @@ def mutmut_config(run: str, only: list[str] | None = None) -> dict:
     }
 
 
-def stage(run: str, ignore_tests: list[str], only: list[str] | None = None) -> Path:
+def stage(run: str, ignore_tests: list[str], only: list[str] | None = None,
+          tests: list[str] | None = None) -> Path:
     """A fresh tree for one run (without the test files matching ignore_tests); returns its folder."""
     tree = STAGE / run
     if busy(tree):
@@ -136,7 +140,7 @@ def stage(run: str, ignore_tests: list[str], only: list[str] | None = None) -> P
     shutil.copy2(ROOT / "tools" / "mutation_order.py", tree / "mutation_order.py")
     pytest_cfg = tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["pytest"]
     (tree / "pyproject.toml").write_text(tomli_w.dumps(
-        {"tool": {"pytest": pytest_cfg, "mutmut": mutmut_config(run, only)}}))
+        {"tool": {"pytest": pytest_cfg, "mutmut": mutmut_config(run, only, tests)}}))
     return tree
 
 
@@ -252,6 +256,9 @@ def main(argv=None) -> int:
     ap.add_argument("--modules", action="append", default=[], metavar="PATH",
                     help="mutate only these of the part's modules (e.g. master/layout.py; "
                          "one part only): a shorter run, the same tests")
+    ap.add_argument("--tests", action="append", default=[], metavar="PATH",
+                    help="run only these test files (under tests/, e.g. master/test_mutants_stats.py; "
+                         "one part only): a lower bound of the part's score, much faster")
     ap.add_argument("--resume", action="store_true",
                     help="rerun a part's tree with the current tests only (the mutated modules "
                          "unchanged): the mutants that new or changed tests reach")
@@ -261,6 +268,8 @@ def main(argv=None) -> int:
     if set(runs) - set(RUNS):
         ap.error(f"unknown run(s) {sorted(set(runs) - set(RUNS))}; known: {', '.join(RUNS)}")
     only = _only_modules(ap, runs, args.modules)
+    if args.tests and len(runs) != 1:
+        ap.error("--tests narrows one part: name exactly one")
     seconds: dict[str, float] = {}
     if not args.summary_only:
         for run in runs:
@@ -268,7 +277,7 @@ def main(argv=None) -> int:
                 tree = refresh_tests(run, args.ignore_tests)
                 before = float((tree / "seconds.txt").read_text()) if (tree / "seconds.txt").is_file() else 0.0
             else:
-                tree, before = stage(run, args.ignore_tests, only), 0.0
+                tree, before = stage(run, args.ignore_tests, only, args.tests or None), 0.0
             t0 = time.perf_counter()
             # mutmut reads [tool.mutmut] from the staged pyproject.toml in its working folder
             rc = subprocess.call([sys.executable, "-m", "mutmut", "run",
