@@ -90,12 +90,14 @@ def test_the_link_lines_word_for_word():
                   "counters": {"sent": 800, "stale": 10}, "rtt": _figs(30e-6, 80e-6, 120e-6, 2e-3)},
         "bare": {"counters": {"stale": 3}, "stale_fraction": None, "rtt": {"p50": 1e-5, "max": 0}},
         "half": {"mode": "ros2", "counters": {}, "rtt": {"p50": None, "max": 1e-3}},
+        "none": {"endpoint": "e"},   # neither counters nor round trips yet
     }
     assert _stats(links=links).summary()[2:] == [
         "link plant (127.0.0.1:5000, udp): sent 800, stale 10 (1.25 % of steps); "
         "round trip p50 30 us, p99 80 us, p99.9 120 us, max 2 ms",
         "link bare: stale 3",
         "link half (ros2): ",
+        "link none (e): ",
     ]
 
 
