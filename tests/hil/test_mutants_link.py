@@ -272,3 +272,18 @@ def test_the_summary_gives_the_median_and_the_99th_percentile():
     # two: the median is the first (its bin's edge 11 us), the 99th percentile the second (the max)
     assert two.summary().endswith(f", round trip p50 11 us, p99 {format_us(20.5 * US)}, max {format_us(20.5 * US)}, "
                                   f"mean {format_us(15.5 * US)}")
+
+
+def test_the_figures_percentiles_are_the_99th_and_the_999th():
+    values = [(k + 0.5) * US for k in range(1499)] + [0.5]      # 1500 values, the largest 0.5 s
+    h = filled(*values)
+    f = h.figures()
+    for key, q in (("p50", 50.0), ("p99", 99.0), ("p99.9", 99.9)):
+        v = values[math.ceil(q / 100 * 1500) - 1]                  # the nearest-rank value
+        width = 1 * US if v < 1e-3 else 10 * US
+        assert v < f[key] <= v + width + 1e-12, key
+    assert f["p99"] < f["p99.9"] < f["max"] == 0.5 and f["n"] == 1500
+
+
+def test_a_duration_just_under_a_millisecond_stays_in_us():
+    assert format_us(999.9995e-6) == "1000 us" and format_us(1000.0005e-6) == "1 ms"

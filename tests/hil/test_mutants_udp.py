@@ -646,3 +646,17 @@ def test_the_zero_torque_of_a_keyed_link_is_tagged(robot):
     sent = r.received()              # parsed with the key: a datagram without the tag would not be a Message
     assert len(sent) == 4 and all(isinstance(m, w.Message) and m.flags & w.FLAG_AUTH for m in sent)
     assert [m.values[1:] for m in sent[1:]] == [(0.0,) * 4] * 3
+
+
+def test_a_step_refusal_names_the_robots_period(robot):
+    r = robot(connect=False, lockstep=False)
+    r.welcome(lockstep=False, values=(2e-3,) + WELCOME[1:])
+    r.measurement(1, 0)
+    r.link.connect(0.0)
+    r.measurement(2, 1, code=w.REFUSED_STEP)
+    with pytest.raises(HardwareLinkLost) as e:
+        r.link.step(0.0, H, (0.0,) * 4)
+        time.sleep(0.005)
+        r.link.step(H, H, (0.0,) * 4)
+    assert "(seq 1): the step: it runs in real time with a period of 0.002 s; set the system's step to that" \
+        in str(e.value)
