@@ -134,6 +134,17 @@ def test_ros2_parameters_are_checked(kw, words):
         hil.HilParams(**kw)
 
 
+def test_without_rclpy_the_ros2_emulator_says_what_to_install(monkeypatch, capsys):
+    from wmr_cosim.cli import main
+
+    monkeypatch.setitem(sys.modules, "rclpy", None)
+    assert main(["emulate-hardware", "--transport", "ros2", "--duration", "0"]) != 0
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].endswith(
+        "emulate-hardware --transport ros2 needs ROS 2's rclpy, not installed in this Python "
+        f"({sys.executable}): pip install 'wmr-cosim[ros2]' (ROS 2 Jazzy's ros-jazzy-* wheels)"), err
+
+
 def test_the_udp_emulator_still_needs_its_port(capsys):
     from wmr_cosim.cli import main
 

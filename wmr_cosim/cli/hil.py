@@ -147,7 +147,7 @@ def _write_summary(emu, path, why: str) -> None:
 def _serve_ros2(args, params) -> int:
     """emulate-hardware --transport ros2: the node of wmr_cosim.hil.emulator_ros2 until SIGTERM,
     Ctrl-C or --duration; its counters on the last line."""
-    from wmr_cosim.components.hil_link import HilParams
+    from wmr_cosim.components.hil_link import HilParams, RequirementMissing
     from wmr_cosim.hil.emulator_ros2 import Ros2Emulator
 
     try:
@@ -157,6 +157,8 @@ def _serve_ros2(args, params) -> int:
         emu = Ros2Emulator(params, lockstep=args.lockstep, period=args.period, step=args.step, topics=topics,
                            effort=not args.no_effort, tau_max=args.tau_max, watchdog=args.watchdog,
                            priority=args.priority, cpu=args.cpu, spin=args.spin)
+    except RequirementMissing as e:   # names the command itself
+        raise UserError(str(e)) from None
     except ValueError as e:
         raise UserError(f"emulate-hardware --transport ros2: {e}") from None
     why = _serve_until_stopped(emu, args.duration, emu.realtime_text)
