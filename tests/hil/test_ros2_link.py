@@ -239,6 +239,31 @@ def test_the_data_goes_through_shared_memory(ros_robot):
         link.close()
 
 
+@pytest.mark.parametrize("published", [True, False])
+def test_the_sim_state_is_used_when_the_robot_publishes_it(ros_robot, published):
+    """A simulator with the sim state: exact ddtheta (the plant's, not a backward difference); a
+    robot without it (as every real one): the standard messages, derived ddtheta, same steps."""
+    robot = ros_robot("--lockstep", *(() if published else ("--ros-sim-state-topic", "")))
+    link = _link(robot, mode="lockstep")
+    ref = WmrPlant()
+    try:
+        link.connect(0.0)
+        assert link.sim_in_use is published
+        for k in range(50):
+            tau = (8.0, 6.0 - 0.1 * k, 1.0, 0.5)
+            out = link.step(k * 1e-3, 1e-3, tau)
+            ref.step(k * 1e-3, 1e-3, tau[0] - tau[2], tau[1] - tau[3])
+        want = ref.outputs()
+        i = PLANT_OUTPUTS.index("ddtheta_r")
+        if published:
+            assert out[i] == want.ddtheta_r and out[PLANT_OUTPUTS.index("phi")] == want.phi
+        else:
+            assert out[i] != want.ddtheta_r and out[i] == pytest.approx(want.ddtheta_r, rel=0.05, abs=0.5)
+        assert link.counts["replies"] == 51 and link.counts["stale"] == 0
+    finally:
+        link.close()
+
+
 def _session(robot, steps: int) -> tuple[tuple, list]:
     """One host's lockstep run against ``robot``: its outputs at connect and after each step."""
     link = _link(robot, mode="lockstep")
