@@ -110,7 +110,7 @@ def test_to_stderr_prints_one_line(capsys):
     ("N.m.s/rad", {"kg": 1, "m": 2, "s": -1, "rad": -1}), ("kg.m2", {"kg": 1, "m": 2}), ("1", {}),
     ("m/s2", {"m": 1, "s": -2}), ("rad/s", {"rad": 1, "s": -1}), ("N.m/N.m", {}), ("Hz", {"s": -1}),
     ("W", {"kg": 1, "m": 2, "s": -3}), ("J/K", {"kg": 1, "m": 2, "s": -2, "K": -1}), ("m-2", {"m": -2}),
-    ("1/s", {"s": -1}), ("A.mol.cd", {"A": 1, "mol": 1, "cd": 1}),
+    ("1/s", {"s": -1}), ("A.mol.cd", {"A": 1, "mol": 1, "cd": 1}), ("1.m/s", {"m": 1, "s": -1}),
 ])
 def test_unit_exponents(unit, exps):
     assert base.base_unit_exponents(unit) == exps
@@ -416,6 +416,11 @@ def test_reading_and_writing_inputs_and_outputs_in_any_order_and_subset():
     assert s.get_real([u]) == [2.0] and s.get_real([y, t]) == s._out
     s.set_real((u,), (5.0,))
     assert s._in == [5.0] and type(s._in) is list
+    s.set_real([u], (6.0,))          # every input in order, the values a tuple: kept as a list
+    assert s._in == [6.0] and type(s._in) is list
+    mine = [7.0]
+    s.set_real([u], mine)            # a list: kept as it is (pythonfmu hands over a new one per call)
+    assert s._in is mine
     assert s.get_real([vr(s, "gain")]) == [2.0]     # a parameter: pythonfmu's checked path
     assert errors(s) == []
 
@@ -447,9 +452,10 @@ def test_integer_boolean_and_string_parameters_through_the_fmi_calls():
 def test_the_read_plans_are_kept_for_at_most_64_sets():
     s = tiny()
     u, y, t = vr(s, "u"), vr(s, "y"), vr(s, "t_out")
+    assert s.get_real([u, y]) == [0.0, s._out[0]] and callable(s._get_plans[(u, y)])   # inputs and outputs mixed
     for k in range(70):
         s.get_real([y] * (k + 1))
-    assert len(s._get_plans) == 64
+    assert len(s._get_plans) == 64 and all(callable(p) for p in s._get_plans.values())
     assert s.get_real([y] * 70) == [s._out[0]] * 70
     assert s._get_plan((u, 999)) is None
 
