@@ -538,13 +538,17 @@ def test_warnings_after_the_tenth_are_summarised_per_warn_every(robot):
     link = r.link
     for k in range(10):
         link._warn(0.1 * k, f"w{k}")
-    texts = [t for _, t in link.take_messages()]
+    taken = link.take_messages()
+    assert {level for level, _ in taken} == {"warning"}
+    texts = [t for _, t in taken]
     assert texts == [f"w{k}" for k in range(9)] + ["w9 (further warnings are summarised)"]
     link._warn(1.0, "a")                 # the first summary at once
     link._warn(1.5, "b")                 # within warn_every: only counted
     link._warn(None, "c")                # a warning without time is never a summary
     link._warn(2.0, "d")                 # warn_every later: the next summary
-    texts = [t for _, t in link.take_messages()]
+    taken = link.take_messages()
+    assert [level for level, _ in taken] == ["warning", "warning"]
+    texts = [t for _, t in taken]
     assert texts == [f"1 more link warnings up to t = 1 s; last: a; counts: {link.summary()}",
                      f"3 more link warnings up to t = 2 s; last: d; counts: {link.summary()}"]
     assert link._suppressed == 0
