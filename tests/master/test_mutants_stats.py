@@ -87,13 +87,13 @@ def test_the_pacing_lines_without_the_optional_parts():
 def test_the_link_lines_word_for_word():
     links = {
         "plant": {"endpoint": "127.0.0.1:5000", "mode": "udp", "stale_fraction": 0.0125,
-                  "counters": {"sent": 800, "stale": 10}, "rtt": _figs(30e-6, 80e-6, 120e-6, 2e-3)},
+                  "counters": {"sent": 800, "received": 790, "stale": 10}, "rtt": _figs(30e-6, 80e-6, 120e-6, 2e-3)},
         "bare": {"counters": {"stale": 3}, "stale_fraction": None, "rtt": {"p50": 1e-5, "max": 0}},
         "half": {"mode": "ros2", "counters": {}, "rtt": {"p50": None, "max": 1e-3}},
         "none": {"endpoint": "e"},   # neither counters nor round trips yet
     }
     assert _stats(links=links).summary()[2:] == [
-        "link plant (127.0.0.1:5000, udp): sent 800, stale 10 (1.25 % of steps); "
+        "link plant (127.0.0.1:5000, udp): sent 800, received 790, stale 10 (1.25 % of steps); "
         "round trip p50 30 us, p99 80 us, p99.9 120 us, max 2 ms",
         "link bare: stale 3",
         "link half (ros2): ",
@@ -102,7 +102,8 @@ def test_the_link_lines_word_for_word():
 
 
 @pytest.mark.parametrize("seconds, text", [(None, "-"), (0.0, "0 us"), (999.4e-6, "999 us"),
-                                           (1e-3, "1 ms"), (0.12345, "123 ms"), (2.0, "2e+03 ms")])
+                                           (1e-3, "1 ms"), (0.12345, "123 ms"), (2.0, "2e+03 ms"),
+                                           (999.9996e-6, "1000 us")])   # just below the ms: still us
 def test_microseconds_and_milliseconds(seconds, text):
     assert _us(seconds) == text
 
@@ -147,8 +148,8 @@ def test_the_json_summary_keys_and_values(tmp_path):
     assert d["realtime_ratio"] is None and d["overhead_fraction"] is None   # inf -> null
     assert math.isinf(_stats(loop_time=0.0).realtime_ratio)
     assert _stats(loop_time=1.0, pacing_wait=2.0).busy_time == 0.0
-    out = s.write_json(tmp_path / "deep" / "summary.json", system="sys.toml")
-    assert out == tmp_path / "deep" / "summary.json"
+    out = s.write_json(tmp_path / "deep" / "er" / "summary.json", system="sys.toml")   # folders made
+    assert out == tmp_path / "deep" / "er" / "summary.json"
     text = out.read_text()
     assert text.endswith("}\n") and text.startswith('{\n  "format"')
     assert json.loads(text) == s.to_dict(system="sys.toml")
