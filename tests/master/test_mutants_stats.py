@@ -52,6 +52,7 @@ def test_the_summary_of_an_unpaced_run_word_for_word():
     assert lines[1].endswith("block work (rows to the CSV writer, NaN check, progress) 10000.0 us/step")
     assert lines[2] == "ended early: instance 'a': asked at t = 0 s" and len(lines) == 3
     assert "(0 % of the loop)" in _stats(loop_time=0.0, fmu_time=0.0).summary()[1]
+    assert "(sampled, 1 call in 2; a 0.250" in _stats(fmu_time_stride=2).summary()[1]
 
 
 def test_the_pacing_lines_word_for_word():
