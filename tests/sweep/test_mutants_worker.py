@@ -372,3 +372,29 @@ def test_rows_of_runs_the_study_no_longer_has_go_last(tmp_path):
     study = a_study(tmp_path)
     rows = [{"run_id": "x"}, {"run_id": "id3"}, {"run_id": "id1"}, {"run_id": "y"}]
     assert [r["run_id"] for r in runner._ordered(rows, study)] == ["id1", "id3", "x", "y"]
+
+
+def test_install_advice_reads_this_installations_record_of_wmr_cosim(monkeypatch):
+    import importlib.metadata as md
+
+    asked = []
+
+    class Dist:
+        def __init__(self, files):
+            self.files = files
+
+        def read_text(self, name):
+            return self.files.get(name)
+
+    record = '{"url": "file:///src/my%20checkout", "dir_info": {"editable": true}}'
+
+    def distributions(name=None):
+        asked.append(name)
+        return [Dist({}), Dist({"direct_url.json": record})] if name == "wmr-cosim" else [Dist({"direct_url.json": "x"})]
+
+    monkeypatch.setattr(md, "distributions", distributions)
+    assert worker.install_advice("0.2.0") == worker.install_advice("0.2.0", record)
+    assert "`pip wheel --no-deps /src/my checkout -w dist`" in worker.install_advice("0.2.0")
+    assert asked == ["wmr-cosim", "wmr-cosim"]
+    monkeypatch.setattr(md, "distributions", lambda name=None: [])
+    assert worker.install_advice("0.2.0").startswith("copy the wheel this client was installed from")
