@@ -44,25 +44,30 @@ from typing import Sequence
 
 import numpy as np
 
+from . import float_text
 from .errors import UserError
 
 _HEADER_RE = re.compile(r"^(.*?) \[([^\[\]]*)\]$")
 
-#: Formatting floats as text costs about 0.5 us per value in CPython, which for a few
-#: dozen columns is as much as the FMUs' own work per step.  Long runs therefore hand
-#: the raw float64 rows through a pipe to a small stdlib-only child process that formats
-#: and appends them, on the other core.  It ignores Ctrl-C (the parent flushes and then
-#: closes the pipe) and writes whatever it received when the pipe closes, even if the
-#: parent died.
+#: Formatting floats as text costs about 1 us per value with ``repr`` on a loaded 2-core machine,
+#: which for a few dozen columns is as much as the FMUs' own work per step. Long runs therefore
+#: hand the raw float64 rows through a pipe to a small child process that formats them with
+#: :func:`.float_text.csv_lines` (the text of ``repr``, computed in numpy: about 2.4x fewer
+#: instructions) and appends them, on the other core. It loads that module by its path (numpy
+#: only, not the package), ignores Ctrl-C (the parent flushes and then closes the pipe) and
+#: writes whatever it received when the pipe closes, even if the parent died.
 _WRITER_CODE = r"""
-import array, signal, sys
+import importlib.util, signal, sys
 signal.signal(signal.SIGINT, signal.SIG_IGN)
-path, ncols = sys.argv[1], int(sys.argv[2])
-fmt = ",".join(["%r"] * ncols) + "\n"
+path, ncols, module = sys.argv[1], int(sys.argv[2]), sys.argv[3]
+spec = importlib.util.spec_from_file_location("_wmr_cosim_float_text", module)
+text = importlib.util.module_from_spec(spec)
+spec.loader.exec_module(text)
+import numpy as np
 rowbytes = 8 * ncols
 inp = sys.stdin.buffer
 pending = b""
-with open(path, "a", newline="") as f:
+with open(path, "ab") as f:
     while True:
         chunk = inp.read1(1 << 20)
         if not chunk:
@@ -70,11 +75,8 @@ with open(path, "a", newline="") as f:
         pending += chunk
         n = len(pending) // rowbytes
         if n:
-            a = array.array("d")
-            a.frombytes(pending[:n * rowbytes])
+            f.write(text.csv_lines(np.frombuffer(pending, dtype=np.float64, count=n * ncols).reshape(n, ncols)))
             pending = pending[n * rowbytes:]
-            v = a.tolist()
-            f.write("".join(fmt % tuple(v[i * ncols:(i + 1) * ncols]) for i in range(n)))
             f.flush()
 """
 
@@ -194,7 +196,6 @@ class CsvRecorder:
             column_header(n, u) for n, u in zip(self.names, self.units))
         self._file.write(buf.getvalue())
         self._file.flush()
-        self._fmt = ",".join(["%r"] * len(self.names)) + "\n"
         self._child = None
         if background is None:
             background = n_rows * len(self.names) >= BACKGROUND_MIN_VALUES
@@ -202,7 +203,8 @@ class CsvRecorder:
             self._file.close()
             try:
                 self._child = subprocess.Popen(
-                    [sys.executable, "-I", "-c", _WRITER_CODE, str(self.path), str(len(self.names))],
+                    [sys.executable, "-I", "-c", _WRITER_CODE, str(self.path), str(len(self.names)),
+                     float_text.__file__],
                     stdin=subprocess.PIPE)
             except OSError:
                 self._child = None  # no child process here: format in-process instead
@@ -224,8 +226,7 @@ class CsvRecorder:
             if self._child is not None:
                 self._child.stdin.write(block.tobytes())
             else:
-                fmt = self._fmt
-                self._file.write("".join(fmt % tuple(r) for r in block.tolist()))
+                self._file.write(float_text.csv_lines(block).decode("ascii"))
             self._written = self.rows
         if self._child is not None:
             self._child.stdin.flush()
