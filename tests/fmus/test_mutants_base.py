@@ -585,3 +585,39 @@ def test_inside_an_fmu_the_components_come_from_its_own_package(monkeypatch):
     monkeypatch.setattr(base, "BUNDLED", True)
     monkeypatch.setattr(base, "__package__", "wmr_cosim")   # the bundle's package holds components/
     assert base.component_module("kinematics").__name__ == "wmr_cosim.components.kinematics"
+
+
+class Counting(Tiny):
+    """A block whose hidden state is a dict holding a list that every step appends to in place
+    (the kind of state a component may hand out without copying)."""
+
+    def make_component(self, params):
+        c = super().make_component(params)
+        c["state"] = {"hist": []}
+        return c
+
+    def advance(self, t, h, inputs):
+        super().advance(t, h, inputs)
+        self.component["state"]["hist"].append(t)
+
+    def component_state(self):
+        return self.component["state"]            # the live object
+
+    def restore_component_state(self, state):
+        self.component["state"] = state           # taken as it is
+
+
+def test_a_saved_state_is_a_snapshot_that_later_steps_and_restores_cannot_change():
+    s = Counting(instance_name="c")
+    s.setup_experiment(0.0)
+    s.enter_initialization_mode()
+    s.exit_initialization_mode()
+    s.do_step(0.0, 0.25)
+    saved = s._get_fmu_state()
+    s.do_step(0.25, 0.25)                         # a step after the save
+    assert saved["component"] == {"hist": [0.0]}
+    s._set_fmu_state(saved)
+    s.do_step(0.25, 0.25)                         # a step after the restore
+    assert s.component["state"] == {"hist": [0.0, 0.25]} and saved["component"] == {"hist": [0.0]}
+    s._set_fmu_state(saved)                       # restored twice: the same state
+    assert s.component["state"] == {"hist": [0.0]}
