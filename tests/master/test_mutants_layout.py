@@ -172,3 +172,15 @@ def test_kinds_and_dtypes():
     # FMI 3.0's 64-bit integers ride in the float64 array (exact to 2**53)
     assert KIND_OF_TYPE == {"Real": "r", "Integer": "i", "Enumeration": "i", "Boolean": "b", "Integer64": "r"}
     assert DTYPE_OF_KIND == {"r": np.float64, "i": np.int32, "b": np.int32}
+
+
+def test_no_real_column_recorded_still_indexes_with_integers():
+    # (an empty list would make a float array, which numpy refuses as an index)
+    s = _system(p_record=["n", "ok"])
+    s.instances["q"].record = []
+    lay = ValueLayout(s)
+    assert lay.rec_take.dtype == np.intp and lay.rec_cols.dtype == np.intp
+    assert lay.rec_take.size == lay.rec_cols.size == 0
+    row = np.zeros(len(lay.columns))
+    row[lay.rec_cols] = lay.values["r"][lay.rec_take]   # what a results row does
+    assert lay.columns == ["time", "p.n", "p.ok"] and lay.rec_other == [(1, "i", 0), (2, "b", 0)]
