@@ -174,7 +174,14 @@ def ours_s(system: Path, out: Path, variant: str) -> float:
     return wall
 
 
-def ssp_s(host: str, ssp: Path, variant: str, timing_file: Path, outputs=None) -> tuple[float, float, dict]:
+def _kind(outputs) -> str:
+    """A run's recording: "all" (every output, read by our driver or written by our master),
+    "files" (every output, written by the host's own file writer), "none"."""
+    return "all" if outputs is None else "files" if outputs == "files" else "none"
+
+
+def ssp_s(host: str, ssp: Path, variant: str, timing_file: Path, outputs=None,
+          output_dir: Path | None = None) -> tuple[float, float, dict]:
     from wmr_cosim.hosts.drivers import TIMING_ENV, run_ssp
 
     timing_file.unlink(missing_ok=True)
@@ -182,7 +189,7 @@ def ssp_s(host: str, ssp: Path, variant: str, timing_file: Path, outputs=None) -
     os.environ.update(env_for(variant, **{TIMING_ENV: str(timing_file)}))
     try:
         t0 = time.perf_counter()
-        res = run_ssp(host, ssp, outputs=outputs)
+        res = run_ssp(host, ssp, outputs=outputs, output_dir=output_dir)
         wall = time.perf_counter() - t0
     finally:
         os.environ.clear()
@@ -231,6 +238,7 @@ def main(argv=None) -> int:
     ap.add_argument("--no-calls", action="store_true", help="skip the per-call measurements")
     ap.add_argument("--no-ssp", action="store_true", help="skip the shipped SSP")
     ap.add_argument("--hosts", default="fmpy,chost,libcosimpy,ecospy", help="per-call hosts (comma separated)")
+    ap.add_argument("--variants", default="before,after", help="FMU variants to measure (comma separated)")
     ap.add_argument("--baseline-fmus", type=Path, metavar="DIR",
                     help="also measure FMUs built without the change (variant 'built before'), e.g. "
                          "git archive 082f51c fmus | tar -x -C /tmp/base && python /tmp/base/fmus/build.py --out DIR")
@@ -242,6 +250,8 @@ def main(argv=None) -> int:
         VARIANTS[v] = (VARIANTS[v][0], fmus)
     if args.baseline_fmus:
         VARIANTS["built before"] = ("on", args.baseline_fmus.resolve())
+    for v in [v for v in VARIANTS if v not in args.variants.split(",") and v != "built before"]:
+        del VARIANTS[v]
     names = args.fmu or [n for n in REGISTRY if n != "RemotePlant"]
     hosts = args.hosts.split(",")
     from tests.interop import c_host
@@ -307,7 +317,8 @@ def main(argv=None) -> int:
                 if p.returncode != 0:
                     raise RuntimeError(f"export-ssp failed:\n{p.stderr}")
                 systems[variant] = jacobi_system(ssps[variant].parent, d)
-            runs = [("wmr-cosim run", None)] + [(h, None) for h in external] + [(h, []) for h in external]
+            runs = ([("wmr-cosim run", None)] + [(h, None) for h in external] + [(h, "files") for h in external]
+                    + [(h, []) for h in external])
             walls: dict[tuple, list[float]] = {}
             stepping: dict[tuple, list[float]] = {}
             diffs: dict[str, tuple[float, float, int]] = {}
@@ -317,10 +328,15 @@ def main(argv=None) -> int:
                 for variant in VARIANTS:
                     csv = tmp / f"ours_{variant.replace(' ', '_')}_{r}.csv"
                     for who, outputs in runs:
-                        key = (who, outputs is None)
+                        key = (who, _kind(outputs))
                         if who == "wmr-cosim run":
                             walls.setdefault((key, variant), []).append(ours_s(systems[variant], csv, variant))
                             res = csv.read_bytes()
+                        elif outputs == "files":   # equal work: the host's own file writer, every output
+                            folder = tmp / f"{who}_files_{variant.replace(' ', '_')}_{r}"
+                            wall, steps_s, res = ssp_s(who, ssps[variant], variant, timing, None, folder)
+                            walls.setdefault((key, variant), []).append(wall)
+                            stepping.setdefault((key, variant), []).append(steps_s)
                         else:
                             wall, steps_s, res = ssp_s(who, ssps[variant], variant, timing, outputs)
                             walls.setdefault((key, variant), []).append(wall)
@@ -339,16 +355,20 @@ def main(argv=None) -> int:
                   f"recorded every step (as our master does), 'no outputs': the host's run_ssp(outputs=[]):")
             print(f"{'':30s}" + "".join(f"{v:>14s}" for v in VARIANTS) + f"{'after/ours':>12s}"
                   + "   stepping loop " + " / ".join(VARIANTS) + " [s]")
-            ours_after = med(walls[("wmr-cosim run", True), "after"])
+            ours_after = med(walls[("wmr-cosim run", "all"), "after"])
             for who, outputs in runs:
-                key = (who, outputs is None)
-                label = who + ("" if who == "wmr-cosim run" else ", all outputs" if outputs is None else ", no outputs")
+                key = (who, _kind(outputs))
+                label = who + ("" if who == "wmr-cosim run" else {"all": ", all outputs", "files": ", its file writer",
+                                                                  "none": ", no outputs"}[key[1]])
                 a = med(walls[key, "after"])
                 extra = ""
                 if (key, "after") in stepping:
                     extra = "   " + " / ".join(f"{med(stepping[key, v]):.2f}" for v in VARIANTS)
                 print(f"{label:30s}" + "".join(f"{med(walls[key, v]):14.2f}" for v in VARIANTS)
                       + f"{a / ours_after:11.2f}x{extra}")
+                if who != "wmr-cosim run" and key[1] == "files":
+                    targets.append((f"wmr-cosim ahead of {who} on equal work (every output to a file every "
+                                    f"step; {who} {a / ours_after:.2f}x our wall time)", a / ours_after > 1.0))
                 if who != "wmr-cosim run" and outputs is None:
                     targets.append((f"SSP in {who} within 1.5x of our master's wall time, every output "
                                     f"recorded ({a / ours_after:.2f}x)", a / ours_after <= 1.5))

@@ -8,7 +8,14 @@ process's anonymous memory (RssAnon, Linux), its file-backed resident pages (Rss
 page cache the kernel may write out and drop) and the rows per second, which here is the pace
 of the CSV writer process (the engine's loop is slower than that). Asserts nothing.
 
-Usage: .venv/bin/python benchmarks/bench_recorder.py [--minutes M]
+With ``--runs N``, also the cost of recording in a whole run (issue 29): the shipped IAFC circle
+(20 s at 1 ms, 41 columns) in fresh processes, N interleaved rounds of: every row to the CSV
+(the writer process formatting with ``float_text.csv_lines``), the same with the writer of
+before (``repr`` per value), ``--output-interval 0.01`` and no CSV (``out=False``: rows in
+memory only). Prints the medians of wall time and CPU time (process_time of the run's process
+and of its writer process) with the load average.
+
+Usage: .venv/bin/python benchmarks/bench_recorder.py [--minutes M] [--runs N]
 """
 from __future__ import annotations
 
@@ -59,9 +66,85 @@ def record(folder: Path, n_rows: int, n_cols: int, mapped: bool) -> tuple[float,
     return loop, before, after
 
 
+#: the writer process of before issue 29's change: repr per value
+REPR_WRITER = r"""
+import array, signal, sys
+signal.signal(signal.SIGINT, signal.SIG_IGN)
+path, ncols = sys.argv[1], int(sys.argv[2])
+fmt = ",".join(["%r"] * ncols) + "\n"
+rowbytes = 8 * ncols
+inp = sys.stdin.buffer
+pending = b""
+with open(path, "a", newline="") as f:
+    while True:
+        chunk = inp.read1(1 << 20)
+        if not chunk:
+            break
+        pending += chunk
+        n = len(pending) // rowbytes
+        if n:
+            a = array.array("d")
+            a.frombytes(pending[:n * rowbytes])
+            pending = pending[n * rowbytes:]
+            v = a.tolist()
+            f.write("".join(fmt % tuple(v[i * ncols:(i + 1) * ncols]) for i in range(n)))
+            f.flush()
+"""
+
+RUN = r"""
+import json, resource, sys, time
+t0, c0 = time.perf_counter(), time.process_time()
+from wmr_cosim.master import load_system, results
+mode, system, out = sys.argv[1:4]
+if mode == "repr writer":
+    results._WRITER_CODE = REPR_WRITER
+kw = {"out": False} if mode == "no CSV" else {"out": out}
+if mode == "interval 0.01":
+    kw["output_interval"] = 0.01
+load_system(system).run(progress=False, **kw)
+child = resource.getrusage(resource.RUSAGE_CHILDREN)
+print(json.dumps({"wall": time.perf_counter() - t0, "cpu": time.process_time() - c0,
+                  "writer": child.ru_utime + child.ru_stime}))
+"""
+MODES = ("all rows", "repr writer", "interval 0.01", "no CSV")
+
+
+def whole_runs(rounds: int, folder: Path) -> None:
+    import json
+    import statistics
+    import subprocess
+
+    from wmr_cosim.fmus.build import build_all
+
+    build_all(folder / "fmus", names=["Trajectory", "WmrPlant", "Disturbance", "IafcController"])
+    system = folder / "iafc_circle.toml"
+    system.write_text((ROOT / "systems" / "iafc_circle.toml").read_text().replace(
+        '"../build/fmus/', f'"{(folder / "fmus").as_posix()}/'))
+    code = RUN.replace("REPR_WRITER", repr(REPR_WRITER))
+    got: dict[str, list[dict]] = {m: [] for m in MODES}
+    loads = []
+    for r in range(rounds):
+        for mode in MODES:
+            p = subprocess.run([sys.executable, "-c", code, mode, str(system), str(folder / "out.csv")],
+                               capture_output=True, text=True, check=True)
+            got[mode].append(json.loads(p.stdout.splitlines()[-1]))
+        loads.append(Path("/proc/loadavg").read_text().split()[0])
+        print(f"  round {r + 1}/{rounds}, load {loads[-1]}", flush=True)
+    base = {k: statistics.median(x[k] for x in got["no CSV"]) for k in ("wall", "cpu", "writer")}
+    print(f"the IAFC circle, 20 s at 1 ms, 41 columns; medians of {rounds} fresh processes, interleaved "
+          f"(load {min(loads)}-{max(loads)}):")
+    for mode in MODES:
+        med = {k: statistics.median(x[k] for x in got[mode]) for k in ("wall", "cpu", "writer")}
+        cpu = med["cpu"] + med["writer"]
+        print(f"  {mode:14s} wall {med['wall']:6.2f} s ({100 * (med['wall'] / base['wall'] - 1):+5.1f} %)  "
+              f"CPU {med['cpu']:5.2f} s + writer {med['writer']:5.2f} s = {cpu:5.2f} s "
+              f"({100 * (cpu / (base['cpu'] + base['writer']) - 1):+5.1f} %)")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--minutes", type=float, default=2.0)
+    ap.add_argument("--runs", type=int, default=0, help="rounds of whole runs (0: none)")
     args = ap.parse_args()
     n_rows, n_cols = int(args.minutes * 60_000), 41
     print(f"{args.minutes:g} min at 1 kHz, {n_cols} columns: {n_rows} rows, "
@@ -73,6 +156,8 @@ def main() -> None:
                   f"RssAnon +{(after['RssAnon'] - before['RssAnon']) / 1024:6.0f} MiB, "
                   f"RssFile +{(after['RssFile'] - before['RssFile']) / 1024:6.0f} MiB, "
                   f"{n_rows / loop / 1e3:.0f}k rows/s (the pace of the CSV writer process)")
+        if args.runs:
+            whole_runs(args.runs, Path(tmp))
 
 
 if __name__ == "__main__":

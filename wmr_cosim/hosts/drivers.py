@@ -293,7 +293,8 @@ def run_fmu(host: str, fmu: str | os.PathLike, *, step: float, stop: float, star
 
 def run_ssp(host: str, ssp_path: str | os.PathLike, *, step: float | None = None,
             stop: float | None = None, outputs: Iterable[str] | None = None,
-            isolated: bool = True, timeout: float = 600.0) -> dict[str, np.ndarray]:
+            isolated: bool = True, timeout: float = 600.0,
+            output_dir: str | os.PathLike | None = None) -> dict[str, np.ndarray]:
     """Run an SSP 1.0 archive in an external FMI host.
 
     Parameters
@@ -306,6 +307,11 @@ def run_ssp(host: str, ssp_path: str | os.PathLike, *, step: float | None = None
         time is the archive's ``startTime``.
     outputs, isolated, timeout :
         As for :func:`run_fmu`.
+    output_dir : path-like, optional
+        The host writes the recorded outputs itself, every step, into files in this folder,
+        with its own file writer (libcosim: its file observer with a ``LogConfig.xml`` of those
+        variables, one CSV per instance; ecos: its CSV writer, one ``results.csv``), instead of
+        this driver reading them after every step; the result then holds ``"time"`` only.
 
     Returns
     -------
@@ -333,6 +339,7 @@ def run_ssp(host: str, ssp_path: str | os.PathLike, *, step: float | None = None
         "step": step, "n": _n_steps(float(system["start"]), float(stop), step),
         "record": _record_list(instances, outputs),
         "parameter_set": PARAMETER_SET_NAME if has_params else None,
+        "files": None if output_dir is None else str(Path(output_dir).resolve()),
     }
     return _dispatch(req, isolated, timeout)
 
@@ -390,13 +397,17 @@ def _run_libcosim(req: dict) -> dict[str, np.ndarray]:
     step_ns = _ns(step, "step")
     keep = []  # objects whose C side must outlive the run
     ex = _libcosim_execution(req, step_ns, keep)
-    obs, plan = _libcosim_observer(ex, req, n, keep)
+    if req.get("files"):
+        _libcosim_file_observer(ex, req, keep)
+        obs, plan = None, []
+    else:
+        obs, plan = _libcosim_observer(ex, req, n, keep)
     t0 = _perf_counter()
     stepped = ex.step(n)
     _TIMING["stepping_s"] = _perf_counter() - t0
     if not stepped:
         raise HostError(f"libcosim: stepping failed: {get_last_error_message()}")
-    time, results = _libcosim_samples(obs, plan, n + 1)
+    time, results = _libcosim_samples(obs, plan, n + 1) if plan else (None, {})
     if time is None:
         time = req["start"] + step * np.arange(n + 1)
     del keep
@@ -458,6 +469,39 @@ def _libcosim_observer(ex, req: dict, n: int, keep: list) -> tuple[Any, list]:
             raise HostError(f"libcosim: cannot observe {inst}.{var}: {get_last_error_message()}")
         plan.append((inst, var, typ, si, vr))
     return obs, plan
+
+
+def _libcosim_file_observer(ex, req: dict, keep: list) -> None:
+    """libcosim's file observer, writing the recorded variables of each instance to a CSV in
+    ``req["files"]`` every step (a ``LogConfig.xml`` there names them; libcosimpy 0.0.6 has the
+    C function but not its Python wrapper)."""
+    from ctypes import POINTER, c_char_p
+    from xml.sax.saxutils import quoteattr
+
+    from libcosimpy._internal import get_last_error_message, libcosimc, wrap_function
+    from libcosimpy.CosimObserver import CosimObserver
+
+    folder = Path(req["files"])
+    folder.mkdir(parents=True, exist_ok=True)
+    by_instance: dict[str, list[str]] = {}
+    for inst, var, _typ in req["record"]:
+        by_instance.setdefault(inst, []).append(var)
+    lines = ["<simulators>"]
+    for inst, names in by_instance.items():
+        lines.append(f'  <simulator name={quoteattr(inst)} decimationFactor="1">')
+        lines += [f"    <variable name={quoteattr(v)}/>" for v in names]
+        lines.append("  </simulator>")
+    cfg = folder / "LogConfig.xml"
+    cfg.write_text("\n".join(lines + ["</simulators>", ""]))
+    create = wrap_function(lib=libcosimc(), funcname="cosim_file_observer_create_from_cfg",
+                           argtypes=[c_char_p, c_char_p], restype=POINTER(CosimObserver))
+    ptr = create(str(folder).encode(), str(cfg).encode())
+    if not ptr:
+        raise HostError(f"libcosim: creating the file observer failed: {get_last_error_message()}")
+    obs = CosimObserver(CosimObserver._CosimObserver__create_key, ptr)   # its key is private
+    keep.append(obs)
+    if not ex.add_observer(obs):
+        raise HostError(f"libcosim: adding the file observer failed: {get_last_error_message()}")
 
 
 def _libcosim_samples(obs, plan: list, count: int) -> tuple[np.ndarray | None, dict[str, np.ndarray]]:
@@ -532,8 +576,12 @@ def _run_ecos(req: dict) -> dict[str, np.ndarray]:
     except Exception as exc:  # ecospy raises bare Exception with the library's message
         raise HostError(f"ecos could not load {req['path']}: {exc}") from exc
     with sim:
+        if req.get("files"):   # before init: ecos sets its listeners up there
+            _ecos_csv_writer(sim, req)
         if not sim.init(start_time=req["start"], parameter_set=pset):
             raise HostError(f"ecos: initialisation failed: {EcosLib.get_last_error()}")
+        if req.get("files"):
+            return _ecos_to_file(sim, req)
         getters = []
         count = n + 1
         time = np.empty(count)
@@ -562,6 +610,32 @@ def _run_ecos(req: dict) -> dict[str, np.ndarray]:
     if structure is not None:
         structure.free()
     return {"time": time, **data}
+
+
+def _ecos_csv_writer(sim, req: dict) -> None:
+    """ecos' CSV writer, recording ``req["record"]`` every step into ``req["files"]/results.csv``."""
+    folder = Path(req["files"])
+    folder.mkdir(parents=True, exist_ok=True)
+    try:
+        sim.add_csv_writer(str(folder / "results.csv"),
+                           identifiers=[f"{inst}::{var}" for inst, var, _ in req["record"]])
+    except Exception as exc:  # ecospy raises bare Exception with the library's message
+        raise HostError(f"ecos: adding the CSV writer failed: {exc}") from exc
+
+
+def _ecos_to_file(sim, req: dict) -> dict[str, np.ndarray]:
+    """Step an initialised ecos simulation whose CSV writer records the outputs; the result
+    holds the time grid only."""
+    from ecospy import EcosLib
+
+    t0 = _perf_counter()
+    try:
+        sim.step(req["n"])
+    except Exception as exc:
+        raise HostError(f"ecos: run failed: {exc} ({EcosLib.get_last_error()})") from exc
+    _TIMING["stepping_s"] = _perf_counter() - t0
+    sim.terminate()
+    return {"time": req["start"] + req["step"] * np.arange(req["n"] + 1)}
 
 
 # --------------------------------------------------------------------------- worker
