@@ -664,3 +664,42 @@ def test_a_step_refusal_names_the_robots_period(robot):
         r.link.step(H, H, (0.0,) * 4)
     assert "(seq 1): the step: it runs in real time with a period of 0.002 s; set the system's step to that" \
         in str(e.value)
+
+
+# -- counters add up over steps -------------------------------------------------------------------
+def test_stale_and_lost_steps_add_up_and_warnings_are_summarised(robot):
+    r = robot(retries=0, reply_timeout=0.001, warn_every=0.005)
+    link = r.link
+    for k in range(12):
+        link.step(k * H, H, (0.0,) * 4)
+    assert link.counts["stale"] == 12 and link.counts["lost"] == 12
+    taken = link.take_messages()
+    assert len(taken) == 11     # ten warnings, then the first summary (at t = 10 ms); t = 11 ms is within warn_every
+    assert taken[10][1].startswith("1 more link warnings up to t = 0.01 s; last: no reply from hardware")
+
+
+def test_realtime_gaps_add_up_and_a_fresh_measurement_is_not_waited_for(robot):
+    r = robot(lockstep=False, realtime_wait=5.0)
+    link = r.link
+    r.measurement(3, 1)
+    assert link.step(0.0, H, (0.0,) * 4) == tuple(meas(3.0))   # queued: taken without waiting realtime_wait
+    r.measurement(6, 2)
+    time.sleep(0.002)
+    link.step(H, H, (0.0,) * 4)
+    assert link.counts["lost"] == 1 + 2 and link.counts["stale"] == 0
+    assert link._drain() is False and 0.0 < link.rtt_last < 60.0
+
+
+def test_an_acknowledgement_going_backwards_is_a_stall(robot):
+    r = robot(lockstep=False, link_timeout=0.05)
+    link = r.link
+    r.measurement(2, 5)
+    link.step(0.0, H, (0.0,) * 4)
+    with pytest.raises(HardwareLinkLost, match=r"stalled at t = .* for (0\.0[5-9]\d*|0\.[1-9]\d*|[1-9][\d.]*) s \(last "
+                                               r"ack 3, "):
+        for k in range(1, 2000):
+            r.measurement(2 + k, 3)     # fresh measurements, each acknowledging an older command
+            time.sleep(0.002)
+            link.step(k * H, H, (0.0,) * 4)
+    since = float(str(link.lost_reason).split("command for ")[1].split(" s")[0])
+    assert 0.05 <= since < 60.0
