@@ -196,7 +196,11 @@ def results(runs) -> dict[str, dict]:
              for m in sorted((STAGE / run / "mutants" / "wmr_cosim").rglob("*.py.meta"))]
     for run, meta in metas:
         rel = meta.relative_to(STAGE / run / "mutants" / "wmr_cosim").as_posix()[: -len(".meta")]
-        data = json.loads(meta.read_text())
+        try:
+            data = json.loads(meta.read_text())
+        except json.JSONDecodeError:   # a part still running (anyone's) is writing it now
+            print(f"{meta}: being written, left out of this summary", file=sys.stderr)
+            continue
         codes = data.get("exit_code_by_key", {})
         if not codes:
             continue
