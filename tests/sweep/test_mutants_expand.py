@@ -323,3 +323,15 @@ def test_the_torque_window_starts_at_the_first_sample_at_t_start():
     res["c.tau_l"] = res["c.tau_r"]
     res["time"] = res["time"] - 1e-13    # 0.5 - 1e-13 is inside the window's tolerance
     assert mt.compute_metrics(res, ["rms_torque"], ROLES, 0.5)["rms_torque"] == pytest.approx(2.0, rel=1e-12)
+
+
+def test_a_missing_csv_table_names_the_parquet_one_beside_it(tmp_path):
+    (tmp_path / "t.parquet").write_bytes(b"")
+    with pytest.raises(UserError, match=r"t.csv: no such study table \(there is t.parquet beside it\); run the study"):
+        table.read_table(tmp_path / "t.csv")
+
+
+def test_a_message_with_line_breaks_reads_back_as_written(tmp_path):
+    rows = [{"run_id": "a", "message": "line one\r\nline two\rthree\nfour", "k": 1.5}]
+    table.write_table(tmp_path / "t.csv", rows, ["run_id", "message", "k"])
+    assert table.read_table(tmp_path / "t.csv") == rows

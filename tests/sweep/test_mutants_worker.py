@@ -398,3 +398,10 @@ def test_install_advice_reads_this_installations_record_of_wmr_cosim(monkeypatch
     assert asked == ["wmr-cosim", "wmr-cosim"]
     monkeypatch.setattr(md, "distributions", lambda name=None: [])
     assert worker.install_advice("0.2.0").startswith("copy the wheel this client was installed from")
+
+
+def test_a_record_that_is_no_local_file_gives_the_plain_advice():
+    plain = worker.install_advice("0.2.0", "{}")
+    for record in ('{"url": "https://example.org/wmr_cosim-0.2.0.tar.gz"}', '{"url": "git+https://h/r.git"}',
+                   "not json", '{"dir_info": {}}'):
+        assert worker.install_advice("0.2.0", record) == plain
