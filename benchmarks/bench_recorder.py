@@ -5,8 +5,10 @@ recorder, the way the engine does (a row copy per step, a flush every 512 steps)
 the rows in ordinary memory and once in the memory-mapped scratch file that
 ``wmr_cosim.master.results.row_store`` uses above ``ROWS_IN_MEMORY_MAX``. Prints the growth of the
 process's anonymous memory (RssAnon, Linux), its file-backed resident pages (RssFile:
-page cache the kernel may write out and drop) and the rows per second, which here is the pace
-of the CSV writer process (the engine's loop is slower than that). Asserts nothing.
+page cache the kernel may write out and drop) and the rows per second until the CSV is
+complete, which here is the pace of the CSV writer process (the engine's loop is slower than
+that); then that pace for the writer of before (``repr`` per value) and today's
+(``float_text.csv_lines``), three interleaved rounds. Asserts nothing.
 
 With ``--runs N``, also the cost of recording in a whole run (issue 29): the shipped IAFC circle
 (20 s at 1 ms, 41 columns) in fresh processes, N interleaved rounds of: every row to the CSV
@@ -57,9 +59,9 @@ def record(folder: Path, n_rows: int, n_cols: int, mapped: bool) -> tuple[float,
         rec.rows = k + 1
         if (k + 1) % 512 == 0:
             rec.flush()
-    loop = time.perf_counter() - t0
     after = rss_kib()
-    rec.close()
+    rec.close()   # the writer has formatted every row
+    loop = time.perf_counter() - t0
     rec.commit()
     r = rec.structured()
     assert len(r) == n_rows and r["time"][-1] == (n_rows - 1) * 1e-3
@@ -156,6 +158,16 @@ def main() -> None:
                   f"RssAnon +{(after['RssAnon'] - before['RssAnon']) / 1024:6.0f} MiB, "
                   f"RssFile +{(after['RssFile'] - before['RssFile']) / 1024:6.0f} MiB, "
                   f"{n_rows / loop / 1e3:.0f}k rows/s (the pace of the CSV writer process)")
+        for r in range(3):   # the writer of before against today's, interleaved
+            paces = []
+            for code in (REPR_WRITER, results._WRITER_CODE):
+                saved, results._WRITER_CODE = results._WRITER_CODE, code
+                try:
+                    paces.append(n_rows / record(Path(tmp), n_rows, n_cols, False)[0])
+                finally:
+                    results._WRITER_CODE = saved
+            print(f"  writer process pace, round {r + 1}: repr per value {paces[0] / 1e3:.0f}k rows/s, "
+                  f"float_text.csv_lines {paces[1] / 1e3:.0f}k rows/s (load {Path('/proc/loadavg').read_text().split()[0]})")
         if args.runs:
             whole_runs(args.runs, Path(tmp))
 
