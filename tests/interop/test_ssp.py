@@ -143,3 +143,31 @@ def test_exported_ssp_runs_in_host_like_fmpy(host, loop_system, tmp_path):
     # the parameters were applied and the loop is closed (gain.y feeds counter.u)
     assert res["counter.x"][0] == pytest.approx(0.7)
     assert res["gain.y"][2] == pytest.approx(-1.5 * res["counter.x"][1] + 0.25)
+
+
+def test_host_file_writers_record_the_outputs(host, loop_system, tmp_path):
+    # bench_hosts.py's equal work (issue 29): the host writes every recorded output every step
+    # with its own writer (libcosim's file observer, ecos' CSV writer); its text has 6 digits
+    ssp = export_ssp(loop_system, tmp_path / "loop.ssp")
+    res = run_ssp(host, ssp, output_dir=tmp_path / "files")
+    ref = run_ssp(host, ssp)
+    assert list(res) == ["time"]
+    np.testing.assert_allclose(res["time"], ref["time"], rtol=0, atol=1e-12)
+    files = sorted((tmp_path / "files").glob("*.csv"))
+    assert files, f"{host} wrote no CSV into {tmp_path / 'files'}"
+    rows = {f: [r.split(",") for r in f.read_text().splitlines()] for f in files}
+    for lines in rows.values():
+        assert len(lines) == len(ref["time"]) + 1     # a header and one row per communication point
+    header = " ".join(h for lines in rows.values() for h in lines[0])
+    for key in ref:
+        if key != "time":
+            inst, var = key.split(".")
+            assert var in header, f"{host} did not record {key}: {header}"
+    # counter.x's last value, to the six digits the hosts write
+    last = []
+    for f, lines in rows.items():
+        names = [h.strip() for h in lines[0]]
+        for i, name in enumerate(names):
+            if name == "counter::x[REAL]" or (name == "x" and f.name.startswith("counter")):
+                last.append(float(lines[-1][i]))
+    assert last == [pytest.approx(ref["counter.x"][-1], rel=1e-5, abs=1e-6)]
