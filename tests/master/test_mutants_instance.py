@@ -97,6 +97,8 @@ def test_a_new_adapter(tmp_path):
     ([(0, "ok"), (1, "careful")], "careful", ""),
     ([(0, "ok"), (3, "bad input"), (1, "careful")], "bad input", "bad input"),
     ([(2, "discarded"), (4, "fatal now"), (0, "after")], "fatal now", "fatal now"),
+    ([(3, "error first"), (2, "then a discard"), (0, "after")], "then a discard", "then a discard"),
+    ([(0, "first"), (1, "second"), (0, "third")], "third", ""),
 ])
 def test_which_message_a_failure_quotes(tmp_path, log, last_log, last_error):
     a = _adapter(tmp_path)
