@@ -255,3 +255,39 @@ def test_jacobi_checks_an_instance_only_when_its_outputs_are_not_finite(make_sys
     s.run(out=False, progress=False)
     # only the exchange after initialization checks (each instance once, at t0)
     assert checked == [("d", 0.0), ("g", 0.0)]
+
+
+INTEGER_AND_REAL = """
+    connections = ["c1.n -> c2.m", "c1.y -> d.u"]
+    [system]
+    stop = 0.5
+    step = 0.1
+    algorithm = "{algorithm}"
+    [instances.c1]
+    fmu = "{fmus}/MsTestCounter.fmu"
+    parameters = {{ m = 5 }}
+    [instances.c2]
+    fmu = "{fmus}/MsTestCounter.fmu"
+    [instances.d]
+    fmu = "{fmus}/MsTestDahlquist.fmu"
+    parameters = {{ k = 1.0, x0 = 0.0 }}
+"""
+
+
+@pytest.mark.parametrize("algorithm", ["gauss-seidel", "jacobi"])
+def test_integer_and_real_connections_both_take_the_values_held_at_tk(make_system, algorithm):
+    # Two kinds held at t_k (an Integer and a Real connection): each macro step copies both.
+    s = load_system(make_system(INTEGER_AND_REAL.format(algorithm=algorithm, fmus="{fmus}")))
+    r = s.run(out=False, progress=False)
+    k = np.arange(6)
+    n1 = np.where(k == 0, 0, 5 + k)                       # c1.n = m + steps
+    np.testing.assert_array_equal(r["c1.n"], n1)
+    # c2 steps from t_k with m = c1.n(t_k): n = c1.n(t_{k-1}) + k
+    np.testing.assert_array_equal(r["c2.n"], np.where(k == 0, 0, n1[np.maximum(k - 1, 0)] + k))
+    y1 = np.where(k == 0, 0.0, 10.0)                      # c1.y = 2 m from the first step on
+    np.testing.assert_array_equal(r["c1.y"], y1)
+    # d.u = c1.y(t_k): 0 in the first step, 10 after; x follows the exact lag
+    x = [0.0]
+    for j in range(5):
+        x.append(y1[j] + (x[-1] - y1[j]) * np.exp(-0.1))
+    np.testing.assert_allclose(r["d.x"], x, rtol=1e-13, atol=1e-15)
