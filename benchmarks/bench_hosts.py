@@ -4,6 +4,7 @@ pays per call").
 
     python benchmarks/bench_hosts.py [--rounds 5] [--steps 4000] [--fmu NAME ...] [--no-calls] [--no-ssp]
                                      [--hosts fmpy,chost,libcosimpy,ecospy] [--baseline-fmus DIR]
+                                     [--variants before,after]
 
 *Before* is the same FMUs with ``WMR_COSIM_FMU_THREAD_STATES=off`` in the environment of every
 process that runs them (pythonfmu 0.7.0's own behaviour: a Python thread state created and
@@ -26,7 +27,11 @@ the same machine load (the load average is printed beside them).
    "jacobi"`` (the hosts' scheme) against ``run_ssp`` in libcosimpy and ecospy (their worker
    process: start, load, 20 000 steps, results), recording every output as our master does, and
    recording none (``outputs=[]``: the host and the FMUs alone; ecospy's outputs are read one
-   by one through its Python API after every step, about 1 us each); each host's largest
+   by one through its Python API after every step, about 1 us each), and recording every output
+   every step with the host's own file writer (``run_ssp(output_dir=)``: libcosim's file observer,
+   ecos' CSV writer; both write 6 significant digits, our CSV every bit): the equal work to ours;
+   with each run's CPU (its process and the children it waited for: our CSV writer, a host's
+   worker), which on a loaded machine is the fairer measure; each host's largest
    difference from our master's results; and whether every run's results, before and after,
    are bit for bit the same.
 
@@ -90,6 +95,15 @@ def env_for(variant: str, **extra) -> dict:
     env = {**os.environ, SWITCH: VARIANTS[variant][0], **extra}
     env.pop("PYTHONUNBUFFERED", None)
     return env
+
+
+def children_cpu() -> float:
+    """CPU seconds of the waited-for child processes so far (a run's process and its own children:
+    our CSV writer, a host's worker)."""
+    import resource
+
+    ru = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return ru.ru_utime + ru.ru_stime
 
 
 def load() -> str:
@@ -320,6 +334,7 @@ def main(argv=None) -> int:
             runs = ([("wmr-cosim run", None)] + [(h, None) for h in external] + [(h, "files") for h in external]
                     + [(h, []) for h in external])
             walls: dict[tuple, list[float]] = {}
+            cpus: dict[tuple, list[float]] = {}   # CPU of the run's processes (ours: with the writer)
             stepping: dict[tuple, list[float]] = {}
             diffs: dict[str, tuple[float, float, int]] = {}
             first: dict[tuple, object] = {}
@@ -329,6 +344,7 @@ def main(argv=None) -> int:
                     csv = tmp / f"ours_{variant.replace(' ', '_')}_{r}.csv"
                     for who, outputs in runs:
                         key = (who, _kind(outputs))
+                        cpu0 = children_cpu()
                         if who == "wmr-cosim run":
                             walls.setdefault((key, variant), []).append(ours_s(systems[variant], csv, variant))
                             res = csv.read_bytes()
@@ -345,17 +361,21 @@ def main(argv=None) -> int:
                                 d = max_diff(res, csv)
                                 old = diffs.get(who, (0.0, 0.0, d[2]))
                                 diffs[who] = (max(old[0], d[0]), max(old[1], d[1]), d[2])
+                        cpus.setdefault((key, variant), []).append(children_cpu() - cpu0)
                         if outputs is None:  # every run, before and after, bit for bit the same
                             ref = first.setdefault(key, res)
                             ok = ref == res if isinstance(res, bytes) else identical(ref, res)
                             same[key] = same.get(key, True) and ok
                 print(f"  SSP round {r + 1}/{args.rounds} done, load {load()}", flush=True)
             print(f"\nshipped SSP (systems/iafc_circle.toml exported: 20 s at 1 ms, 4 FMUs, Jacobi), whole "
-                  f"process [s], median of {args.rounds} (load now {load()}); 'all outputs': every output "
-                  f"recorded every step (as our master does), 'no outputs': the host's run_ssp(outputs=[]):")
+                  f"process [s] and its CPU (with its children's), median of {args.rounds} (load now {load()}); 'all outputs': every "
+                  f"output recorded every step (as our master does; the host: read by our driver), 'its file writer': "
+                  f"every output written every step by the host (libcosim's file observer, ecos' CSV writer), "
+                  f"'no outputs': the host's run_ssp(outputs=[]):")
             print(f"{'':30s}" + "".join(f"{v:>14s}" for v in VARIANTS) + f"{'after/ours':>12s}"
-                  + "   stepping loop " + " / ".join(VARIANTS) + " [s]")
+                  + f"{'CPU after':>11s}{'/ours':>7s}" + "   stepping loop " + " / ".join(VARIANTS) + " [s]")
             ours_after = med(walls[("wmr-cosim run", "all"), "after"])
+            ours_cpu = med(cpus[("wmr-cosim run", "all"), "after"])
             for who, outputs in runs:
                 key = (who, _kind(outputs))
                 label = who + ("" if who == "wmr-cosim run" else {"all": ", all outputs", "files": ", its file writer",
@@ -364,11 +384,13 @@ def main(argv=None) -> int:
                 extra = ""
                 if (key, "after") in stepping:
                     extra = "   " + " / ".join(f"{med(stepping[key, v]):.2f}" for v in VARIANTS)
+                c = med(cpus[key, "after"])
                 print(f"{label:30s}" + "".join(f"{med(walls[key, v]):14.2f}" for v in VARIANTS)
-                      + f"{a / ours_after:11.2f}x{extra}")
+                      + f"{a / ours_after:11.2f}x{c:11.2f}{c / ours_cpu:6.2f}x{extra}")
                 if who != "wmr-cosim run" and key[1] == "files":
                     targets.append((f"wmr-cosim ahead of {who} on equal work (every output to a file every "
-                                    f"step; {who} {a / ours_after:.2f}x our wall time)", a / ours_after > 1.0))
+                                    f"step; {who} {a / ours_after:.2f}x our wall time, {c / ours_cpu:.2f}x our CPU)",
+                                    a / ours_after > 1.0 and c / ours_cpu > 1.0))
                 if who != "wmr-cosim run" and outputs is None:
                     targets.append((f"SSP in {who} within 1.5x of our master's wall time, every output "
                                     f"recorded ({a / ours_after:.2f}x)", a / ours_after <= 1.5))
