@@ -335,3 +335,17 @@ def test_a_message_with_line_breaks_reads_back_as_written(tmp_path):
     rows = [{"run_id": "a", "message": "line one\r\nline two\rthree\nfour", "k": 1.5}]
     table.write_table(tmp_path / "t.csv", rows, ["run_id", "message", "k"])
     assert table.read_table(tmp_path / "t.csv") == rows
+
+
+def test_a_table_is_written_into_folders_that_do_not_exist_yet(tmp_path):
+    path = tmp_path / "a" / "b" / "t.csv"
+    table.write_table(path, ROWS, COLS)
+    assert table.read_table(path)[0]["run_id"] == ROWS[0]["run_id"]
+
+
+@pytest.mark.skipif(not table._have_pyarrow(), reason="needs pyarrow")
+def test_a_parquet_column_of_ints_floats_and_gaps_is_floats_with_gaps(tmp_path):
+    rows = [{"run_id": "a", "n": 3}, {"run_id": "b", "n": 4.5}, {"run_id": "c", "n": None}, {"run_id": "d"}]
+    table.write_table(tmp_path / "t.parquet", rows, ["run_id", "n"])
+    back = table.read_table(tmp_path / "t.parquet")
+    assert [r["n"] for r in back] == [3.0, 4.5, None, None] and type(back[0]["n"]) is float

@@ -366,6 +366,8 @@ def test_a_progress_bar_counts_the_runs(tmp_path, recording, monkeypatch, capsys
     assert runner._bar(3, 0, False) is None
     monkeypatch.setattr(sys.stderr, "isatty", lambda: False, raising=False)
     assert runner._bar(3, 0, None) is None
+    monkeypatch.setattr(sys.stderr, "isatty", lambda: True, raising=False)
+    assert isinstance(runner._bar(4, 1, None), Bar) and bars[-1].kw["total"] == 4 and bars[-1].kw["initial"] == 1
 
 
 def test_rows_of_runs_the_study_no_longer_has_go_last(tmp_path):
