@@ -13,7 +13,7 @@ from pathlib import Path
 import pytest
 
 SRC = Path(__file__).parent / "fmus_src"
-MODELS = ("dahlquist", "mass", "spring", "gain", "faulty", "counter")
+MODELS = ("dahlquist", "mass", "spring", "gain", "faulty", "counter", "sum")
 
 
 @pytest.fixture(scope="session")

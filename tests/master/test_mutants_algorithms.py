@@ -291,3 +291,41 @@ def test_integer_and_real_connections_both_take_the_values_held_at_tk(make_syste
     for j in range(5):
         x.append(y1[j] + (x[-1] - y1[j]) * np.exp(-0.1))
     np.testing.assert_allclose(r["d.x"], x, rtol=1e-13, atol=1e-15)
+
+
+SCATTERED = """
+    connections = ["d1.x -> s.b", "d2.x -> s.a"]
+    [system]
+    stop = 0.5
+    step = 0.1
+    algorithm = "{algorithm}"
+    sampling = "{sampling}"
+    [instances.d1]
+    fmu = "{fmus}/MsTestDahlquist.fmu"
+    parameters = {{ k = 1.0, x0 = 1.0, u = 0.0 }}
+    [instances.g]
+    fmu = "{fmus}/MsTestGain.fmu"
+    parameters = {{ u = 1.0 }}
+    [instances.d2]
+    fmu = "{fmus}/MsTestDahlquist.fmu"
+    parameters = {{ k = 2.0, x0 = 3.0, u = 0.0 }}
+    [instances.s]
+    fmu = "{fmus}/MsTestSum.fmu"
+"""
+
+
+@pytest.mark.parametrize("algorithm", ["gauss-seidel", "jacobi"])
+@pytest.mark.parametrize("sampling", ["sampled", "newest"])
+def test_inputs_from_scattered_positions_are_gathered(make_system, algorithm, sampling):
+    # s's inputs come from d1.x and d2.x, apart in the global array (g.y between them) and in
+    # the other order of s's value references: one fmi2SetReal of a gathered buffer.
+    s = load_system(make_system(SCATTERED.format(algorithm=algorithm, sampling=sampling, fmus="{fmus}")))
+    r = s.run(out=False, progress=False)
+    t = np.arange(6) * 0.1
+    x1, x2 = np.exp(-t), 3.0 * np.exp(-2.0 * t)
+    np.testing.assert_allclose(r["d1.x"], x1, rtol=1e-13)
+    # s steps from t_k with a = d2.x(t_k), b = d1.x(t_k) (both step before it or are held)
+    want = np.concatenate([[0.0], x2[:-1] + 10.0 * x1[:-1]])
+    if algorithm == "gauss-seidel" and sampling == "newest":   # the producers stepped already
+        want = np.concatenate([[0.0], x2[1:] + 10.0 * x1[1:]])
+    np.testing.assert_allclose(r["s.y"], want, rtol=1e-13)
