@@ -53,18 +53,34 @@ _HEADER_RE = re.compile(r"^(.*?) \[([^\[\]]*)\]$")
 #: which for a few dozen columns is as much as the FMUs' own work per step. Long runs therefore
 #: hand the raw float64 rows through a pipe to a small child process that formats them with
 #: :func:`.float_text.csv_lines` (the text of ``repr``, computed in numpy: about 2.4x fewer
-#: instructions) and appends them, on the other core. It loads that module by its path (numpy
-#: only, not the package), ignores Ctrl-C (the parent flushes and then closes the pipe) and
+#: instructions) and appends them, on the other core; blocks of fewer than 4096 values before the
+#: first larger one (``--output-interval``'s few rows a flush) it formats with ``repr`` and so never
+#: imports numpy (0.13 s of CPU). It loads float_text by its path (numpy only, not the package),
+#: ignores Ctrl-C (the parent flushes and then closes the pipe) and
 #: writes whatever it received when the pipe closes, even if the parent died.
 _WRITER_CODE = r"""
-import importlib.util, signal, sys
+import array, importlib.util, signal, sys
 signal.signal(signal.SIGINT, signal.SIG_IGN)
 path, ncols, module = sys.argv[1], int(sys.argv[2]), sys.argv[3]
-spec = importlib.util.spec_from_file_location("_wmr_cosim_float_text", module)
-text = importlib.util.module_from_spec(spec)
-spec.loader.exec_module(text)
-import numpy as np
+fmt = ",".join(["%r"] * ncols) + "\n"
 rowbytes = 8 * ncols
+text = None
+
+
+def lines(data, n):
+    global text
+    if text is None and n * ncols < SMALL:   # a few rows (--output-interval): repr, no numpy
+        a = array.array("d")
+        a.frombytes(data[:n * rowbytes])
+        v = a.tolist()
+        return "".join(fmt % tuple(v[i * ncols:(i + 1) * ncols]) for i in range(n)).encode()
+    if text is None:
+        spec = importlib.util.spec_from_file_location("_wmr_cosim_float_text", module)
+        text = importlib.util.module_from_spec(spec)
+        spec.loader.exec_module(text)
+    return text.csv_lines(text.np.frombuffer(data, dtype=text.np.float64, count=n * ncols).reshape(n, ncols))
+
+
 inp = sys.stdin.buffer
 pending = b""
 with open(path, "ab") as f:
@@ -75,10 +91,10 @@ with open(path, "ab") as f:
         pending += chunk
         n = len(pending) // rowbytes
         if n:
-            f.write(text.csv_lines(np.frombuffer(pending, dtype=np.float64, count=n * ncols).reshape(n, ncols)))
+            f.write(lines(pending, n))
             pending = pending[n * rowbytes:]
             f.flush()
-"""
+""".replace("SMALL", "4096")
 
 #: Runs with fewer values than this (rows x columns) are formatted in-process: starting
 #: the writer costs more than it saves.
