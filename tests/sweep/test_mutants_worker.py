@@ -407,3 +407,44 @@ def test_a_record_that_is_no_local_file_gives_the_plain_advice():
     for record in ('{"url": "https://example.org/wmr_cosim-0.2.0.tar.gz"}', '{"url": "git+https://h/r.git"}',
                    "not json", '{"dir_info": {}}'):
         assert worker.install_advice("0.2.0", record) == plain
+
+
+def test_the_worker_code_is_its_own_module_without_a_path_of_this_machine():
+    probe, task = worker._worker_functions()
+    plugin = worker._files_plugin({})
+    assert type(plugin).__module__ == "wmr_cosim_worker_code" and probe.__module__ == "wmr_cosim_worker_code"
+    assert probe.__code__.co_filename == task.__code__.co_filename == "<wmr-cosim worker code>"
+
+
+def test_a_process_state_keeps_one_session_for_its_runs(monkeypatch):
+    from wmr_cosim.master.session import Session
+
+    monkeypatch.setattr(worker, "_STATE", None)
+    st = worker._worker_state()
+    assert isinstance(st.session, Session) and worker._worker_state() is st and st.runs == 0
+
+
+def test_only_system_warnings_are_silenced_while_a_system_loads(loads, monkeypatch):
+    import warnings as w
+
+    import wmr_cosim.master.system as system_mod
+    from wmr_cosim.master.errors import SystemWarning
+
+    made, files = loads
+
+    def load_text(text, name, fmus):
+        w.warn("a system file note", SystemWarning)
+        w.warn("something else", UserWarning)
+        return SimpleNamespace(tag=0)
+
+    monkeypatch.setattr(system_mod, "load_system_text", load_text)
+    with pytest.warns(UserWarning, match="something else") as record:
+        worker._system_of(a_run(), files, state_for(None), False)
+    assert [type(r.message) for r in record] == [UserWarning]
+
+
+def test_a_run_without_reuse_never_takes_a_cached_system(loads):
+    made, files = loads
+    st = state_for(None)
+    a = worker._system_of(a_run(), files, st, True)
+    assert worker._system_of(a_run(), files, st, False) is not a
