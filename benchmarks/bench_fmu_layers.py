@@ -124,10 +124,11 @@ def clock(fn, calls: int, repeat: int, t0: float) -> float:
     """CPU microseconds per call of fn(t): the least of ``repeat`` loops of ``calls`` (on a
     shared machine the other loops measure the neighbours too)."""
     runs = []
+    n0 = round(t0 / H)   # times (n0 + k) * H: the grid points as our master passes them
     for _ in range(repeat):
         a = time.process_time()
         for k in range(calls):
-            fn(t0 + k * H)
+            fn((n0 + k) * H)
         runs.append(1e6 * (time.process_time() - a) / calls)
     return min(runs)
 

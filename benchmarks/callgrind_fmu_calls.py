@@ -42,7 +42,8 @@ import bench_fmu_layers as layers  # noqa: E402
 #: pythonfmu 0.7.0's C++ methods behind fmi2SetReal, fmi2DoStep and fmi2GetReal (the fmi2 entry
 #: points themselves jump into them, so callgrind attributes nothing to the entry points)
 ENTRIES = ("PySlaveInstance::SetReal", "PySlaveInstance::Step", "PySlaveInstance::GetReal")
-PARTS = {"python": "PyObject_CallMethod", "Py_BuildValue": "Py_BuildValue",
+PARTS = {"python": "PyObject_CallMethod", "python_objargs": "PyObject_CallMethodObjArgs",
+         "Py_BuildValue": "Py_BuildValue",
          "clearLogBuffer": "PySlaveInstance::clearLogBuffer", "PyGILState_Ensure": "PyGILState_Ensure",
          "PyGILState_Release": "PyGILState_Release"}
 
@@ -62,8 +63,9 @@ def child(name: str, fmu: Path, calls: int) -> None:
     if u:
         sr(0.0)
     do(0.0)
+    n0 = round(t0 / layers.H)
     for k in range(calls):
-        t = t0 + k * layers.H
+        t = (n0 + k) * layers.H   # the grid points as our master passes them (t0 + k * H is ulps off)
         if u:
             sr(t)
         do(t)
@@ -82,11 +84,12 @@ def python_child(what: str, name: str, calls: int) -> None:
     loop, t0 = layers.slaves_in_loop(200)
     s, u = loop[name]
     H = layers.H
+    n0 = round(t0 / H)   # times (n0 + k) * H: the grid points, as our master passes them
     if what == "component":
         comp = layers.component_call(name, s)
 
         def body(acc, k):
-            comp(t0 + k * H, u)
+            comp((n0 + k) * H, u)
             return acc
     elif what == "slave":
         ivr, ovr, set_real, do_step, get_real = list(s._in_vrs), list(s._out_vrs), s.set_real, s.do_step, s.get_real
@@ -94,12 +97,12 @@ def python_child(what: str, name: str, calls: int) -> None:
         def body(acc, k):
             if u:
                 set_real(ivr, list(u))
-            do_step(t0 + k * H, H)
+            do_step((n0 + k) * H, H)
             get_real(ovr)
             return acc
     else:
         def body(acc, k):
-            t0 + k * H
+            (n0 + k) * H
             return acc
     reduce(body, range(calls), 0)
     sys.stdout.flush()
@@ -160,8 +163,72 @@ def measure(name: str, fmu: Path, calls: int, folder: Path) -> dict:
                             check=True, capture_output=True, text=True).stdout
     row = {"total": sum(inclusive(report, e) for e in ENTRIES) / calls}
     row.update({k: inclusive(report, f) / calls for k, f in PARTS.items()})
+    # the Python calls: PyObject_CallMethod in pythonfmu 0.7.0, PyObject_CallMethodObjArgs with
+    # docs/upstream/pythonfmu-fast-calls.patch (--library)
+    row["python"] += row.pop("python_objargs")
     row["pythonfmu"] = row["total"] - row["python"]
     return row
+
+
+def master_child(system: Path, calls: int) -> None:
+    """Under callgrind: bench_master's system run by our master, its macro steps 200 to 200 +
+    ``calls`` inside functools.reduce (the execution's loop replaced: no observers, no recording)."""
+    import warnings
+    from functools import reduce
+
+    from wmr_cosim import master
+    from wmr_cosim.master import execution
+
+    def loop(self, step):
+        for k in range(200):
+            step(k)
+        reduce(lambda acc, k: step(k), range(200, 200 + calls), 0)
+        sys.stdout.flush()
+        os._exit(0)   # as child(): no profile is lost to an abort at exit
+
+    execution.Execution._loop = loop
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", master.SystemWarning)
+        loaded = master.load_system(system)
+    loaded.run(progress=False, out=False)
+
+
+def measure_master(calls: int, folder: Path) -> dict:
+    """Instructions per macro step of bench_master's closed loop: all, inside the FMI calls
+    (pythonfmu's SetReal, Step, GetReal), and the master's side (the algorithm's step and ctypes)."""
+    from wmr_cosim.fmus.build import build_all
+
+    import bench_versions
+
+    build_all(folder / "fmus", names=["Trajectory", "WmrPlant", "Disturbance", "IafcController"])
+    system = folder / "bench.toml"
+    system.write_text(bench_versions.system_text(folder / "fmus", 20.0, "IafcController"))
+    out = folder / "callgrind.master.out"
+    subprocess.run(["valgrind", "--tool=callgrind", "--collect-atstart=no", "--toggle-collect=functools_reduce",
+                    f"--callgrind-out-file={out}", os.path.realpath(sys.executable), __file__,
+                    "--master-child", str(system), str(calls)], check=True, env=child_env(), cwd=folder,
+                   stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    report = subprocess.run(["callgrind_annotate", "--inclusive=yes", "--threshold=100", str(out)],
+                            check=True, capture_output=True, text=True).stdout
+    row = {"step": inclusive(report, "functools_reduce") / calls,
+           "fmus": sum(inclusive(report, e) for e in ENTRIES) / calls}
+    row["master"] = row["step"] - row["fmus"]
+    return row
+
+
+def with_library(fmu: Path, library: Path, folder: Path) -> Path:
+    """A copy of ``fmu`` in ``folder`` whose linux64 binary is ``library`` (another build of
+    pythonfmu's export library, e.g. with docs/upstream/pythonfmu-fast-calls.patch): for
+    measurements only, never shipped."""
+    import zipfile
+
+    folder.mkdir(parents=True, exist_ok=True)
+    out = folder / fmu.name
+    binary = f"binaries/linux64/{fmu.stem}.so"
+    with zipfile.ZipFile(fmu) as src, zipfile.ZipFile(out, "w", zipfile.ZIP_DEFLATED) as dst:
+        for info in src.infolist():
+            dst.writestr(info, library.read_bytes() if info.filename == binary else src.read(info))
+    return out
 
 
 def main() -> None:
@@ -169,7 +236,11 @@ def main() -> None:
     ap.add_argument("--calls", type=int, default=2000)
     ap.add_argument("--child", nargs=3, help=argparse.SUPPRESS)
     ap.add_argument("--python-child", nargs=3, help=argparse.SUPPRESS)
+    ap.add_argument("--master-child", nargs=2, help=argparse.SUPPRESS)
+    ap.add_argument("--master", action="store_true",
+                    help="the master's macro step of bench_master's loop: inside the FMI calls and around them")
     ap.add_argument("--python", action="store_true", help="the Python side (component, slave) instead")
+    ap.add_argument("--library", type=Path, help="use this build of libpythonfmu-export.so in copies of the FMUs")
     ap.add_argument("names", nargs="*", default=[*layers.FMUS, "NullFmu"])
     args = ap.parse_args()
     if args.child:
@@ -177,6 +248,15 @@ def main() -> None:
         return
     if args.python_child:
         python_child(args.python_child[0], args.python_child[1], int(args.python_child[2]))
+        return
+    if args.master_child:
+        master_child(Path(args.master_child[0]), int(args.master_child[1]))
+        return
+    if args.master:
+        with tempfile.TemporaryDirectory(prefix="callgrind_fmu_calls_") as tmp:
+            row = measure_master(args.calls, Path(tmp))
+        print(f"instructions per macro step, IafcController loop, {args.calls} steps under callgrind: "
+              f"{row['step']:.0f} in all, {row['fmus']:.0f} inside the FMI calls, {row['master']:.0f} the master's side")
         return
     if args.python:
         print(f"instructions per step, {args.calls} steps under callgrind, from Python (no pythonfmu)")
@@ -193,9 +273,12 @@ def main() -> None:
         paths = {p.stem: p for p in build_all(tmp / "fmus", names=[n for n in args.names if n != "NullFmu"])}
         if "NullFmu" in args.names:
             paths["NullFmu"] = layers.build_null(tmp)
+        if args.library is not None:
+            paths = {n: with_library(p, args.library.resolve(), tmp / "swapped") for n, p in paths.items()}
         cols = ("total", "python", "pythonfmu", "Py_BuildValue", "clearLogBuffer", "PyGILState_Ensure",
                 "PyGILState_Release")
-        print(f"instructions per step (set, doStep, get), {args.calls} steps under callgrind")
+        print(f"instructions per step (set, doStep, get), {args.calls} steps under callgrind"
+              + (f", pythonfmu's library: {args.library}" if args.library else ""))
         print("FMU | " + " | ".join(cols))
         for name in args.names:
             row = measure(name, paths[name], args.calls, tmp)

@@ -5,7 +5,10 @@
   point of the grid of the first step, within GRID_SNAP) puts it, signed zeros included;
 - the controllers step through ``step_prechecked`` (do_step has checked the inputs) and the
   plant hands over ``output_list()``: the same floats as the checked ``step`` and ``outputs()``;
-- ``get_real``/``set_real`` for any subset and order of value references, after partial sets.
+- ``get_real``/``set_real`` for any subset and order of value references, after partial sets;
+- the per-instance ``do_step`` (``base.fast_step``) gives what the class's path gives, hands any
+  other call to it, is dropped when the grid, component or failed state changes, logs a failing
+  step alike, and leaves each thread's first call to the thread-state wrapper.
 """
 from __future__ import annotations
 
@@ -18,7 +21,8 @@ from wmr_cosim.components.controllers import IafcController as IafcComponent, Ia
 from wmr_cosim.components.plant import PLANT_OUTPUTS, PlantOutputs, WmrParams, WmrPlant as PlantComponent
 from wmr_cosim.components.trajectories import REFERENCE_OUTPUTS, Reference, TrajectoryParams
 from wmr_cosim.fmus.base import GRID_SNAP, grid_step
-from wmr_cosim.fmus.controller_fmu import IafcController
+from wmr_cosim.fmus.controller_fmu import Afc, IafcController
+from wmr_cosim.fmus.disturbance_fmu import Disturbance
 from wmr_cosim.fmus.plant_fmu import WmrPlant
 from wmr_cosim.fmus.trajectory_fmu import Trajectory
 
@@ -143,3 +147,123 @@ def test_a_plant_partial_set_changes_only_what_it_names():
     ref = PlantComponent(WmrParams())
     ref.step(0.0, 1e-3, 0.1, 0.2, 0.0, 0.4)
     assert s.get_real(s._out_vrs) == list(ref.outputs())
+
+
+# -- the per-instance do_step (base.fast_step) against the class's path ------------------------
+
+def general_only(s):
+    """``s`` stepping through the class's do_step only (the per-instance step never installed)."""
+    s._fast = False
+    return s
+
+
+def step_both(fast, slow, t: float, h: float, inputs) -> None:
+    if inputs is not None:
+        fast.set_real(fast._in_vrs, list(inputs))
+        slow.set_real(slow._in_vrs, list(inputs))
+    assert fast.do_step(t, h) is True and slow.do_step(t, h) is True
+    assert [bits(v) for v in fast.get_real(fast._out_vrs)] == [bits(v) for v in slow.get_real(slow._out_vrs)]
+    assert bits(fast._time) == bits(slow._time) and fast._grid == slow._grid
+    assert [bits(v) for v in fast._snap] == [bits(v) for v in slow._snap]
+
+
+@settings(max_examples=25, deadline=None)
+@given(cls=st.sampled_from([Trajectory, Disturbance, WmrPlant, IafcController, Afc]),
+       offsets=st.lists(st.sampled_from([0.0, 0.0, 0.0, 1e-18, -3e-6, 2e-3]), min_size=5, max_size=30),
+       seed=st.integers(0, 2**32 - 1))
+def test_the_fast_step_equals_the_class_path(cls, offsets, seed):
+    """The usual call (the grid point after the last step) takes the per-instance step, any other
+    the class's path: outputs, time and grid bit for bit the same as the class's path alone."""
+    import random
+
+    rng = random.Random(seed)
+    fast, slow = make(cls), general_only(make(cls))
+    n_in = len(cls.input_names)
+    t, h = 0.0, 1e-3
+    for off in offsets:
+        inputs = [rng.uniform(-2.0, 2.0) for _ in range(n_in)] if n_in else None
+        if cls is IafcController and inputs is not None:
+            inputs[REFERENCE_OUTPUTS.index("v_r")] = 0.2   # a reference the controller accepts
+        step_both(fast, slow, t + off, h, inputs)
+        t = fast._time
+    assert fast.__dict__.get("do_step") is fast._fast and fast._fast
+    assert "do_step" not in slow.__dict__
+
+
+def test_the_fast_step_is_dropped_when_the_state_changes():
+    s = make(WmrPlant)
+    s.set_real(s._in_vrs, [0.1, 0.2, 0.0, 0.0])
+    assert s.do_step(0.0, 1e-3) and "do_step" in s.__dict__
+    state = s._get_fmu_state()
+    assert s.do_step(1e-3, 1e-3)
+    s._set_fmu_state(state)                      # a restored state: a new grid, the class's path
+    assert "do_step" not in s.__dict__ and s._fast is None
+    assert s.do_step(1e-3, 1e-3) and "do_step" in s.__dict__
+    s._fail("test")                              # failed: every step refused by the class's path
+    assert "do_step" not in s.__dict__
+    assert s.do_step(2e-3, 1e-3) is False
+    assert "do_step" not in s.__dict__
+
+
+def test_the_fast_step_logs_a_failing_step_as_the_class_path_does():
+    class Failing(Trajectory):
+        fail_at = 3
+
+        def step_outputs(self, t, h, inputs):
+            if round(t / h) == self.fail_at:
+                raise ValueError("boom")
+            return super().step_outputs(t, h, inputs)
+
+        def fast_outputs(self):
+            return self.step_outputs
+
+    fast, slow = make(Failing), general_only(make(Failing))
+    for s in (fast, slow):
+        s.log_queue.clear()
+        assert [s.do_step(k * 1e-3, 1e-3) for k in range(5)] == [True, True, True, False, True]
+    assert "do_step" in fast.__dict__
+    assert [m.msg for m in fast.log_queue] == [m.msg for m in slow.log_queue]
+    assert len(fast.log_queue) == 1 and "step from t = 0.003 s failed: ValueError: boom" in fast.log_queue[0].msg
+
+
+def test_the_fast_step_leaves_a_new_thread_to_the_thread_state_wrapper():
+    """fmus/thread_states.py: the first call on each thread goes through the wrapper that keeps a
+    native thread's state, also once the per-instance step is installed."""
+    import _thread
+    import threading
+
+    from wmr_cosim.fmus import thread_states
+
+    class Kept(Trajectory):
+        pass
+
+    marker, kept_on = _thread._local(), []
+
+    def keep(m):
+        kept_on.append(threading.get_ident())
+        m.kept = True
+
+    Kept.do_step = thread_states._wrap(Kept, "do_step", marker, keep=keep)
+    Kept._thread_states_marker = marker
+    s = make(Kept)
+    results = [s.do_step(0.0, 1e-3), s.do_step(1e-3, 1e-3)]
+    assert "do_step" in s.__dict__ and kept_on == [threading.get_ident()]
+    other = threading.Thread(target=lambda: results.append(s.do_step(2e-3, 1e-3)))
+    other.start()
+    other.join()
+    results.append(s.do_step(3e-3, 1e-3))
+    assert results == [True] * 4 and len(kept_on) == 2 and kept_on[1] != kept_on[0]
+    assert bits(s._time) == bits(4e-3)
+
+
+def test_an_fmi3_block_keeps_its_own_do_step():
+    from wmr_cosim.fmus.fmi3_base import fmi3_class
+
+    cls = fmi3_class(Trajectory)
+    s = cls(instance_name="unit")
+    s.setup_experiment(0.0)
+    s.enter_initialization_mode()
+    s.exit_initialization_mode()
+    for k in range(3):
+        s.do_step(k * 1e-3, 1e-3)
+    assert "do_step" not in s.__dict__ and s._fast is False

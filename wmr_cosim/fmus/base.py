@@ -48,6 +48,7 @@ import json
 import math
 import re
 import sys
+import types
 from pathlib import Path
 from typing import Any, ClassVar, Sequence
 from xml.etree.ElementTree import Element, SubElement
@@ -294,6 +295,52 @@ GRID_SNAP = 1e-6
 # Module constants for the per-step path (a global name costs one look-up, math.inf two).
 _INF = math.inf
 _isfinite = math.isfinite
+#: the thread-state marker of a class whose methods fmus/thread_states.py has not wrapped (a
+#: Python host calling the slave class directly, keeping switched off): every thread is "kept"
+_ALWAYS_KEPT = types.SimpleNamespace(kept=True)
+
+
+def fast_step(slave, general, marker):
+    """The per-instance ``do_step`` of ``slave`` (ComponentSlave._install_fast_step): one Python
+    frame for the usual step, where the class's path takes three (the thread-state wrapper,
+    ``do_step``, ``step_outputs``) and a bound method per call.
+
+    It takes the step only when the host calls at the grid point after the last step with the
+    grid's own step (what fmpy and our master do), the slave has not failed and the inputs are
+    finite, and then does exactly what ``general`` (the class's ``do_step``) does there, in the
+    same order: the snapped time is the grid point itself (so a -0.0 becomes the grid's 0.0), the
+    grid index advances before the component steps, the outputs come from
+    ``slave.fast_outputs()`` (what ``step_outputs`` computes), an exception is logged with the
+    same message. Anything else goes to ``general``, which also keeps the calling thread's Python
+    thread state on the first call of a native thread (``marker``: fmus/thread_states.py's
+    ``_thread._local``, whose ``kept`` exists on a thread that needs no more check). Dropped
+    (ComponentSlave._drop_fast_step) whenever the grid, the component or the failed state is set
+    anew, so the component and its bound methods held here are always the slave's.
+    """
+    outputs = slave.fast_outputs()
+
+    def do_step(current_time, step_size):
+        try:
+            marker.kept
+        except AttributeError:   # this thread's first call: the wrapper keeps its thread state
+            return general(slave, current_time, step_size)
+        snap = slave._snap
+        inputs = slave._in
+        if (current_time == snap[4] and step_size == snap[1] and -_INF < current_time < _INF
+                and slave._failed is None and _isfinite(sum(inputs))):
+            current_time = snap[4]
+            snap[3] = n = snap[3] + 1
+            snap[4] = snap[0] + n * step_size
+            try:
+                slave._out = outputs(current_time, step_size, inputs)
+            except Exception as e:  # noqa: BLE001 - never let an exception reach pythonfmu (fmi2Fatal)
+                return slave._step_failed(current_time, e)
+            slave._time = current_time + step_size
+            return True
+        return general(slave, current_time, step_size)
+
+    do_step.__name__ = do_step.__qualname__ = "do_step"
+    return do_step
 
 
 def grid_step(h: float) -> float:
@@ -353,6 +400,7 @@ class ComponentSlave(Fmi2Slave):
         self._time = 0.0
         self._grid = None
         self._snap = None   # do_step's working copy of the grid (see _new_grid)
+        self._fast = None   # the per-instance do_step (fast_step), False: this class has none
         self._initialized = False
         self._failed: str | None = None
         # The outputs' start values: the component with default parameters at t = 0, so the
@@ -379,6 +427,12 @@ class ComponentSlave(Fmi2Slave):
     def component_outputs(self, t: float) -> Sequence[float]:
         """The outputs at time t, in the order of ``output_names``."""
         raise NotImplementedError
+
+    def fast_outputs(self):
+        """``f(t, h, inputs)``: what :meth:`step_outputs` returns, over the component as it is
+        now, with as few Python calls as the block allows (the per-instance step, fast_step).
+        Default: ``step_outputs`` itself."""
+        return self.step_outputs
 
     def advance(self, t: float, h: float, inputs: tuple[float, ...]) -> None:
         """Advance the component from t to t + h with the inputs held. Default: nothing (the
@@ -507,6 +561,7 @@ class ComponentSlave(Fmi2Slave):
         self._time = self._start_time
 
     def exit_initialization_mode(self):
+        self._drop_fast_step()
         self._initialized = True
         self._time = self._start_time
         self._grid = None   # (origin, step) of the communication points, set by the first step
@@ -523,6 +578,7 @@ class ComponentSlave(Fmi2Slave):
 
     def _fail(self, problem: str) -> None:
         """Enter the failed state: every later step is refused with this message."""
+        self._drop_fast_step()
         self._failed = problem
         self._out = [math.nan] * len(self.output_names)
         self.log(f"{self._where()}: {problem}", Fmi2Status.error)
@@ -564,15 +620,44 @@ class ComponentSlave(Fmi2Slave):
                 snap[4] = snap[0] + n * step_size
                 self._out = self.step_outputs(current_time, step_size, inputs)
                 self._time = current_time + step_size
-                return True
             except Exception as e:  # noqa: BLE001 - never let an exception reach pythonfmu (fmi2Fatal)
-                problem = f"step from t = {current_time!r} s failed: {type(e).__name__}: {e}"
-        else:
-            problem = self._check_step(current_time, step_size, inputs)
-            if problem is None:  # cannot happen: the test above and _check_step agree
-                problem = "internal error: step refused without a reason"
+                return self._step_failed(current_time, e)
+            if self._fast is None:
+                self._install_fast_step()
+            return True
+        problem = self._check_step(current_time, step_size, inputs)
+        if problem is None:  # cannot happen: the test above and _check_step agree
+            problem = "internal error: step refused without a reason"
         self.log(f"{self._where()}: {problem}", Fmi2Status.error)
         return False
+
+    def _step_failed(self, t: float, e: Exception) -> bool:
+        """Log the exception out of the step from ``t`` (the snapped time); False (fmi2Discard)."""
+        self.log(f"{self._where()}: step from t = {t!r} s failed: {type(e).__name__}: {e}", Fmi2Status.error)
+        return False
+
+    def _install_fast_step(self) -> None:
+        """After a step of the class's path: the per-instance ``do_step`` (:func:`fast_step`) in
+        the instance's dict, where pythonfmu's method look-up finds it first. Not for a class with
+        a ``do_step`` of its own (FMI 3.0's, which returns result objects), and not (yet) while an
+        instance-level step is in front (a block's first-step path)."""
+        general = type(self).do_step
+        if getattr(general, "__wrapped__", general) is not ComponentSlave.do_step:
+            self._fast = False
+            return
+        if "do_step" in self.__dict__:
+            return
+        marker = getattr(type(self), "_thread_states_marker", None) or _ALWAYS_KEPT
+        self._fast = self.do_step = fast_step(self, general, marker)
+
+    def _drop_fast_step(self) -> None:
+        """Back to the class's path (until its next step): the grid, the component or the failed
+        state is about to be set anew."""
+        fast = self._fast
+        if fast:
+            if self.__dict__.get("do_step") is fast:
+                del self.__dict__["do_step"]
+            self._fast = None
 
     def _new_grid(self, origin: float, step_size: float) -> list:
         """Start the time grid of the communication points at ``origin`` with the step
@@ -626,6 +711,7 @@ class ComponentSlave(Fmi2Slave):
             self._fail(f"cannot restore the FMU state: {type(e).__name__}: {e}")
 
     def _restore(self, state: dict) -> None:
+        self._drop_fast_step()
         if not isinstance(state, dict) or "error" in state:
             raise ValueError(state.get("error") if isinstance(state, dict) else "not a state")
         if state.get("format") != STATE_FORMAT or state.get("model") != type(self).__name__:
@@ -759,6 +845,10 @@ class TimeFunctionSlave(ComponentSlave):
 
     def step_outputs(self, t, h, inputs):
         return list(self.component(t + h))
+
+    def fast_outputs(self):
+        component = self.component
+        return lambda t, h, inputs: list(component(t + h))
 
 
 if BUNDLED and not (Path(__file__).parent / "fmi3_base.py").is_file():

@@ -151,6 +151,14 @@ class _ControllerSlave(_DiscreteBlock):
             _new(_Reference, inputs[:_REF_N]), _new(_PlantOutputs, inputs[_REF_N:]), h))
         return out
 
+    def fast_outputs(self):
+        step = self.component.step_prechecked
+
+        def outputs(t, h, inputs):
+            self._last = out = list(step(_new(_Reference, inputs[:_REF_N]), _new(_PlantOutputs, inputs[_REF_N:]), h))
+            return out
+        return outputs
+
 
 class IafcController(_ControllerSlave):
     """RAC + AFC with the fuzzy IN estimator: the paper's IAFC."""

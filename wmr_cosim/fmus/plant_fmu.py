@@ -64,3 +64,11 @@ class WmrPlant(ComponentSlave):
         component = self.component
         component.step(t, h, *inputs)
         return component.output_list()
+
+    def fast_outputs(self):
+        step, output_list = self.component.step, self.component.output_list
+
+        def outputs(t, h, inputs):
+            step(t, h, *inputs)
+            return output_list()
+        return outputs
