@@ -86,6 +86,7 @@ class InstanceAdapter:
         self.log: deque = deque(maxlen=20)
         self.getters: list[tuple] = []   # (fmi function, its arguments: component, vrs, n, values)
         self.setters: list[tuple] = []   # (take index or None, buffer, source, fmi function, arguments)
+        self.keep: list = []   # the value-reference arrays the prebuilt arguments point to (_arguments)
         self.real_slice = (0, 0)
         self.real_names: list[str] = []
         self.initialized = False
@@ -138,7 +139,6 @@ class InstanceAdapter:
         getfn = {"r": "fmi2GetReal", "i": "fmi2GetInteger", "b": "fmi2GetBoolean"}
         setfn = {"r": "fmi2SetReal", "i": "fmi2SetInteger", "b": "fmi2SetBoolean"}
         values = layout.values
-        ccomp = ctypes.c_void_p(self.comp)
         by_kind: dict[str, list[tuple[int, int]]] = {}
         for var in layout.read_order(inst, self.name):
             kind, j = layout.position[(self.name, var)]
@@ -148,9 +148,8 @@ class InstanceAdapter:
             # positions of one instance are consecutive by construction
             assert js == list(range(js[0], js[0] + len(js)))
             vrs = (fmi2ValueReference * len(entries))(*[vr for _, vr in entries])
-            self.getters.append((raw_untyped(self.slave, getfn[kind], self.hold_gil),
-                                 (ccomp, vrs, ctypes.c_size_t(len(entries)),
-                                  _pointer(values[kind], js[0], ctype[kind]))))
+            fn = raw_untyped(self.slave, getfn[kind], self.hold_gil)
+            self.getters.append((fn, self._arguments(fn, vrs, _address(values[kind], js[0]), ctype[kind])))
             if kind == "r":
                 self.real_slice = (js[0], js[0] + len(js))
                 self.real_names = [layout.per_kind["r"][j][1].name for j in js]
@@ -170,8 +169,7 @@ class InstanceAdapter:
             if js == list(range(js[0], js[0] + len(js))):
                 vrs = (fmi2ValueReference * len(entries))(*[vr for _, vr in entries])
                 self.setters.append((None, None, None, fn,
-                                     (ccomp, vrs, ctypes.c_size_t(len(entries)),
-                                      _pointer(values[kind], js[0], ctype[kind]))))
+                                     self._arguments(fn, vrs, _address(values[kind], js[0]), ctype[kind])))
             else:
                 # Gathered anyway: in the receiver's value-reference order (see layout).
                 entries.sort(key=lambda e: e[1])
@@ -179,7 +177,18 @@ class InstanceAdapter:
                 vrs = (fmi2ValueReference * len(entries))(*[vr for _, vr in entries])
                 buf = np.zeros(len(entries), dtype=values[kind].dtype)
                 self.setters.append((np.array(js, dtype=np.intp), buf, values[kind], fn,
-                                     (ccomp, vrs, ctypes.c_size_t(len(entries)), _pointer(buf, 0, ctype[kind]))))
+                                     self._arguments(fn, vrs, _address(buf, 0), ctype[kind])))
+
+    def _arguments(self, fn, vrs, address: int, ctype) -> tuple:
+        """The arguments of transfer call ``fn`` (component, value references, count, values),
+        built once. For a ctypes function without ``argtypes`` (raw_untyped's) ctypes' own
+        argument objects, which hold values, not references: ``vrs`` is kept by the adapter,
+        the values' array by the layout."""
+        if isinstance(fn, ctypes._CFuncPtr) and fn.argtypes is None:
+            self.keep.append(vrs)
+            return (_argument(self.comp), _argument(ctypes.addressof(vrs)), _count(len(vrs)), _argument(address))
+        return (ctypes.c_void_p(self.comp), vrs, ctypes.c_size_t(len(vrs)),
+                ctypes.cast(address, ctypes.POINTER(ctype)))
 
     def set_inputs(self) -> None:
         for idx, buf, src, fn, args in self.setters:
@@ -270,8 +279,16 @@ class Callbacks:
         self.functions = cb
 
 
-def _pointer(array: np.ndarray, offset: int, ctype):
-    return ctypes.cast(array.ctypes.data + offset * array.itemsize, ctypes.POINTER(ctype))
+def _address(array: np.ndarray, offset: int) -> int:
+    return array.ctypes.data + offset * array.itemsize
+
+
+# The transfer calls' arguments as ctypes' own argument objects (CArgObject), built once: ctypes
+# passes one as it is, where a ctypes instance (c_void_p, an array, a POINTER, c_size_t) gets a
+# new argument object from its type at every call (four allocations per fmi2GetReal). They hold
+# a value, not a reference: the arrays they point into are kept by the adapter and the layout.
+_argument = ctypes.c_void_p.from_param   # a pointer (int address)
+_count = ctypes.c_size_t.from_param      # a size_t
 
 
 def raw(slave, name: str, hold_gil: bool = False):
