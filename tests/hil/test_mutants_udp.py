@@ -703,3 +703,75 @@ def test_an_acknowledgement_going_backwards_is_a_stall(robot):
             link.step(k * H, H, (0.0,) * 4)
     since = float(str(link.lost_reason).split("command for ")[1].split(" s")[0])
     assert 0.05 <= since < 60.0
+
+
+# -- the last survivors of the hil part -----------------------------------------------------------
+def test_a_key_file_is_read_and_a_short_one_named(tmp_path):
+    good, short = tmp_path / "good.key", tmp_path / "short.key"
+    good.write_bytes(b"0123456789abcdef0123\n")
+    short.write_bytes(b"0123")
+    link = hil_udp.HilLink(HilParams(key_file=str(good)), INIT)
+    assert link.key == b"0123456789abcdef0123"
+    link.close()
+    with pytest.raises(ValueError, match=rf"^HilParams.key_file: the key in {short} has 4 bytes; give at least 16"):
+        hil_udp.HilLink(HilParams(key_file=str(short)), INIT)
+
+
+def test_a_keyed_session_is_tagged_from_hello_to_stop(robot):
+    key = b"0123456789abcdef"
+    r = robot(key=key, connect=False)
+    r.welcome()
+    r.measurement(1, 0)
+    r.link.connect(0.0)
+    r.link.close(0.5)
+    sent = r.received()
+    assert [m.kind for m in sent] == [w.HELLO, w.QUERY, w.STOP] and all(m.flags & w.FLAG_AUTH for m in sent)
+
+
+def test_the_connect_line_gives_a_sane_duration(robot):
+    r = robot(connect=False)
+    r.welcome()
+    r.measurement(1, 0)
+    r.link.connect(0.0)
+    (_, text), = r.link.take_messages()
+    ms = float(text.split(") in ")[1].split(" ms")[0])
+    assert 0.0 <= ms < 60000.0
+
+
+def test_a_dropped_link_object_closes_its_socket():
+    import gc
+
+    link = hil_udp.HilLink(HilParams(), INIT)
+    sock = link.sock
+    del link
+    gc.collect()
+    assert sock.fileno() == -1
+
+
+def test_a_realtime_wait_skips_an_icmp_error_and_takes_the_newest(robot, monkeypatch):
+    r = robot(lockstep=False, realtime_wait=5.0)
+    link = r.link
+    peer = ("127.0.0.1", r.port)
+    feed = iter([None, False, (w.pack_measurement(link.session, 2, 1, 0.1, meas(2.0)), peer),
+                 (w.pack_measurement(link.session, 3, 1, 0.2, meas(3.0)), peer), None])
+    monkeypatch.setattr(link, "_recv", lambda: next(feed))
+    assert link.step(0.0, H, (0.0,) * 4) == tuple(meas(3.0)) and link.counts["stale"] == 0
+
+
+def test_every_dropped_datagram_is_counted(robot):
+    r = robot()
+    link = r.link
+    other = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    other.bind(("127.0.0.1", 0))
+    try:
+        for _ in range(2):
+            other.sendto(w.pack_measurement(link.session, 9, 1, 0.0, meas(9.0)), ("127.0.0.1", link.local_port))
+            r.welcome()
+            r.send(b"WMRH\x02\x09" + bytes(26))
+            r.send(b"WMRH\x03\x02" + bytes(154))
+        r.measurement(10, 1)
+        link.step(0.0, H, (0.0,) * 4)
+    finally:
+        other.close()
+    c = link.counts
+    assert (c["foreign"], c["out_of_order"], c["malformed"], c["bad_version"]) == (2, 2, 2, 2)
