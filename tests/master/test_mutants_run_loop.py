@@ -265,3 +265,14 @@ def test_a_failure_before_the_instance_is_set_up_quotes_nothing(make_system, mon
                                               r"t = 0 s; the run stopped") as info:
         _chain(make_system, "gauss-seidel").run(out=False, progress=False)
     assert info.value.instance == "g"
+
+
+@pytest.mark.parametrize("algorithm", ["gauss-seidel", "jacobi"])
+def test_a_run_without_ctrl_c_is_not_interrupted(make_system, algorithm):
+    # (a KeyboardInterrupt out of a test stops the whole pytest session instead of failing it)
+    s = _chain(make_system, algorithm)
+    try:
+        r = s.run(out=False, progress=False)
+    except KeyboardInterrupt:
+        pytest.fail("the run was interrupted without a Ctrl-C")
+    assert len(r) == 11 and s.stats.stopped_by is None
