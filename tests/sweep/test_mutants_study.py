@@ -164,9 +164,8 @@ def test_one_sample_is_enough(parsed):
     assert s.samples == 1 and s.parameters[0].args == {"low": 1, "high": 2} and s.random
 
 
-@pytest.mark.xfail(strict=True, reason="bug: the 'choice' distribution's own key `values` is also a grid kind, so "
-                                       "_parse_parameter counts two kinds and refuses every choice parameter")
 def test_a_choice_distribution_takes_its_values(parsed):
+    # was refused: choice's own key `values` counted as a second grid kind
     s = parsed("[study]\nsamples = 2\n" + SYS + '[parameters.k]\nset = "p.k"\ndistribution = "choice"\n'
                'values = [1, 2]\n')
     assert s.parameters[0].distribution == "choice" and s.parameters[0].args == {"values": [1, 2]}
@@ -197,9 +196,9 @@ W = "[parameters.p]"
     ('[parameters.p]\nset = "a.b"\nvalues = [1]\nlinspace = [0, 1, 2]\n',
      f"{W}: give exactly one of values, linspace, logspace or distribution (found values, linspace)"),
     ('[parameters.p]\nset = "a.b"\nlogspace = [1, 2, 2]\ndistribution = "choice"\nvalues = [1]\n',
-     f"{W}: give exactly one of values, linspace, logspace or distribution (found values, logspace, distribution)"),
+     f"{W}: give exactly one of values, linspace, logspace or distribution (found logspace, distribution)"),
     ('[parameters.p]\nset = "c.fmu"\ndistribution = "choice"\nvalues = ["x.fmu"]\n',
-     f"{W}: give exactly one of values, linspace, logspace or distribution (found values, distribution)"),
+     f"{W}: an FMU swap takes values = [...], not a distribution"),
     ('[parameters.p]\nset = "c.fmu"\ndistribution = "uniform"\nlow = 0\nhigh = 1\n',
      f"{W}: an FMU swap takes values = [...], not a distribution"),
     ('[parameters.p]\nset = "a.b"\nvalues = 1\n', f"{W}: values must be a list"),

@@ -228,8 +228,10 @@ def _parse_parameter(path: Path, name: str, spec: Any) -> Parameter:
     where = f"{path}: [parameters.{name}]"
     if not isinstance(spec, dict):
         raise UserError(f"{where}: must be a table with set = \"instance.variable\" and values")
-    kinds = [k for k in GRID_KINDS if k in spec] + (["distribution"] if "distribution" in spec else [])
     dist = spec.get("distribution")
+    # a distribution's own arguments (choice's ``values``) are not a grid of their own
+    own = DISTRIBUTIONS.get(dist, ()) if isinstance(dist, str) else ()
+    kinds = [k for k in GRID_KINDS if k in spec and k not in own] + (["distribution"] if "distribution" in spec else [])
     allowed = {"set", *GRID_KINDS, "distribution"} | (set(DISTRIBUTIONS.get(dist, ())) if dist else set())
     if dist is not None and dist not in DISTRIBUTIONS:
         raise UserError(f"{where}: unknown distribution {dist!r}; use one of "
