@@ -115,7 +115,11 @@ class InstanceAdapter:
             callbacks.targets[name] = adapter
             instantiate_or_fail(adapter, callbacks, system_path, inst, t_start,
                                 lambda: slave.instantiate(callbacks=callbacks.functions, loggingOn=True))
-        adapter.setup(inst, current, t_start, t_stop)
+        try:
+            adapter.setup(inst, current, t_start, t_stop)
+        except BaseException:
+            adapter.free()   # not yet among the run's adapters, which the run's end frees
+            raise
         return adapter
 
     def setup(self, inst, current, t_start: float, t_stop: float) -> None:
