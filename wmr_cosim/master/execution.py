@@ -266,8 +266,15 @@ class Execution:
         stats = self.stats
         if self.wall0 is not None and stats.loop_time == 0.0:
             stats.loop_time = time.perf_counter() - self.wall0
+        # Every observer undoes what it changed (the pacer: the thread's real-time priority), also
+        # when one before it fails or a second Ctrl-C lands here; the first error is raised after
+        # the results are closed.
+        pending = None
         for o in self.observers:
-            o.finished()
+            try:
+                o.finished()
+            except BaseException as e:
+                pending = pending or e
         t_fin = time.perf_counter()
         try:
             self.recorder.close()
@@ -279,3 +286,5 @@ class Execution:
                 for adapter in self.adapters.values():
                     adapter.free()
             stats.finish_time = time.perf_counter() - t_fin
+        if pending is not None:
+            raise pending
