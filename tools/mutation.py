@@ -77,8 +77,9 @@ RUNS = {
     # the slave classes' own tests: a built FMU bundles its own copy of base.py, which the
     # tests of built FMUs would run (mutmut's trampolines inside an FMU's resources)
     "fmus": (["fmus/base.py"], ["fmus/test_slaves.py", "fmus/test_state_properties.py",
-                                "fmus/test_slave_description.py", "fmus/test_mutants_base.py",
-                                "fmus/test_hot_path.py"]),
+                                "fmus/test_slave_description.py", "fmus/test_mutants_base.py"]),
+    # (not tests/fmus/test_hot_path.py: its fast_step checks compare ComponentSlave.do_step by
+    # identity, which mutmut's trampolines replace, so its stats pass fails)
     # the HIL link's host side (the transport interface and the UDP transport) and its wire
     # format, against the link's tests (the real-time and C-robot tests are slow-marked and left
     # out like every slow test; the ROS 2 transport needs rclpy and its own tests)
