@@ -138,7 +138,9 @@ def test_without_rclpy_the_ros2_emulator_says_what_to_install(monkeypatch, capsy
     from wmr_cosim.cli import main
 
     monkeypatch.setitem(sys.modules, "rclpy", None)
+    before = os.sched_getscheduler(0)
     assert main(["emulate-hardware", "--transport", "ros2", "--duration", "0"]) != 0
+    assert os.sched_getscheduler(0) == before   # its SCHED_FIFO given back (it leaked into later tests)
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].endswith(
         "emulate-hardware --transport ros2 needs ROS 2's rclpy, not installed in this Python "

@@ -106,7 +106,14 @@ class Ros2Emulator:
         from wmr_cosim.master.observers.pacing import RealtimeThread
 
         self.rt = RealtimeThread(priority, cpu).apply() if priority or cpu is not None else None
-        self._make_node()
+        try:
+            self._make_node()
+        except BaseException:
+            # (no rclpy, a bad profile): the thread gets its scheduling back, as close() gives it
+            if self.rt is not None:
+                self.rt.restore()
+                self.rt = None
+            raise
 
     def _make_node(self) -> None:
         rclpy = r2.import_rclpy("emulate-hardware --transport ros2")
