@@ -232,7 +232,7 @@ def _parse_parameter(path: Path, name: str, spec: Any) -> Parameter:
     # a distribution's own arguments (choice's ``values``) are not a grid of their own
     own = DISTRIBUTIONS.get(dist, ()) if isinstance(dist, str) else ()
     kinds = [k for k in GRID_KINDS if k in spec and k not in own] + (["distribution"] if "distribution" in spec else [])
-    allowed = {"set", *GRID_KINDS, "distribution"} | (set(DISTRIBUTIONS.get(dist, ())) if dist else set())
+    allowed = {"set", *GRID_KINDS, "distribution", *own}
     if dist is not None and dist not in DISTRIBUTIONS:
         raise UserError(f"{where}: unknown distribution {dist!r}; use one of "
                         f"{', '.join(DISTRIBUTIONS)}")
