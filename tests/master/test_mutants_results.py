@@ -89,11 +89,11 @@ def test_the_partial_path():
 
 
 @pytest.mark.parametrize("background", [False, True])
-@pytest.mark.parametrize("every", [1, 3])
+@pytest.mark.parametrize("every", [1, 2, 3])
 def test_rows_flushed_block_by_block_read_back_bit_for_bit(tmp_path, background, every):
-    final = tmp_path / "out" / "r.csv"
+    final = tmp_path / "out" / "deeper" / "r.csv"   # folders made
     rec = res.CsvRecorder(final, NAMES, UNITS, 12, background=background)
-    assert rec.background is background and rec.path == tmp_path / "out" / "r.partial.csv"
+    assert rec.background is background and rec.path == tmp_path / "out" / "deeper" / "r.partial.csv"
     assert rec.final_path == final and rec.rows == 0
     if not background:   # the header is on disk at once
         assert rec.path.read_text() == "time [s],a.x [m],b.n\n"
@@ -160,6 +160,7 @@ def test_a_folder_in_the_way_is_found_before_the_run(tmp_path):
     with pytest.raises(IsADirectoryError) as info:
         res.CsvRecorder(tmp_path / "r.csv", NAMES, UNITS, 4)
     assert info.value.errno == errno.EISDIR and info.value.filename == str(tmp_path / "r.csv")
+    assert str(info.value) == f"[Errno {errno.EISDIR}] {os.strerror(errno.EISDIR)}: '{tmp_path / 'r.csv'}'"
     assert not res.partial_path(tmp_path / "r.csv").exists()
 
 
@@ -219,3 +220,122 @@ def test_the_memory_recorder():
     rec.close()
     s = rec.structured()
     assert len(s) == 2 and s["a.x"].tolist() == _rows(2)[:, 1].tolist()
+
+
+# -- third session (issue 30): what the first run of results.py would not see ---------------
+
+def _recording_mkstemp(monkeypatch, made):
+    import tempfile
+
+    original = tempfile.mkstemp
+
+    def mkstemp(**kw):
+        fd, name = original(**kw)
+        made.append(name)
+        return fd, name
+    monkeypatch.setattr(tempfile, "mkstemp", mkstemp)
+
+
+def test_the_scratch_file_is_a_hidden_file_in_the_given_folder(tmp_path, monkeypatch):
+    monkeypatch.setattr(res, "ROWS_IN_MEMORY_MAX", 0)
+    made: list = []
+    _recording_mkstemp(monkeypatch, made)
+    res.row_store(3, 2, tmp_path)
+    (name,) = made
+    p = res.Path(name)
+    assert p.parent == tmp_path and p.name.startswith(".wmr-cosim-rows-") and p.suffix == ".f64"
+    assert not p.exists()
+
+
+def test_a_scratch_file_that_cannot_be_unlinked_is_removed_at_exit(tmp_path, monkeypatch):
+    import atexit
+
+    monkeypatch.setattr(res, "ROWS_IN_MEMORY_MAX", 0)
+    at_exit, made = [], []
+    _recording_mkstemp(monkeypatch, made)
+    monkeypatch.setattr(atexit, "register", at_exit.append)
+    unlink = os.unlink
+
+    def refuse(path):   # as Windows refuses a mapped file
+        raise PermissionError(errno.EACCES, "in use", path)
+    monkeypatch.setattr(os, "unlink", refuse)
+    a = res.row_store(3, 2, tmp_path)
+    monkeypatch.setattr(os, "unlink", unlink)
+    assert a.shape == (3, 2) and len(at_exit) == 1 and res.Path(made[0]).exists()
+    del a
+    at_exit[0]()
+    assert not res.Path(made[0]).exists()
+    assert not at_exit[0]()   # already gone: nothing to do, no error
+
+
+def test_a_long_run_into_a_new_folder_keeps_its_rows_beside_its_csv(tmp_path, monkeypatch):
+    # rows above ROWS_IN_MEMORY_MAX go to a scratch file in the CSV's folder, which the
+    # recorder makes first (the default output folder results/ often does not exist yet)
+    monkeypatch.setattr(res, "ROWS_IN_MEMORY_MAX", 0)
+    made: list = []
+    _recording_mkstemp(monkeypatch, made)
+    rec = res.CsvRecorder(tmp_path / "new" / "r.csv", NAMES, UNITS, 4, background=False)
+    assert [res.Path(m).parent for m in made] == [tmp_path / "new"] and rec.data.shape == (4, 3)
+    rec.data[:] = _rows(4)
+    rec.rows = 4
+    rec.close()
+    assert res.read_results(rec.path)["a.x"].tolist() == _rows(4)[:, 1].tolist()
+
+
+def test_a_long_run_on_a_full_disk_names_the_csvs_folder(tmp_path, monkeypatch):
+    monkeypatch.setattr(res, "ROWS_IN_MEMORY_MAX", 0)
+
+    def full(fd, off, n):
+        raise OSError(errno.ENOSPC, "No space left on device")
+    monkeypatch.setattr(os, "posix_fallocate", full)
+    with pytest.raises(UserError, match=rf"^{tmp_path / 'out'}: not enough disk space for the run's 3 MiB"):
+        res.CsvRecorder(tmp_path / "out" / "r.csv", NAMES, UNITS, 2 ** 17)
+
+
+@pytest.mark.skipif(not hasattr(__import__("fcntl"), "F_GETPIPE_SZ"), reason="Linux only")
+def test_the_writers_pipe_holds_a_whole_chunk(tmp_path):
+    import fcntl
+
+    rec = res.CsvRecorder(tmp_path / "r.csv", NAMES, UNITS, 4, background=True)
+    try:
+        assert fcntl.fcntl(rec._child.stdin.fileno(), fcntl.F_GETPIPE_SZ) == 1 << 20
+    finally:
+        rec.close()
+
+
+def test_the_writer_process_ignores_the_users_python_environment(tmp_path, monkeypatch):
+    # A PYTHONPATH (here another project's sitecustomize) must not change how the rows are
+    # written: the writer runs isolated (-I).
+    env = tmp_path / "env"
+    env.mkdir()
+    marker = tmp_path / "sitecustomize-ran"
+    (env / "sitecustomize.py").write_text(f"open({str(marker)!r}, 'w').close()\n")
+    monkeypatch.setenv("PYTHONPATH", str(env))
+    rec = res.CsvRecorder(tmp_path / "r.csv", NAMES, UNITS, 4, background=True)
+    rec.data[:4] = _rows(4)
+    rec.rows = 4
+    rec.close()
+    assert not marker.exists() and res.read_results(rec.path)["a.x"].tolist() == _rows(4)[:, 1].tolist()
+
+
+def test_the_reader_reads_every_character_of_the_first_row_as_float64(tmp_path):
+    p = tmp_path / "r.csv"
+    p.write_bytes(b"time [s],a.x [m]\n12.5,-3.25\n13.5,4.0\n")
+    r = res.read_results(p)
+    assert r.dtype == np.dtype([("time", "f8"), ("a.x", "f8")])
+    assert r["time"].tolist() == [12.5, 13.5] and r["a.x"].tolist() == [-3.25, 4.0]
+    p.write_bytes(b"time [s],a.x [m]\n")
+    assert res.read_results(p).dtype == np.dtype([("time", "f8"), ("a.x", "f8")])
+
+
+def test_the_mat_copy_keeps_reserved_and_long_names(tmp_path):
+    from scipy.io import loadmat
+
+    long_var = "a_variable_name_longer_than_matlabs_31_characters"
+    names = ["time", "names.q", "units.r", "data.s", f"p.{long_var}", "z.w"]
+    data = np.ascontiguousarray(np.column_stack([np.arange(3.0) + k for k in range(len(names))]))
+    r = res.structured_view(data, names)
+    m = loadmat(res.write_mat(tmp_path / "r.mat", r, {"z.w": "N"}), simplify_cells=True)
+    assert list(m["names"]) == names and m["data"].tolist() == data.tolist()
+    assert m["units"][-1] == "N"
+    assert m["p"][long_var].tolist() == data[:, 4].tolist() and m["z"]["w"].tolist() == data[:, 5].tolist()

@@ -199,13 +199,14 @@ class CsvRecorder:
         self.path = partial_path(self.final_path)
         self.names = list(names)
         self.units = list(units)
+        # first: a long run's rows live in a scratch file in this folder (row_store)
+        self.path.parent.mkdir(parents=True, exist_ok=True)
         self.data = row_store(n_rows, len(self.names), self.path.parent)
         self.rows = 0          # rows filled by the engine
         self._written = 0      # rows already handed to the file
         #: the CSV gets row 0 and every ``every``-th row after it (``--output-interval``);
         #: :attr:`data` and :meth:`structured` keep every row
         self.every = 1
-        self.path.parent.mkdir(parents=True, exist_ok=True)
         self._file = self.path.open("w", newline="")
         buf = io.StringIO()
         csv.writer(buf, lineterminator="\n").writerow(
