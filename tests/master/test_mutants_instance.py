@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import ctypes
 import ctypes.util
+import errno
 import os
 import shutil
 from collections import deque
@@ -27,11 +28,20 @@ def fresh_cache(monkeypatch):
     return cache
 
 
-def test_an_fmu_is_extracted_once_per_file_size_and_mtime(fmu_dir, tmp_path, fresh_cache, monkeypatch):
+def _archive(path: Path) -> Path:
+    """A small FMU-shaped archive (fmpy.extract only unpacks it): no FMU built for these tests."""
+    import zipfile
+
+    with zipfile.ZipFile(path, "w") as z:
+        z.writestr("modelDescription.xml", "<fmiModelDescription/>")
+        z.writestr("resources/data.txt", "x")
+    return path
+
+
+def test_an_fmu_is_extracted_once_per_file_size_and_mtime(tmp_path, fresh_cache, monkeypatch):
     import fmpy
 
-    fmu = tmp_path / "Gain.fmu"
-    shutil.copy2(fmu_dir / "MsTestGain.fmu", fmu)
+    fmu = _archive(tmp_path / "Gain.fmu")
     calls = []
     original = fmpy.extract
     monkeypatch.setattr(fmpy, "extract", lambda f, target: (calls.append(f), original(f, target))[1])
@@ -58,6 +68,30 @@ def test_a_broken_archive_is_a_message_and_leaves_nothing(tmp_path, fresh_cache,
     with pytest.raises(UserError, match=rf"^{bad}: cannot unpack the FMU \(.+\); rebuild or download it again$"):
         im.extract(bad)
     assert len(made) == 1 and not Path(made[0]).exists() and fresh_cache == {}
+
+
+def test_a_broken_archive_is_a_message_even_if_its_folder_cannot_be_removed(tmp_path, fresh_cache, monkeypatch):
+    bad = tmp_path / "Bad.fmu"
+    bad.write_bytes(b"PK\x03\x04 not really a zip")
+    removed, original = [], shutil.rmtree
+
+    def rmtree(path, ignore_errors=False):   # a folder that cannot be removed (busy, read-only)
+        removed.append(path)
+        if not ignore_errors:
+            raise PermissionError(errno.EACCES, "Permission denied", path)
+    monkeypatch.setattr(shutil, "rmtree", rmtree)
+    with pytest.raises(UserError, match=rf"^{bad}: cannot unpack the FMU "):
+        im.extract(bad)
+    assert len(removed) == 1 and Path(removed[0]).name.startswith("wmrcosim_Bad_") and fresh_cache == {}
+    original(removed[0])
+
+
+def test_folders_removed_already_are_no_error_at_exit(tmp_path, fresh_cache):
+    kept = tmp_path / "kept"
+    kept.mkdir()
+    fresh_cache.update({("a.fmu", 1, 2): str(tmp_path / "gone"), ("b.fmu", 1, 2): str(kept)})
+    im.remove_extracted()   # "gone" was removed by someone else: no error, the other one removed
+    assert fresh_cache == {} and not kept.exists()
 
 
 class Slave:
@@ -199,9 +233,12 @@ LIBC = ctypes.util.find_library("c")
 
 @pytest.fixture
 def libc_slave():
-    dll = ctypes.CDLL(LIBC)
-    typed = dll.strlen
+    libc = ctypes.CDLL(LIBC)
+    typed = libc.strlen
     typed.argtypes, typed.restype = [ctypes.c_char_p], ctypes.c_size_t
+    # the functions come from the library already loaded (its handle), not from loading its
+    # file again: a name that no longer opens shows it
+    dll = SimpleNamespace(_name="/no/such/folder/libfmu.so", _handle=libc._handle)
     return SimpleNamespace(_functions={"strlen": typed}, dll=dll, strlen=lambda s: "the wrapper")
 
 
@@ -218,6 +255,7 @@ def test_raw_functions(libc_slave):
     assert held.argtypes == [ctypes.c_char_p] and held.restype is ctypes.c_size_t and held(b"abcd") == 4
     no_dll = SimpleNamespace(_functions=libc_slave._functions, dll=None)
     assert im.raw(no_dll, "strlen", hold_gil=True) is fn
+    assert im.raw(SimpleNamespace(_functions=libc_slave._functions), "strlen", hold_gil=True) is fn
     # no ctypes function known: fmpy's wrapper method
     assert im.raw(SimpleNamespace(strlen="wrapper"), "strlen") == "wrapper"
     assert im.raw(SimpleNamespace(_functions={}, strlen="wrapper"), "strlen", hold_gil=True) == "wrapper"
@@ -231,6 +269,8 @@ def test_raw_untyped_functions(libc_slave, hold_gil):
     assert fn(ctypes.c_char_p(b"hello")) == 5
     no_dll = SimpleNamespace(_functions=libc_slave._functions, dll=None, strlen="wrapper")
     assert im.raw_untyped(no_dll, "strlen", hold_gil) is libc_slave._functions["strlen"]
+    no_attribute = SimpleNamespace(_functions=libc_slave._functions, strlen="wrapper")
+    assert im.raw_untyped(no_attribute, "strlen", hold_gil) is libc_slave._functions["strlen"]
     assert im.raw_untyped(SimpleNamespace(_functions={}, dll=libc_slave.dll, strlen="wrapper"),
                           "strlen", hold_gil) == "wrapper"
 
