@@ -123,7 +123,7 @@ def test_a_new_adapter(tmp_path):
     assert (a.name, a.comp, a.decimation, a.hold_gil) == ("g", 1234, 2, False)
     assert a.fmu_key == im.fmu_key(tmp_path / "X.fmu")
     assert a.log.maxlen == 20 and list(a.log) == [] and a.getters == [] and a.setters == []
-    assert a.real_slice == (0, 0) and a.real_names == [] and not a.initialized and not a.fatal
+    assert a.real_slice == (0, 0) and a.real_names == [] and a.initialized is False and a.fatal is False
 
 
 @pytest.mark.parametrize("log, last_log, last_error", [
@@ -271,6 +271,7 @@ def test_raw_untyped_functions(libc_slave, hold_gil):
     assert im.raw_untyped(no_dll, "strlen", hold_gil) is libc_slave._functions["strlen"]
     no_attribute = SimpleNamespace(_functions=libc_slave._functions, strlen="wrapper")
     assert im.raw_untyped(no_attribute, "strlen", hold_gil) is libc_slave._functions["strlen"]
+    assert im.raw_untyped(SimpleNamespace(dll=libc_slave.dll, strlen="wrapper"), "strlen", hold_gil) == "wrapper"
     assert im.raw_untyped(SimpleNamespace(_functions={}, dll=libc_slave.dll, strlen="wrapper"),
                           "strlen", hold_gil) == "wrapper"
 

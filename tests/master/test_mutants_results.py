@@ -19,6 +19,26 @@ NAMES = ["time", "a.x", "b.n"]
 UNITS = ["s", "m", None]
 
 
+@pytest.fixture(autouse=True)
+def _no_writer_left_running(monkeypatch):
+    """A writer process a failed test left running is ended at its teardown (else its
+    ResourceWarning, an error under pytest, would escape the session)."""
+    started = []
+    popen = res.subprocess.Popen
+
+    def tracked(*args, **kw):
+        started.append(popen(*args, **kw))
+        return started[-1]
+    monkeypatch.setattr(res.subprocess, "Popen", tracked)
+    yield
+    for child in started:
+        if child.poll() is None:
+            child.kill()
+        child.wait()
+        if child.stdin:
+            child.stdin.close()
+
+
 def _rows(n: int) -> np.ndarray:
     t = np.arange(n) * 0.1
     return np.column_stack([t, np.sin(t) / 3.0, np.arange(n) % 4])
@@ -96,7 +116,7 @@ def test_rows_flushed_block_by_block_read_back_bit_for_bit(tmp_path, background,
     assert rec.background is background and rec.path == tmp_path / "out" / "deeper" / "r.partial.csv"
     assert rec.final_path == final and rec.rows == 0
     if not background:   # the header is on disk at once
-        assert rec.path.read_text() == "time [s],a.x [m],b.n\n"
+        assert rec.path.read_bytes() == b"time [s],a.x [m],b.n\n"
     rec.every = every
     data = _rows(12)
     for end in (1, 5, 6, 11, 12):   # the engine fills rows, then flushes
@@ -339,3 +359,16 @@ def test_the_mat_copy_keeps_reserved_and_long_names(tmp_path):
     assert list(m["names"]) == names and m["data"].tolist() == data.tolist()
     assert m["units"][-1] == "N"
     assert m["p"][long_var].tolist() == data[:, 4].tolist() and m["z"]["w"].tolist() == data[:, 5].tolist()
+
+
+def test_names_with_commas_and_quotes_read_back(tmp_path):
+    # FMI's array elements are named like "x[1,2]": the CSV quotes such a cell
+    names = ["time", "p.x[1,2]", 'q."quoted"']
+    rec = res.CsvRecorder(tmp_path / "r.csv", names, ["s", "m", None], 2, background=False)
+    rec.data[:2] = [[0.0, 1.0, 2.0], [0.5, 1.5, 2.5]]
+    rec.rows = 2
+    rec.close()
+    assert rec.path.read_bytes().splitlines()[0] == b'time [s],"p.x[1,2] [m]","q.""quoted"""'
+    assert res.read_units(rec.path) == {"time": "s", "p.x[1,2]": "m", 'q."quoted"': None}
+    r = res.read_results(rec.path)
+    assert r.dtype.names == tuple(names) and r["p.x[1,2]"].tolist() == [1.0, 1.5]
