@@ -233,7 +233,9 @@ def _parse_parameter(path: Path, name: str, spec: Any) -> Parameter:
     own = DISTRIBUTIONS.get(dist, ()) if isinstance(dist, str) else ()
     kinds = [k for k in GRID_KINDS if k in spec and k not in own] + (["distribution"] if "distribution" in spec else [])
     allowed = {"set", *GRID_KINDS, "distribution", *own}
-    if dist is not None and dist not in DISTRIBUTIONS:
+    # a list or table given as the distribution is refused here too (it is no name, and a
+    # look-up in DISTRIBUTIONS would raise TypeError: unhashable)
+    if dist is not None and (not isinstance(dist, str) or dist not in DISTRIBUTIONS):
         raise UserError(f"{where}: unknown distribution {dist!r}; use one of "
                         f"{', '.join(DISTRIBUTIONS)}")
     unknown_keys(path, f"[parameters.{name}]", spec, allowed)
