@@ -266,7 +266,8 @@ def _check_recorded(study: Study, system, run: dict, inst, reads) -> None:
 
 def with_fmus(system, fmus: Mapping[str, str | Path]):
     """A copy of ``system`` whose instances ``{name: fmu path}`` use other FMUs (same
-    parameters, decimation; recording every output), checked like the system file."""
+    parameters, decimation; recording every output), checked like the system file; its
+    warnings (an input nobody feeds) are in the copy's ``warnings``, not issued."""
     if not fmus:
         return system
     from wmr_cosim.master.system import _build_instance, _check_connections
@@ -291,5 +292,9 @@ def with_fmus(system, fmus: Mapping[str, str | Path]):
                                     f"{caus} '{v}' for connection {c}; swap in an FMU with the "
                                     f"same interface")
     new.stats = None
-    _check_connections(new)
+    # Quietly, as the study and its workers load the system itself: an input nobody feeds
+    # (SystemWarning) is kept in new.warnings, not issued again for every swapped system.
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", SystemWarning)
+        _check_connections(new)
     return new
