@@ -38,6 +38,7 @@ CHAIN = """
     [instances.d]
     fmu = "{fmus}/MsTestDahlquist.fmu"
     parameters = {{ k = 1.0, x0 = 2.0, u = 0.0 }}
+    {d_record}
     [instances.g]
     fmu = "{fmus}/MsTestGain.fmu"
     parameters = {{ k = {gain} }}
@@ -47,8 +48,9 @@ CHAIN = """
 QUIET = {"priority": 0, "gc": False, "spin": 0.0}
 
 
-def _chain(make_system, extra: str = "", gain: float = 3.0, record: str = ""):
-    return load_system(make_system(CHAIN.format(extra=extra, gain=gain, record=record, fmus="{fmus}")))
+def _chain(make_system, extra: str = "", gain: float = 3.0, record: str = "", d_record: str = ""):
+    return load_system(make_system(CHAIN.format(extra=extra, gain=gain, record=record, d_record=d_record,
+                                                fmus="{fmus}")))
 
 
 def _recorders(monkeypatch) -> list[bool]:
@@ -210,15 +212,16 @@ def test_a_failed_instantiation_names_the_system_file(make_system, monkeypatch):
 
 
 def test_a_huge_finite_output_is_no_fault_and_prints_no_warning(make_system):
-    # g.y = 1e200 d.x: its square overflows in the per-step finiteness test (g.y is not
-    # recorded, so the rows alone are not checked), which must neither fail the run nor warn
-    s = _chain(make_system, gain=1e200, record='record = ["n"]')
+    # g.y = 1e200 d.x: its square overflows in the per-step finiteness test (d.x, exchanged, is
+    # not recorded, so the rows alone are not checked), which must neither fail the run nor warn
+    s = _chain(make_system, gain=1e200, record='record = ["y"]', d_record="record = []")
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         r = s.run(out=False, progress=False)
-    assert s.stats.stopped_by is None and s.stats.steps == 10
-    assert r["g.n"].tolist() == list(range(11))
-    np.testing.assert_allclose(r["d.x"], 2.0 * np.exp(-0.1 * np.arange(11)), rtol=1e-12)
+    assert s.stats.stopped_by is None and s.stats.steps == 10 and r.dtype.names == ("time", "g.y")
+    t = 0.1 * np.arange(11)
+    # g takes d.x held at t_k (d.x does not feed through): 1e200 times d.x of the row before
+    np.testing.assert_allclose(r["g.y"][1:], 1e200 * 2.0 * np.exp(-t[:-1]), rtol=1e-12)
 
 
 def test_a_session_keeps_no_instance_of_a_run_whose_set_up_failed(make_system, monkeypatch):
