@@ -70,6 +70,24 @@ def test_a_broken_archive_is_a_message_and_leaves_nothing(tmp_path, fresh_cache,
     assert len(made) == 1 and not Path(made[0]).exists() and fresh_cache == {}
 
 
+def test_an_archive_with_backslash_paths_is_a_message_and_leaves_nothing(tmp_path, fresh_cache, monkeypatch):
+    # zip tools on Windows may store "binaries\win64\x.dll": fmpy refuses such a path with a
+    # plain Exception, which must become the same one-line message, its folder removed
+    import tempfile
+    import zipfile
+
+    fmu = tmp_path / "Win.fmu"
+    with zipfile.ZipFile(fmu, "w") as z:
+        z.writestr("modelDescription.xml", "<fmiModelDescription/>")
+        z.writestr("binaries\\win64\\Win.dll", "x")
+    made = []
+    original = tempfile.mkdtemp
+    monkeypatch.setattr(tempfile, "mkdtemp", lambda **kw: (made.append(original(**kw)), made[-1])[1])
+    with pytest.raises(UserError, match=rf"^{fmu}: cannot unpack the FMU \(Illegal path binaries\\win64\\Win\.dll "
+                                        r"found in .+\); rebuild or download it again$"):
+        im.extract(fmu)
+    assert len(made) == 1 and not Path(made[0]).exists() and fresh_cache == {}
+
 def test_a_broken_archive_is_a_message_even_if_its_folder_cannot_be_removed(tmp_path, fresh_cache, monkeypatch):
     bad = tmp_path / "Bad.fmu"
     bad.write_bytes(b"PK\x03\x04 not really a zip")

@@ -42,8 +42,6 @@ def extract(fmu: Path) -> str:
     key = fmu_key(fmu)
     d = _EXTRACTED.get(key)
     if d is None:
-        import zipfile
-
         import fmpy
 
         from .errors import UserError
@@ -51,7 +49,9 @@ def extract(fmu: Path) -> str:
         target = tempfile.mkdtemp(prefix=f"wmrcosim_{fmu.stem}_")
         try:
             d = fmpy.extract(str(fmu), target)
-        except (zipfile.BadZipFile, OSError) as e:   # the archive changed or broke since it was read
+        # the archive changed or broke since it was read (BadZipFile, OSError), or fmpy refused a
+        # member's path with a plain Exception ("binaries\\win64\\x.dll", as some zip tools write)
+        except Exception as e:
             shutil.rmtree(target, ignore_errors=True)
             raise UserError(f"{fmu}: cannot unpack the FMU ({e}); rebuild or download it again") from None
         _EXTRACTED[key] = str(d)
