@@ -372,3 +372,24 @@ def test_names_with_commas_and_quotes_read_back(tmp_path):
     assert res.read_units(rec.path) == {"time": "s", "p.x[1,2]": "m", 'q."quoted"': None}
     r = res.read_results(rec.path)
     assert r.dtype.names == tuple(names) and r["p.x[1,2]"].tolist() == [1.0, 1.5]
+
+
+def test_a_header_cell_with_a_carriage_return_inside_quotes_keeps_it(tmp_path):
+    # a CSV written by another tool (RFC 4180 allows a line break inside a quoted cell)
+    p = tmp_path / "r.csv"
+    p.write_bytes(b'time [s],"odd\rname [m]"\n0.0,1.5\n')
+    assert res.read_units(p) == {"time": "s", "odd\rname": "m"}
+    assert res.read_results(p)["odd\rname"].tolist() == [1.5]
+
+
+@pytest.mark.skipif(not hasattr(__import__("fcntl"), "F_GETPIPE_SZ"), reason="Linux only")
+def test_without_fcntls_name_for_it_the_pipe_is_widened_by_linuxs_number(tmp_path, monkeypatch):
+    import fcntl
+
+    # F_SETPIPE_SZ is 1031 on Linux; a Python whose fcntl does not name it gets that number
+    monkeypatch.delattr(fcntl, "F_SETPIPE_SZ")
+    rec = res.CsvRecorder(tmp_path / "r.csv", NAMES, UNITS, 4, background=True)
+    try:
+        assert fcntl.fcntl(rec._child.stdin.fileno(), fcntl.F_GETPIPE_SZ) == 1 << 20
+    finally:
+        rec.close()
