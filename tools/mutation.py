@@ -77,9 +77,12 @@ RUNS = {
     # the slave classes' own tests: a built FMU bundles its own copy of base.py, which the
     # tests of built FMUs would run (mutmut's trampolines inside an FMU's resources)
     "fmus": (["fmus/base.py"], ["fmus/test_slaves.py", "fmus/test_state_properties.py",
-                                "fmus/test_slave_description.py", "fmus/test_mutants_base.py"]),
-    # (not tests/fmus/test_hot_path.py: its fast_step checks compare ComponentSlave.do_step by
-    # identity, which mutmut's trampolines replace, so its stats pass fails)
+                                "fmus/test_slave_description.py", "fmus/test_mutants_base.py",
+                                "fmus/test_mutants_fast_step.py"]),
+    # (not tests/fmus/test_hot_path.py: its slave classes are unwrapped, and under mutmut
+    # ComponentSlave.do_step is a trampoline whose __wrapped__ is not itself, so they never get
+    # the fast step there and its checks fail in the stats pass; test_mutants_fast_step.py wraps
+    # its classes as thread_states.install does, which works under the trampoline too)
     # the HIL link's host side (the transport interface and the UDP transport) and its wire
     # format, against the link's tests (the real-time and C-robot tests are slow-marked and left
     # out like every slow test; the ROS 2 transport needs rclpy and its own tests)
