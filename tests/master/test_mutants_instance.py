@@ -88,6 +88,27 @@ def test_an_archive_with_backslash_paths_is_a_message_and_leaves_nothing(tmp_pat
         im.extract(fmu)
     assert len(made) == 1 and not Path(made[0]).exists() and fresh_cache == {}
 
+def test_ctrl_c_while_unpacking_leaves_no_folder(tmp_path, fresh_cache, monkeypatch):
+    # Ctrl-C lands in fmpy.extract: the half-unpacked folder goes, the interrupt goes on
+    # (the catalogue's Ctrl-C one second into `wmr-cosim paper` checks TMPDIR is left empty)
+    import tempfile
+
+    import fmpy
+
+    fmu = _archive(tmp_path / "Gain.fmu")
+    made = []
+    original = tempfile.mkdtemp
+    monkeypatch.setattr(tempfile, "mkdtemp", lambda **kw: (made.append(original(**kw)), made[-1])[1])
+
+    def interrupted(f, target):
+        Path(target, "half.txt").write_text("x")
+        raise KeyboardInterrupt
+    monkeypatch.setattr(fmpy, "extract", interrupted)
+    with pytest.raises(KeyboardInterrupt):
+        im.extract(fmu)
+    assert len(made) == 1 and not Path(made[0]).exists() and fresh_cache == {}
+
+
 def test_a_broken_archive_is_a_message_even_if_its_folder_cannot_be_removed(tmp_path, fresh_cache, monkeypatch):
     bad = tmp_path / "Bad.fmu"
     bad.write_bytes(b"PK\x03\x04 not really a zip")

@@ -77,7 +77,13 @@ def main(argv: list[str] | None = None, *, as_program: bool = False) -> int:
         from wmr_cosim.master.exit import run_then_exit
 
         run_then_exit(lambda: main(sys.argv[1:]))
-    args = _parser().parse_args(argv)
+    try:
+        # the parser imports what some commands' options need (hil.robot's defaults): a Ctrl-C
+        # while it is built is the same "interrupted" as any other, not a traceback
+        args = _parser().parse_args(argv)
+    except KeyboardInterrupt:
+        print("wmr-cosim: interrupted", file=sys.stderr)
+        return 130
     try:
         return args.handler(args)
     except UserError as e:

@@ -54,6 +54,9 @@ def extract(fmu: Path) -> str:
         except Exception as e:
             shutil.rmtree(target, ignore_errors=True)
             raise UserError(f"{fmu}: cannot unpack the FMU ({e}); rebuild or download it again") from None
+        except BaseException:   # Ctrl-C while unpacking: no half-unpacked folder left in TMPDIR
+            shutil.rmtree(target, ignore_errors=True)
+            raise
         _EXTRACTED[key] = str(d)
     return _EXTRACTED[key]
 
