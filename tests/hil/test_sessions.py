@@ -232,9 +232,9 @@ def test_out_of_range_commands_are_refused_never_applied(values, t, code):
     robot = Robot(lambda t0: WmrPlant(), RobotConfig(lockstep=True))
     peer = _session(robot)
     before = robot.plant.get_state()
-    t0 = time.perf_counter()
+    # refused before any stepping: steps == 0 below says so (a 50 ms bound on the call's time
+    # said it too, but a VM's stolen CPU alone can exceed that)
     out = robot.receive(hil.pack(hil.COMMAND, 42, 1, t, values, flags=hil.FLAG_LOCKSTEP), peer, 0.0)
-    assert time.perf_counter() - t0 < 0.05
     m = hil.unpack(out[0][0])
     assert (m.kind, m.code, m.ack) == (hil.MEASUREMENT, code, 1)
     assert robot.plant.get_state() == before and robot.stats.refused == 1 and robot.stats.steps == 0
