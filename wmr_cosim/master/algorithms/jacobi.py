@@ -39,7 +39,7 @@ class Jacobi(Algorithm):
         system = ex.system
         stage_of = system.stages() if system.sampling == "sampled" else {}
         stage_ids = [stage_of.get(p[1], 0) for p in plan]
-        n_stages = max(stage_ids, default=0) + 1
+        n_stages = max(stage_ids) + 1   # a system has at least one instance (load_system refuses none)
         from math import isfinite
         from time import perf_counter as perf
 
