@@ -11,7 +11,6 @@ fmpy's formatting proxy). Every value is compared exactly."""
 from __future__ import annotations
 
 import ctypes
-from dataclasses import dataclass, field
 from types import SimpleNamespace
 
 import numpy as np
@@ -19,54 +18,13 @@ import pytest
 from fmpy.fmi1 import FMICallException
 
 import wmr_cosim.fmi
+from tests.master.standin_system import Conn, FakeSystem, Inst, Var
 from wmr_cosim.master import instance as im
 from wmr_cosim.master.errors import UserError
 from wmr_cosim.master.layout import ValueLayout
 
 
-# -- a stand-in system (the attributes ValueLayout and bind read) ---------------------------
-
-@dataclass
-class Var:
-    name: str
-    type: str
-    valueReference: int
-    start: object = None
-    unit: str | None = None
-
-
-@dataclass
-class Inst:
-    name: str
-    vars: list[Var]
-    record: list[str]
-    variables: dict = field(init=False)
-
-    def __post_init__(self):
-        self.variables = {v.name: v for v in self.vars}
-
-    def unit(self, var):
-        return self.variables[var].unit
-
-
-@dataclass(frozen=True)
-class Conn:
-    src_instance: str
-    src_variable: str
-    dst_instance: str
-    dst_variable: str
-    same_step: bool = False
-
-
-class FakeSystem:
-    def __init__(self, instances, connections, sampling):
-        self.instances = {i.name: i for i in instances}
-        self.connections = connections
-        self.sampling = sampling
-
-    def in_step(self, c) -> bool:
-        return self.sampling == "sampled" and c.same_step
-
+# -- a stand-in system (tests/master/standin_system.py) ------------------------------------
 
 def _system(sampling: str) -> FakeSystem:
     """s -> q: two Reals (one contiguous run of s's slice) and an Integer passed within the
